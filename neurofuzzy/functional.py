@@ -1,0 +1,305 @@
+"""The math of the network of Fig. 3 as pure functions (paper Sec. 3, SPEC §2).
+
+Modules in :mod:`neurofuzzy.membership` and :mod:`neurofuzzy.layers` are thin
+wrappers around these functions. Every function broadcasts over leading
+dimensions; parameters with leading ``batch_shape`` dims (one controller per
+batch element) broadcast against inputs with the same leading dims.
+
+Shape symbols (fixed project-wide): ``B`` batch of independent controllers,
+``n`` joints, ``d = 2n`` rule inputs, ``L`` labels per input, ``m = L**d``
+rules, ``m_e`` error rules per joint. ``*`` is any number of leading dims.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+
+from .errors import ConfigError, SingularGainError
+
+__all__ = [
+    "sigmoid_membership",
+    "gaussian_membership",
+    "generalized_bell_membership",
+    "partition_bell_membership",
+    "rule_firing",
+    "normalize_firing",
+    "spread_regressor",
+    "consequent_regressor",
+    "singleton_consequents",
+    "takagi_sugeno",
+    "takagi_sugeno_output",
+    "centre_average",
+    "gain_matrix",
+    "consequent_sum",
+    "solve_gain",
+    "TNORMS",
+]
+
+
+# ----------------------------------------------------------------------------
+# Membership functions (eq. 8, eq. 9, Sec. 6)
+# ----------------------------------------------------------------------------
+
+def sigmoid_membership(x: torch.Tensor, centre: torch.Tensor, slope: torch.Tensor) -> torch.Tensor:
+    """Sigmoid labels ``mu = 1 / (1 + exp(-s (r - c)))`` (Sec. 6, NB and PB).
+
+    Shape:
+        x: ``(*, d)``; centre, slope: ``(*batch, d, L)`` (signed slope ``s``);
+        returns ``(*, d, L)``.
+    """
+    return torch.sigmoid(slope * (x.unsqueeze(-1) - centre))  # (*, d, L)
+
+
+def gaussian_membership(x: torch.Tensor, centre: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
+    """Gaussian labels ``mu = exp(-((r - c)/sigma)^2)`` (eq. 8 has ``sigma = 1``).
+
+    Shape:
+        x: ``(*, d)``; centre, width: ``(*batch, d, L)``; returns ``(*, d, L)``.
+    """
+    z = (x.unsqueeze(-1) - centre) / width  # (*, d, L)
+    return torch.exp(-z * z)
+
+
+def generalized_bell_membership(
+    x: torch.Tensor, centre: torch.Tensor, width: torch.Tensor, shape: torch.Tensor
+) -> torch.Tensor:
+    """Generalised bell ``mu = 1 / (1 + |(r - c)/a|^(2b))``.
+
+    Computed as ``1 / (1 + (z^2)^b)``; the gradient with respect to ``b`` is
+    undefined exactly at ``r = c`` (``0 * log 0``), as for the formula itself.
+
+    Shape:
+        x: ``(*, d)``; centre, width (``a``), shape (``b``): ``(*batch, d, L)``;
+        returns ``(*, d, L)``.
+    """
+    z = (x.unsqueeze(-1) - centre) / width  # (*, d, L)
+    return 1.0 / (1.0 + (z * z).pow(shape))
+
+
+def partition_bell_membership(x: torch.Tensor, centre: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
+    """Normalised Gaussians over the labels, a bell family satisfying eq. (9).
+
+    ``mu_l(r) = exp(-((r - c_l)/sigma_l)^2) / sum_l' exp(-((r - c_l')/sigma_l')^2)``,
+    computed as a softmax over the label axis, so ``sum_l mu_l(r) = 1`` for every
+    ``r`` (no underflow to 0/0 far from all centres).
+
+    Shape:
+        x: ``(*, d)``; centre, width: ``(*batch, d, L)``; returns ``(*, d, L)``.
+    """
+    z = (x.unsqueeze(-1) - centre) / width  # (*, d, L)
+    return torch.softmax(-z * z, dim=-1)
+
+
+# ----------------------------------------------------------------------------
+# Rule matching (eq. 3, eq. 4 matching degree, grid partition)
+# ----------------------------------------------------------------------------
+
+TNORMS = {"product": torch.mul, "min": torch.minimum}
+
+
+def rule_firing(mu: torch.Tensor, tnorm: str = "product") -> torch.Tensor:
+    """Matching degrees ``ĝ^j = A_1^j(s_1) * ... * A_d^j(s_d)`` of a grid partition.
+
+    Rule ``j`` takes label ``l_k`` for input ``k``; ``l_1`` is the most
+    significant digit (row-major): ``j = sum_k l_k L^(d-1-k)``. Built by ``d-1``
+    successive broadcast outer products with the T-norm (``"product"`` or
+    ``"min"``).
+
+    Shape:
+        mu: ``(*, d, L)``; returns ``(*, m)`` with ``m = L**d``.
+    """
+    try:
+        t = TNORMS[tnorm]
+    except KeyError:
+        raise ConfigError(f"tnorm must be one of {sorted(TNORMS)}, got {tnorm!r}") from None
+    g = mu[..., 0, :]  # (*, L)
+    for k in range(1, mu.shape[-2]):
+        g = t(g.unsqueeze(-1), mu[..., k, :].unsqueeze(-2)).flatten(-2)  # (*, L**(k+1))
+    return g
+
+
+def normalize_firing(g: torch.Tensor, eps: Optional[float] = None) -> torch.Tensor:
+    """Fuzzy basis functions ``ĝ^j / sum_j' ĝ^j'``.
+
+    Where the total firing is ``<= eps`` (default: the dtype's smallest normal
+    number) no rule fires and the result is all zeros (no rule contributes:
+    eq. 12 then gives ``D = C`` and ``F = 0``); its gradient there is zero, never NaN.
+
+    Shape:
+        g: ``(*, m)``; returns ``(*, m)``.
+    """
+    if eps is None:
+        eps = torch.finfo(g.dtype).tiny
+    s = g.sum(-1, keepdim=True)  # (*, 1)
+    fires = s > eps
+    s_safe = torch.where(fires, s, torch.ones_like(s))
+    return torch.where(fires, g / s_safe, torch.zeros_like(g))
+
+
+# ----------------------------------------------------------------------------
+# Implication (eqs. 10, 11) and the computed-torque form (eq. 12)
+# ----------------------------------------------------------------------------
+
+def spread_regressor(g: torch.Tensor) -> torch.Tensor:
+    """Spread regressor ``f~^j = ĝ^j ((ĝ^j)^-1 - 1)^(1/2) = sqrt(ĝ^j (1 - ĝ^j))`` (eq. 12).
+
+    Safe at ``ĝ in {0, 1}`` (and outside ``[0, 1]``): there ``ĝ (1 - ĝ) <= 0``
+    and the value is exactly 0 with gradient 0 (the one-sided derivative is
+    infinite; we take the zero subgradient so no NaN/inf reaches an optimiser).
+
+    Shape:
+        g: ``(*, m)``; returns ``(*, m)``.
+    """
+    v = g * (1.0 - g)
+    pos = v > 0
+    v_safe = torch.where(pos, v, torch.ones_like(v))
+    return torch.where(pos, torch.sqrt(v_safe), torch.zeros_like(v))
+
+
+def consequent_regressor(g: torch.Tensor) -> torch.Tensor:
+    """Regressor ``f̂ = (-ĝ, f~)`` of eq. (12), so ``F_i = -θ_i^{(ca)T} f̂``.
+
+    Shape:
+        g: ``(*, m)``; returns ``(*, 2m)``.
+    """
+    return torch.cat([-g, spread_regressor(g)], dim=-1)  # (*, 2m)
+
+
+def singleton_consequents(
+    c_u: torch.Tensor, alpha: torch.Tensor, beta: torch.Tensor, g: torch.Tensor
+) -> torch.Tensor:
+    """Singleton locations, eq. (10): ``c̄ = c_u - ½ β α ((ĝ)^-1 - 1)^(1/2)``.
+
+    ``α = α_L - α_R`` is the spread difference, ``β`` the stage-I credit. ĝ is
+    clamped below at the dtype's smallest normal number so the result stays
+    finite; a rule with ``ĝ = 0`` has no weight in eq. (6) anyway.
+
+    Shape:
+        c_u, alpha, beta: ``(*, n, m)``; g: ``(*, m)``; returns ``(*, n, m)``.
+    """
+    gi = g.clamp_min(torch.finfo(g.dtype).tiny).unsqueeze(-2)  # (*, 1, m)
+    root = torch.sqrt((1.0 / gi - 1.0).clamp_min(0.0))
+    return c_u - 0.5 * beta * alpha * root
+
+
+def takagi_sugeno(e: torch.Tensor, qdd_d: torch.Tensor, gains: torch.Tensor) -> torch.Tensor:
+    """Takagi–Sugeno consequents of the error rules, eq. (11): ``c = q̈_d - a^T e``.
+
+    Shape:
+        e: ``(*, n, 2)``; qdd_d: ``(*, n)``; gains ``a = (k_p, k_v)``:
+        ``(*, n, m_e, 2)``; returns ``(*, n, m_e)``.
+    """
+    return qdd_d.unsqueeze(-1) - (gains * e.unsqueeze(-2)).sum(-1)  # (*, n, m_e)
+
+
+def takagi_sugeno_output(
+    e: torch.Tensor, qdd_d: torch.Tensor, gains: torch.Tensor, g_e: Optional[torch.Tensor] = None
+) -> torch.Tensor:
+    """``h_i = Σ_j ĝ_{e,i}^j (q̈_id - a_i^{jT} e_i)`` (eqs. 9, 11; ``h`` of eq. 12).
+
+    With eq. (9) (``Σ_j ĝ_{e,i}^j = 1``) and equal gains this is
+    ``q̈_id - a_i^T e_i``. ``g_e=None`` is allowed only for ``m_e = 1``.
+
+    Shape:
+        e: ``(*, n, 2)``; qdd_d: ``(*, n)``; gains: ``(*, n, m_e, 2)``;
+        g_e: ``(*, n, m_e)`` or None; returns ``(*, n)``.
+    """
+    c = takagi_sugeno(e, qdd_d, gains)  # (*, n, m_e)
+    if g_e is None:
+        if c.shape[-1] != 1:
+            raise ConfigError(f"g_e of shape (*, n, m_e) is required when m_e = {c.shape[-1]} > 1")
+        return c.squeeze(-1)
+    return (g_e * c).sum(-1)
+
+
+def gain_matrix(omega: torch.Tensor, g: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``D_ik = ω_ik^T ĝ + c_ik`` (eq. 12; SPEC §2 reads the printed ``ĝ_1`` as ``ĝ_n``).
+
+    Shape:
+        omega: ``(*, n, n, m)``; g: ``(*, m)``; bias ``C``: ``(*, n, n)`` or a
+        scalar tensor; returns ``(*, n, n)``.
+    """
+    gc = g.unsqueeze(-2).unsqueeze(-1)  # (*, 1, m, 1)
+    return torch.matmul(omega, gc).squeeze(-1) + bias  # (*, n, n)
+
+
+def consequent_sum(theta_c: torch.Tensor, alpha: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+    """``F_i = -θ_i^{(ca)T} f̂ = Σ_j θ_{c,ij} ĝ_j - Σ_j α_ij f~_j`` (eq. 12, SPEC §2).
+
+    ``θ_c = ω_ii c_u`` are the credit-weighted consequent centres. With
+    ``β = 1/ω`` the numerator of eq. (6) is ``Σ_j θ_{c,ij} ĝ_j - ½ Σ_j α^{(10)}_ij f~_j``,
+    so this ``α`` is ½ of eq. (10)'s spread difference (a reparametrisation).
+
+    Shape:
+        theta_c, alpha: ``(*, n, m)``; g: ``(*, m)``; returns ``(*, n)``.
+    """
+    gc = g.unsqueeze(-1)  # (*, m, 1)
+    ft = spread_regressor(g).unsqueeze(-1)  # (*, m, 1)
+    return (torch.matmul(theta_c, gc) - torch.matmul(alpha, ft)).squeeze(-1)  # (*, n)
+
+
+def centre_average(
+    omega: torch.Tensor,
+    g: torch.Tensor,
+    cbar: torch.Tensor,
+    *,
+    rcond: float = 1e-8,
+    on_singular: str = "raise",
+) -> torch.Tensor:
+    """Centre-average defuzzification with credits, eq. (6), literally:
+
+    ``u = [Σ_j ω_ik^j ĝ^j]^-1 [Σ_j ω_ii^j ĝ^j c̄_i^j]`` (no bias matrix), solved
+    by :func:`solve_gain`.
+
+    Shape:
+        omega: ``(*, n, n, m)``; g: ``(*, m)``; cbar: ``(*, n, m)``; returns ``(*, n)``.
+    """
+    den = gain_matrix(omega, g, torch.zeros((), dtype=g.dtype, device=g.device))  # (*, n, n)
+    w_ii = torch.diagonal(omega, dim1=-3, dim2=-2).movedim(-1, -2)  # (*, n, m)
+    num = (w_ii * g.unsqueeze(-2) * cbar).sum(-1)  # (*, n)
+    return solve_gain(den, num, rcond=rcond, on_singular=on_singular)
+
+
+_ON_SINGULAR = ("raise", "nan")
+
+
+def solve_gain(
+    D: torch.Tensor, rhs: torch.Tensor, *, rcond: float = 1e-8, on_singular: str = "raise"
+) -> torch.Tensor:
+    """Batched ``u = D^-1 rhs`` (eq. 12) with a conditioning check.
+
+    A matrix counts as singular when it holds a non-finite entry or its
+    reciprocal 2-norm condition number ``σ_min/σ_max`` (``torch.linalg.svdvals``,
+    computed without gradient) is below ``rcond``.
+
+    ``on_singular="raise"``: raise :class:`SingularGainError` naming the batch
+    indices and their measured ``σ_min/σ_max`` (one host sync).
+    ``on_singular="nan"``: those elements' ``u`` are NaN and their gradient is
+    zero; the others are solved normally. No host sync in this mode.
+
+    Shape:
+        D: ``(*, n, n)``; rhs: ``(*, n)``; returns ``(*, n)`` (broadcast of both).
+    """
+    if on_singular not in _ON_SINGULAR:
+        raise ConfigError(f"on_singular must be one of {_ON_SINGULAR}, got {on_singular!r}")
+    with torch.no_grad():
+        finite = torch.isfinite(D).all(-1).all(-1)  # (*,)
+        eye = torch.eye(D.shape[-1], dtype=D.dtype, device=D.device)
+        sv = torch.linalg.svdvals(torch.where(finite[..., None, None], D, eye))  # (*, n)
+        rc = sv[..., -1] / sv[..., 0].clamp_min(torch.finfo(D.dtype).tiny)  # (*,)
+        bad = ~finite | ~(rc >= rcond)  # (*,)
+    if on_singular == "raise":
+        if bool(bad.any()):
+            idx = bad.nonzero().tolist()
+            conds = rc[bad].tolist()
+            shown = ", ".join(f"{tuple(i)}: {c:.3g}" for i, c in zip(idx[:8], conds[:8]))
+            more = f" and {len(idx) - 8} more" if len(idx) > 8 else ""
+            raise SingularGainError(
+                f"gain matrix D (eq. 12) is singular or badly conditioned (sigma_min/sigma_max < "
+                f"rcond={rcond:g}) at batch indices {shown}{more}"
+            )
+        return torch.linalg.solve(D, rhs.unsqueeze(-1)).squeeze(-1)
+    D_safe = torch.where(bad[..., None, None], eye, D)
+    u = torch.linalg.solve(D_safe, rhs.unsqueeze(-1)).squeeze(-1)  # (*, n)
+    return torch.where(bad.unsqueeze(-1), torch.full_like(u, float("nan")), u)
