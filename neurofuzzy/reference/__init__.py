@@ -1,0 +1,1 @@
+"""Independent plain-NumPy reference implementations, for tests and benchmarks."""
