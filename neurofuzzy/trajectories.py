@@ -42,7 +42,7 @@ def _param(name, value, factory) -> torch.Tensor:
 
 def _time(t, like: torch.Tensor) -> torch.Tensor:
     """``t`` as a tensor of ``like``'s dtype/device (no copy when it already is)."""
-    return torch.as_tensor(t, device=like.device).to(like.dtype)
+    return torch.as_tensor(t, dtype=like.dtype, device=like.device)
 
 
 class SinusoidTrajectory(nn.Module):

@@ -1,0 +1,103 @@
+"""Trajectories: analytic derivatives vs finite differences, the Sec. 6 formulas, batching."""
+import math
+
+import pytest
+import torch
+
+from neurofuzzy.errors import ShapeError
+from neurofuzzy.trajectories import TRAJECTORIES, PaperTrajectory, QuinticTrajectory, Reference, SinusoidTrajectory
+
+F64 = torch.float64
+
+
+def trajectories():
+    g = torch.Generator().manual_seed(0)
+    return {
+        "paper": PaperTrajectory(dtype=F64),
+        "sinusoid_batched": SinusoidTrajectory(torch.rand(3, 2, 4, generator=g, dtype=F64),
+                                               torch.rand(3, 2, 4, generator=g, dtype=F64) * 5,
+                                               phase=torch.rand(3, 2, 4, generator=g, dtype=F64),
+                                               offset=torch.rand(2, dtype=F64), dtype=F64),
+        "quintic": QuinticTrajectory(torch.tensor([[0.0, 1.0], [-1.0, 2.0]], dtype=F64),
+                                     torch.tensor([[1.0, -1.0], [0.5, 0.0]], dtype=F64),
+                                     t_start=0.5, duration=torch.tensor([2.0, 3.0], dtype=F64), dtype=F64),
+    }
+
+
+@pytest.mark.parametrize("name", list(trajectories()))
+def test_derivatives_match_central_differences(name):
+    traj = trajectories()[name]
+    h = 1e-5
+    for t in (0.1, 0.9, 1.7, 2.6, 3.3):
+        ref, up, dn = traj(t), traj(t + h), traj(t - h)
+        torch.testing.assert_close(ref.qd, (up.q - dn.q) / (2 * h), rtol=0, atol=1e-8)
+        torch.testing.assert_close(ref.qdd, (up.qd - dn.qd) / (2 * h), rtol=0, atol=1e-7)
+
+
+def test_paper_trajectory_formulas_and_period():
+    traj = PaperTrajectory(dtype=F64)
+    t = torch.linspace(0, 16, 101, dtype=F64)
+    ref = traj(t)
+    assert ref.q.shape == (101, 2)
+    torch.testing.assert_close(ref.q[:, 0], math.pi / 12 * torch.sin(0.5 * math.pi * t), rtol=0, atol=1e-14)
+    want2 = 2.5 * math.pi / 12 * torch.cos(0.5 * math.pi * t) + 2.5 * math.pi / 24 * torch.cos(0.25 * math.pi * t)
+    torch.testing.assert_close(ref.q[:, 1], want2, rtol=0, atol=1e-14)
+    assert traj.period == 8.0
+    for x, y in zip(traj(t + traj.period), ref):
+        torch.testing.assert_close(x, y, rtol=0, atol=1e-12)
+    torch.testing.assert_close(traj(0.0).q, torch.tensor([0.0, 2.5 * math.pi / 12 + 2.5 * math.pi / 24], dtype=F64))
+
+
+@pytest.mark.parametrize("name", list(trajectories()))
+def test_time_forms_agree(name):
+    traj = trajectories()[name]
+    a, b = traj(1.25), traj(torch.tensor(1.25, dtype=F64))
+    c = traj(torch.full((3,) if name == "sinusoid_batched" else (2,), 1.25, dtype=F64))
+    for x, y, z in zip(a, b, c):
+        torch.testing.assert_close(x, y)
+        torch.testing.assert_close(x.expand_as(z), z)
+
+
+def test_batched_sinusoid_equals_single():
+    traj = trajectories()["sinusoid_batched"]
+    t = torch.tensor([0.3, 1.1, 2.0], dtype=F64)
+    out = traj(t)
+    assert out.q.shape == (3, 2)
+    for b in range(3):
+        single = SinusoidTrajectory(traj.amplitude[b], traj.omega[b], traj.phase[b], traj.offset[b], dtype=F64)
+        for x, y in zip(out, single(float(t[b]))):
+            torch.testing.assert_close(x[b], y, rtol=0, atol=1e-14)
+
+
+def test_quintic_rest_to_rest_and_hold():
+    traj = trajectories()["quintic"]
+    t_end = torch.tensor([2.5, 3.5], dtype=F64)
+    start, end = traj(torch.tensor([0.5, 0.5], dtype=F64)), traj(t_end)
+    torch.testing.assert_close(start.q, traj.q_start)
+    torch.testing.assert_close(end.q, traj.q_start + traj.delta)
+    for ref in (start, end, traj(-1.0), traj(10.0)):
+        assert ref.qd.abs().max() == 0 and ref.qdd.abs().max() == 0
+    torch.testing.assert_close(traj(10.0).q, traj.q_start + traj.delta)
+
+
+def test_reference_is_named_tuple_and_registry():
+    ref = PaperTrajectory()(0.0)
+    assert isinstance(ref, Reference) and ref._fields == ("q", "qd", "qdd")
+    assert set(TRAJECTORIES) == {"paper", "sinusoid", "quintic"}
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_dtype(dtype):
+    for traj in (PaperTrajectory(dtype=dtype), QuinticTrajectory(torch.zeros(2), torch.ones(2), dtype=dtype)):
+        assert traj(torch.tensor(0.5, dtype=torch.float64)).q.dtype == dtype
+
+
+def test_bad_shapes():
+    with pytest.raises(ShapeError):
+        SinusoidTrajectory(torch.ones(2), torch.ones(2))
+    with pytest.raises(ShapeError):
+        SinusoidTrajectory(torch.ones(2, 3), torch.ones(2, 4))
+    with pytest.raises(ShapeError):
+        QuinticTrajectory(torch.zeros(2), torch.ones(3))
+    with pytest.raises(ValueError, match="duration"):
+        QuinticTrajectory(torch.zeros(2), torch.ones(2), duration=0.0)
