@@ -41,7 +41,8 @@ def _pair_tail_mass(m: torch.Tensor) -> torch.Tensor:
 
 def _upper_ones(n: int, like: torch.Tensor) -> torch.Tensor:
     """``U_ia = 1 if a ≥ i``: maps segment quantities to joints.  Shape: ``(n, n)``."""
-    return torch.ones(n, n, dtype=like.dtype, device=like.device).triu()
+    idx = torch.arange(n, device=like.device)
+    return (idx[None, :] >= idx[:, None]).to(like.dtype)  # (n, n); faster than ones().triu() on CPU
 
 
 def planar_inertia(q: torch.Tensor, masses: torch.Tensor, lengths: torch.Tensor,
