@@ -411,6 +411,34 @@ class TwoLinkArm(PlanarArm):
         g2 = self.g0 * m2 * r2 * c12
         return torch.stack((self.g0 * (m1 + m2) * r1 * torch.cos(q[..., 0]) + g2, g2), -1)
 
+    def forward_dynamics(self, q, qd, u, t):
+        """``q̈ = M⁻¹(u + d − c − g)`` (eqs. 1–2) with the SPEC §1 terms fused: one
+        ``sin``/``cos`` of ``q2`` and the closed-form 2×2 inverse (the simulation hot path).
+
+        Shape: ``q, qd, u: (*, 2)`` -> ``(*, 2)``.
+        """
+        m1, m2 = self.masses[..., 0], self.masses[..., 1]
+        r1, r2 = self.lengths[..., 0], self.lengths[..., 1]
+        q1, q2, qd1, qd2 = q[..., 0], q[..., 1], qd[..., 0], qd[..., 1]
+        c2, s2 = torch.cos(q2), torch.sin(q2)
+        a = m2 * r1 * r2
+        b = m2 * r2 * r2
+        m12 = b + a * c2
+        m11 = (m1 + m2) * r1 * r1 + b + 2 * a * c2 + self.armature[..., 0]
+        m22 = b + self.armature[..., 1]
+        c12 = torch.cos(q1 + q2)
+        if self.preset == "paper":
+            g2 = m2 * self.link_lengths[..., 1] * c12
+            g1 = (m1 + m2) * self.link_lengths[..., 0] * c2 + g2
+        else:
+            g2 = self.g0 * m2 * r2 * c12
+            g1 = self.g0 * (m1 + m2) * r1 * torch.cos(q1) + g2
+        d = self.disturbance(q, qd, t)
+        rhs1 = u[..., 0] + d[..., 0] + a * s2 * (2 * qd1 * qd2 + qd2 * qd2) - g1
+        rhs2 = u[..., 1] + d[..., 1] - a * s2 * qd1 * qd1 - g2
+        det = m11 * m22 - m12 * m12
+        return torch.stack(((m22 * rhs1 - m12 * rhs2) / det, (m11 * rhs2 - m12 * rhs1) / det), -1)
+
     def potential(self, q):
         if self.preset == "paper":
             raise ConfigError("the 'paper' gravity is not derivable from a potential; use preset='physical'")

@@ -42,7 +42,7 @@ def test_inertia_symmetric_positive_definite(robot):
 def test_mdot_minus_2c_is_skew(name):
     robot = physical_robots()[name]
     q, qd = random_state(robot.n, count=16)
-    _, Mdot = torch.func.jvp(robot.inertia, (q,), (qd,))  # Ṁ = dM/dq · q̇
+    _, Mdot = torch.autograd.functional.jvp(robot.inertia, q, qd)  # Ṁ = dM/dq · q̇
     N = Mdot - 2 * robot.coriolis_matrix(q, qd)
     torch.testing.assert_close(N, -N.transpose(-1, -2), rtol=0, atol=1e-11)
     torch.testing.assert_close((robot.coriolis_matrix(q, qd) @ qd[..., None])[..., 0], robot.coriolis(q, qd),
