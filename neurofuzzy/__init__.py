@@ -1,15 +1,30 @@
 """neurofuzzy: neuro-fuzzy layers and the adaptive fuzzy computed-torque controller.
 
-Public API is re-exported here; see README for the shape symbols (B, n, d, L, m).
+The public API is re-exported here; the README fixes the shape symbols
+(``B`` batch, ``n`` joints, ``d = 2n`` rule inputs, ``L`` labels, ``m = L**d`` rules).
 """
+from . import functional
+from .baselines import BASELINES, ComputedTorqueController, PDController, SlotineLiController
+from .controller import AdaptiveFuzzyController, paper_adaptation_weights, resolve_rho
+from .disturbances import DISTURBANCES, FunctionDisturbance, NoDisturbance, PaperDisturbance
 from .errors import ConfigError, NonFiniteError, ShapeError, SingularGainError
+from .integrators import INTEGRATORS
+from .layers import DefuzzificationLayer, Implication, ImplicationLayer, InputLayer, LayerInput, RuleMatchingLayer
+from .membership import MEMBERSHIPS, Gaussian, GeneralizedBell, LabelSet, PartitionBell, Sigmoid, paper_labels
+from .riccati import InfeasibleAttenuationError, attenuation_bound, solve_attenuation_riccati
+from .robots import ROBOTS, PlanarArm, TwoLinkArm, make_robot
+from .simulation import Divergence, SimulationResult, simulate
+from .trajectories import TRAJECTORIES, PaperTrajectory, QuinticTrajectory, Reference, SinusoidTrajectory
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ConfigError",
-    "NonFiniteError",
-    "ShapeError",
-    "SingularGainError",
-    "__version__",
+    "AdaptiveFuzzyController", "BASELINES", "ComputedTorqueController", "ConfigError", "DISTURBANCES",
+    "DefuzzificationLayer", "Divergence", "FunctionDisturbance", "Gaussian", "GeneralizedBell", "INTEGRATORS",
+    "Implication", "ImplicationLayer", "InfeasibleAttenuationError", "InputLayer", "LabelSet", "LayerInput",
+    "MEMBERSHIPS", "NoDisturbance", "NonFiniteError", "PDController", "PaperDisturbance", "PaperTrajectory",
+    "PartitionBell", "PlanarArm", "QuinticTrajectory", "ROBOTS", "Reference", "RuleMatchingLayer", "ShapeError",
+    "Sigmoid", "SimulationResult", "SingularGainError", "SinusoidTrajectory", "SlotineLiController",
+    "TRAJECTORIES", "TwoLinkArm", "__version__", "attenuation_bound", "functional", "make_robot",
+    "paper_adaptation_weights", "paper_labels", "resolve_rho", "simulate", "solve_attenuation_riccati",
 ]

@@ -220,8 +220,9 @@ def gain_matrix(omega: torch.Tensor, g: torch.Tensor, bias: torch.Tensor) -> tor
         omega: ``(*, n, n, m)``; g: ``(*, m)``; bias ``C``: ``(*, n, n)`` or a
         scalar tensor; returns ``(*, n, n)``.
     """
-    gc = g.unsqueeze(-2).unsqueeze(-1)  # (*, 1, m, 1)
-    return torch.matmul(omega, gc).squeeze(-1) + bias  # (*, n, n)
+    # Broadcast multiply-and-sum: batched matmul with these broadcast shapes is
+    # pathologically slow on CPU (float64 MKL bmm), and this form fuses under compile.
+    return (omega * g[..., None, None, :]).sum(-1) + bias  # (*, n, n)
 
 
 def consequent_sum(theta_c: torch.Tensor, alpha: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
@@ -234,9 +235,8 @@ def consequent_sum(theta_c: torch.Tensor, alpha: torch.Tensor, g: torch.Tensor) 
     Shape:
         theta_c, alpha: ``(*, n, m)``; g: ``(*, m)``; returns ``(*, n)``.
     """
-    gc = g.unsqueeze(-1)  # (*, m, 1)
-    ft = spread_regressor(g).unsqueeze(-1)  # (*, m, 1)
-    return (torch.matmul(theta_c, gc) - torch.matmul(alpha, ft)).squeeze(-1)  # (*, n)
+    ft = spread_regressor(g)  # (*, m)
+    return (theta_c * g[..., None, :] - alpha * ft[..., None, :]).sum(-1)  # (*, n)
 
 
 def centre_average(
@@ -286,8 +286,7 @@ def solve_gain(
     with torch.no_grad():
         finite = torch.isfinite(D).all(-1).all(-1)  # (*,)
         eye = torch.eye(D.shape[-1], dtype=D.dtype, device=D.device)
-        sv = torch.linalg.svdvals(torch.where(finite[..., None, None], D, eye))  # (*, n)
-        rc = sv[..., -1] / sv[..., 0].clamp_min(torch.finfo(D.dtype).tiny)  # (*,)
+        rc = _reciprocal_condition(torch.where(finite[..., None, None], D, eye))  # (*,)
         bad = ~finite | ~(rc >= rcond)  # (*,)
     if on_singular == "raise":
         if bool(bad.any()):
@@ -299,7 +298,37 @@ def solve_gain(
                 f"gain matrix D (eq. 12) is singular or badly conditioned (sigma_min/sigma_max < "
                 f"rcond={rcond:g}) at batch indices {shown}{more}"
             )
-        return torch.linalg.solve(D, rhs.unsqueeze(-1)).squeeze(-1)
+        return _solve(D, rhs)
     D_safe = torch.where(bad[..., None, None], eye, D)
-    u = torch.linalg.solve(D_safe, rhs.unsqueeze(-1)).squeeze(-1)  # (*, n)
+    u = _solve(D_safe, rhs)  # (*, n)
     return torch.where(bad.unsqueeze(-1), torch.full_like(u, float("nan")), u)
+
+
+def _reciprocal_condition(D: torch.Tensor) -> torch.Tensor:
+    """``σ_min/σ_max`` of ``D``; closed form for ``n = 2`` (an SVD per step is slow).
+
+    For 2×2: ``σ_max² + σ_min² = ‖D‖_F²`` and ``σ_max σ_min = |det D|``.
+
+    Shape: ``(*, n, n) -> (*)``.
+    """
+    if D.shape[-1] != 2:
+        sv = torch.linalg.svdvals(D)  # (*, n)
+        return sv[..., -1] / sv[..., 0].clamp_min(torch.finfo(D.dtype).tiny)
+    fro2 = D.square().sum((-1, -2))
+    det = (D[..., 0, 0] * D[..., 1, 1] - D[..., 0, 1] * D[..., 1, 0]).abs()
+    disc = (fro2 * fro2 - 4 * det * det).clamp_min(0).sqrt()
+    smax2 = 0.5 * (fro2 + disc)
+    return det / smax2.clamp_min(torch.finfo(D.dtype).tiny)  # σ_min/σ_max = |det|/σ_max²
+
+
+def _solve(D: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """``D⁻¹ rhs``; Cramer's rule for ``n = 2`` (far cheaper than LU for tiny systems).
+
+    Shape: ``(*, n, n)``, ``(*, n) -> (*, n)``.
+    """
+    if D.shape[-1] != 2:
+        return torch.linalg.solve(D, rhs.unsqueeze(-1)).squeeze(-1)
+    a, b, c, d = D[..., 0, 0], D[..., 0, 1], D[..., 1, 0], D[..., 1, 1]
+    r0, r1 = rhs[..., 0], rhs[..., 1]
+    det = a * d - b * c
+    return torch.stack(((d * r0 - b * r1) / det, (a * r1 - c * r0) / det), -1)
