@@ -1,0 +1,141 @@
+"""Baseline controllers that share the simulation loop and batch with the fuzzy controller.
+
+All follow the controller protocol of :mod:`neurofuzzy.simulation`:
+``forward(t, q, qd, ref) -> u`` and, for the adaptive ones, ``adapt_``.
+
+* :class:`PDController` — joint PD, no model: ``u = −K_p e − K_v ė``.
+* :class:`ComputedTorqueController` — ``u = M̂(q)(q̈_d − k_p e − k_v ė) + ĉ + ĝ``
+  with a model robot (the nominal one, or a copy of the true one; the
+  disturbance ``d`` is never known to it).
+* :class:`SlotineLiController` — the Slotine–Li adaptive controller with the
+  two-link regressor ``Y a = M q̈_r + C q̇_r + g`` (both gravity presets).
+* The no-learning ablation is :class:`~neurofuzzy.AdaptiveFuzzyController`
+  with the least-squares ``D``, ``θ_c = 0`` and adaptation off (``adapt=False``
+  in :func:`~neurofuzzy.simulation.simulate`); see :mod:`neurofuzzy.experiments`.
+
+Shape: ``q, qd: (B, n)`` (or any leading dims the parameters broadcast with) → ``u: (B, n)``.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from torch import nn
+
+__all__ = ["PDController", "ComputedTorqueController", "SlotineLiController", "BASELINES"]
+
+
+def _as_buffer(value, n, factory):
+    return torch.as_tensor(value, **factory).expand(n).clone()
+
+
+class PDController(nn.Module):
+    """``u = −K_p (q − q_d) − K_v (q̇ − q̇_d)`` with per-joint torque gains (no model)."""
+
+    def __init__(self, n: int, kp=(2000.0, 1000.0), kv=(500.0, 250.0), device=None, dtype=None):
+        super().__init__()
+        factory = {"device": device, "dtype": dtype}
+        self.register_buffer("kp", _as_buffer(kp, n, factory))
+        self.register_buffer("kv", _as_buffer(kv, n, factory))
+
+    def forward(self, t, q, qd, ref):
+        return -self.kp * (q - ref.q) - self.kv * (qd - ref.qd)
+
+
+class ComputedTorqueController(nn.Module):
+    """``u = M̂(q)(q̈_d − k_p e − k_v ė) + ĉ(q, q̇) + ĝ(q)`` with the ``model`` robot's ``M̂, ĉ, ĝ``."""
+
+    def __init__(self, model: nn.Module, kp: float = 100.0, kv: float = 65.0):
+        super().__init__()
+        self.model = model
+        self.kp, self.kv = float(kp), float(kv)
+
+    def forward(self, t, q, qd, ref):
+        v = ref.qdd - self.kp * (q - ref.q) - self.kv * (qd - ref.qd)
+        M = self.model.inertia(q)
+        return (M @ v[..., None])[..., 0] + self.model.coriolis(q, qd) + self.model.gravity(q)
+
+    def extra_repr(self) -> str:
+        return f"kp={self.kp:g}, kv={self.kv:g}"
+
+
+def two_link_parameters(robot) -> torch.Tensor:
+    """Base parameters ``a = (a1..a6)`` of the two-link r-form (for :class:`SlotineLiController`).
+
+    ``M11 = a1 + 2 a2 cos q2``, ``M12 = a3 + a2 cos q2``, ``M22 = a4``,
+    ``C = a2 sin q2 [[−q̇2, −(q̇1+q̇2)], [q̇1, 0]]``, ``g1 = a5 γ(q) + a6 cos(q1+q2)``,
+    ``g2 = a6 cos(q1+q2)`` with ``γ = cos q1`` (physical) or ``cos q2`` (paper).
+
+    Shape: → ``(*robot.batch_shape, 6)``.
+    """
+    m1, m2 = robot.masses[..., 0], robot.masses[..., 1]
+    r1, r2 = robot.lengths[..., 0], robot.lengths[..., 1]
+    J1, J2 = robot.armature[..., 0], robot.armature[..., 1]
+    if robot.preset == "paper":
+        l1, l2 = robot.link_lengths[..., 0], robot.link_lengths[..., 1]
+        a5, a6 = (m1 + m2) * l1, m2 * l2
+    else:
+        a5, a6 = robot.g0 * (m1 + m2) * r1, robot.g0 * m2 * r2
+    a = [(m1 + m2) * r1 * r1 + m2 * r2 * r2 + J1, m2 * r1 * r2, m2 * r2 * r2, m2 * r2 * r2 + J2, a5, a6]
+    return torch.stack(torch.broadcast_tensors(*a), -1)
+
+
+def two_link_regressor(q, qd, qr_dot, qr_ddot, preset: str) -> torch.Tensor:
+    """``Y(q, q̇, q̇_r, q̈_r)`` with ``Y a = M q̈_r + C q̇_r + g``. Shape: ``(*, 2) → (*, 2, 6)``."""
+    c2, s2 = torch.cos(q[..., 1]), torch.sin(q[..., 1])
+    c12 = torch.cos(q[..., 0] + q[..., 1])
+    gam = torch.cos(q[..., 1]) if preset == "paper" else torch.cos(q[..., 0])
+    v1, v2 = qr_ddot[..., 0], qr_ddot[..., 1]
+    r1, r2 = qr_dot[..., 0], qr_dot[..., 1]
+    qd1, qd2 = qd[..., 0], qd[..., 1]
+    z = torch.zeros_like(v1)
+    row1 = [v1, c2 * (2 * v1 + v2) - s2 * (qd2 * r1 + (qd1 + qd2) * r2), v2, z, gam, c12]
+    row2 = [z, c2 * v1 + s2 * qd1 * r1, v1, v2, z, c12]
+    return torch.stack([torch.stack(row1, -1), torch.stack(row2, -1)], -2)
+
+
+class SlotineLiController(nn.Module):
+    """Slotine–Li adaptive controller for the two-link arm.
+
+    ``q̇_r = q̇_d − Λ e``, ``s = ė + Λ e``, ``u = Y(q, q̇, q̇_r, q̈_r) â − K_D s``,
+    ``â̇ = −Γ Yᵀ s`` (Euler at the control rate in :meth:`adapt_`).
+    ``â(0)`` comes from the ``nominal`` robot. Parameter estimates are a
+    buffer ``a_hat: (*batch_shape, 6)``: element b is controller b.
+    """
+
+    def __init__(self, nominal, *, batch_shape: Sequence[int] = (), lam: float = 10.0, kd: float = 200.0,
+                 gamma: float = 5.0):
+        super().__init__()
+        if getattr(nominal, "n", None) != 2 or not hasattr(nominal, "preset"):
+            raise ValueError("SlotineLiController needs a TwoLinkArm model (its regressor is two-link only)")
+        self.preset = nominal.preset
+        a0 = two_link_parameters(nominal).detach()
+        self.register_buffer("a_hat", a0.expand(*batch_shape, 6).clone())
+        self.lam, self.kd, self.gamma = float(lam), float(kd), float(gamma)
+
+    def _terms(self, q, qd, ref):
+        e, ed = q - ref.q, qd - ref.qd
+        qr_dot = ref.qd - self.lam * e
+        qr_ddot = ref.qdd - self.lam * ed
+        s = ed + self.lam * e
+        return two_link_regressor(q, qd, qr_dot, qr_ddot, self.preset), s
+
+    def forward(self, t, q, qd, ref):
+        Y, s = self._terms(q, qd, ref)
+        return (Y @ self.a_hat[..., None])[..., 0] - self.kd * s
+
+    @torch.no_grad()
+    def adapt_(self, t, q, qd, ref, u, dt, active=None):
+        Y, s = self._terms(q, qd, ref)
+        new = self.a_hat - dt * self.gamma * (Y.transpose(-1, -2) @ s[..., None])[..., 0]
+        keep = torch.isfinite(new).all(-1)
+        if active is not None:
+            keep = keep & active
+        self.a_hat.copy_(torch.where(keep[..., None], new, self.a_hat))
+        return None
+
+    def extra_repr(self) -> str:
+        return f"lam={self.lam:g}, kd={self.kd:g}, gamma={self.gamma:g}"
+
+
+BASELINES = {"pd": PDController, "computed_torque": ComputedTorqueController, "slotine_li": SlotineLiController}
