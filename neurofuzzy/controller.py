@@ -173,9 +173,9 @@ class AdaptiveFuzzyController(nn.Module):
     # ------------------------------------------------------------------ parameters
     @property
     def theta(self) -> torch.Tensor:
-        """Stacked adapted parameters ``θ = (θ_c, α, ω_i1..ω_in)`` per joint: ``(*batch, n, K, m)`` (a copy)."""
+        """Stacked adapted parameters ``θ = (θ_c, α, ω_i1..ω_in)`` per joint: ``(*batch, n, K, m)`` (a detached copy)."""
         imp, dfz = self.implication, self.defuzzification
-        return torch.cat([imp.theta_c.unsqueeze(-2), imp.alpha.unsqueeze(-2), dfz.omega], dim=-2)
+        return torch.cat([imp.theta_c.unsqueeze(-2), imp.alpha.unsqueeze(-2), dfz.omega], dim=-2).detach()
 
     @torch.no_grad()
     def _write_theta_(self, theta: torch.Tensor) -> None:
@@ -320,7 +320,7 @@ class AdaptiveFuzzyController(nn.Module):
             "in_dead_zone": r["in_dead_zone"],
             "projecting": (r["d_m"] > 0).any(-1),
             "s_norm": r["s"].norm(dim=-1),
-            "theta_norm": torch.where(keep, new_norm, old_norm).amax(-1),
+            "theta_norm": new.flatten(-2).norm(dim=-1).amax(-1),
         }
 
     def extra_repr(self) -> str:
