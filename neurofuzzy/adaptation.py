@@ -129,9 +129,9 @@ def lyapunov_function(e: torch.Tensor, P: torch.Tensor, theta_err: torch.Tensor,
     ``r = inf`` (held fixed) must have ``θ̃ = 0`` there and are skipped.
 
     Shape:
-        e: ``(*, n, 2)``; P: ``(n, 2, 2)``; theta_err: ``(*, n, K, m)``; r: ``(n, K)`` → ``V: (*)``.
+        e: ``(*, n, 2)``; P: ``(*, n, 2, 2)``; theta_err: ``(*, n, K, m)``; r: ``(*, n, K)`` → ``V: (*)``.
     """
-    ve = 0.5 * torch.einsum("...ni,nij,...nj->...", e, P, e)
+    ve = 0.5 * (e[..., :, None] * P * e[..., None, :]).sum((-1, -2, -3))
     finite = torch.isfinite(r)
     r_safe = torch.where(finite, r, torch.zeros_like(r))
     vt = 0.5 * (r_safe[..., None] * theta_err * theta_err).sum((-1, -2, -3))

@@ -83,9 +83,12 @@ class AdaptiveFuzzyController(nn.Module):
             product (literal; diverges from the paper's initial state, SPEC §2).
         gains: ``a_i = (k_p, k_v)`` of eq. (11)/(12), shared by the joints.
         q_weight: ``Q_i = q_weight · I₂`` in eq. (18).
-        rho: attenuation level ρ of eq. (18); must exceed γ* (see :func:`resolve_rho`).
-        adaptation_weights: block-scalar ``R_i``, ``(n, 2 + n)`` for blocks
-            ``(θ_c, α, ω_i1..ω_in)``; ``inf`` holds a block fixed. Default: the paper's.
+        rho: attenuation level ρ of eq. (18), a number or one per element
+            (shape ``batch_shape``); must exceed γ* (see :func:`resolve_rho`).
+        adaptation_weights: block-scalar ``R_i``, ``(n, 2 + n)`` or per element
+            ``(*batch_shape, n, 2 + n)``, for blocks ``(θ_c, α, ω_i1..ω_in)``;
+            ``inf`` holds a block fixed (all ``inf``: the no-learning ablation).
+            Default: the paper's.
         d0: dead-zone size ``d_0`` (Sec. 4.2): no adaptation while ``Σ s_i² ≤ d0²``.
         radius: ``M_θ = {|θ_i| ≤ radius}`` (a ball, our choice; Sec. 4.2).
         eps_star: ``ε*`` of eq. (23).
@@ -137,7 +140,6 @@ class AdaptiveFuzzyController(nn.Module):
         self.batch_shape = torch.Size(batch_shape)
         self.d0, self.radius, self.eps_star = float(d0), float(radius), float(eps_star)
         self.symmetric = bool(symmetric)
-        self.rho = float(rho)
         self.rcond = float(rcond)
         self.on_singular = on_singular
 
@@ -156,19 +158,30 @@ class AdaptiveFuzzyController(nn.Module):
         )
 
         A, b = tracking_error_matrices(kp, kv)
-        P = solve_attenuation_riccati(A, b, q_weight * torch.eye(2, dtype=torch.float64), rho)
-        self.register_buffer("P", P.expand(n, 2, 2).clone().to(**factory))  # (n, 2, 2)
+        Q = q_weight * torch.eye(2, dtype=torch.float64)
+        bshape = tuple(self.batch_shape)
+        rhos = torch.as_tensor(rho, dtype=torch.float64)
+        if rhos.dim() not in (0, len(bshape)) or (rhos.dim() and tuple(rhos.shape) != bshape):
+            raise ValueError(f"rho must be a number or have shape batch_shape = {bshape}, got shape {tuple(rhos.shape)}")
+        unique = {float(r): solve_attenuation_riccati(A, b, Q, float(r)) for r in rhos.flatten().tolist()}
+        P = torch.stack([unique[float(r)] for r in rhos.flatten().tolist()]).reshape(*rhos.shape, 2, 2)
+        self.register_buffer("rho", rhos.to(**factory).expand(bshape).clone())  # ρ per element, (*batch)
+        self.register_buffer("P", P.unsqueeze(-3).expand(*bshape, n, 2, 2).clone().to(**factory))  # (*batch, n, 2, 2)
         weights = torch.as_tensor(
             adaptation_weights if adaptation_weights is not None else paper_adaptation_weights(n), dtype=torch.float64
         )
-        if weights.shape != (n, 2 + n):
-            raise ValueError(f"adaptation_weights must have shape (n, 2 + n) = ({n}, {2 + n}), got {tuple(weights.shape)}")
+        if weights.shape[-2:] != (n, 2 + n) or (weights.dim() > 2 and tuple(weights.shape[:-2]) != bshape):
+            raise ValueError(
+                f"adaptation_weights must have shape (n, 2 + n) = ({n}, {2 + n}) or (*batch_shape, n, 2 + n), "
+                f"got {tuple(weights.shape)}"
+            )
         if not bool((weights > 0).all()):
             raise ValueError("adaptation_weights R_i must be positive (use inf to hold a block fixed)")
-        if symmetric and not torch.allclose(weights[:, 2:], weights[:, 2:].T):
-            raise ValueError("the symmetric-G law (25) needs R_i^(j) = R_j^(i): adaptation_weights[:, 2:] must be symmetric")
-        self.register_buffer("adaptation_weights", weights.to(**factory))  # R, (n, K)
-        self.register_buffer("r_inv", (1.0 / weights).to(**factory))  # R⁻¹, (n, K); 0 where fixed
+        if symmetric and not torch.allclose(weights[..., 2:], weights[..., 2:].transpose(-1, -2)):
+            raise ValueError("the symmetric-G law (25) needs R_i^(j) = R_j^(i): adaptation_weights[..., 2:] must be symmetric")
+        weights = weights.expand(*bshape, n, 2 + n)
+        self.register_buffer("adaptation_weights", weights.to(**factory).clone())  # R, (*batch, n, K)
+        self.register_buffer("r_inv", (1.0 / weights).to(**factory))  # R⁻¹, (*batch, n, K); 0 where fixed
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -325,7 +338,7 @@ class AdaptiveFuzzyController(nn.Module):
 
     def extra_repr(self) -> str:
         return (
-            f"n={self.n}, m={self.m}, batch_shape={tuple(self.batch_shape)}, rho={self.rho:g}, d0={self.d0:g}, "
+            f"n={self.n}, m={self.m}, batch_shape={tuple(self.batch_shape)}, d0={self.d0:g}, "
             f"radius={self.radius:g}, eps_star={self.eps_star:g}, symmetric={self.symmetric}"
         )
 

@@ -73,7 +73,7 @@ def test_numpy_reference_matches_batched_torch_over_1000_steps():
     for b in range(B):
         ref_c = NumpyFuzzyController(
             theta0[b, :, 0].numpy(), theta0[b, :, 1].numpy(), theta0[b, :, 2:].numpy(),
-            c.defuzzification.bias[b].numpy(), c.P.numpy(), c.r_inv.numpy(), (100.0, 65.0),
+            c.defuzzification.bias[b].numpy(), c.P[b].numpy(), c.r_inv[b].numpy(), (100.0, 65.0),
             d0=c.d0, radius=c.radius, eps_star=c.eps_star, symmetric=True,
         )
 
@@ -298,6 +298,24 @@ def test_prior_knowledge_fit_matches_nominal_f():
     M = nominal.inertia(ref.q)
     f0 = torch.linalg.solve(M, -(nominal.coriolis(ref.q, ref.qd) + nominal.gravity(ref.q))[..., None])[..., 0]
     assert (F + f0).abs().max() < 1e-3 * f0.abs().max()
+
+
+def test_per_element_rho_and_weights_equal_separate_controllers():
+    """Fig. 4's two ρ and the no-learning ablation (R = ∞) share one batch."""
+    inf = float("inf")
+    paper = [[0.005, inf, 3000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0]]
+    ablation = [[inf] * 4] * 2
+    c = make_controller(3, rho=[0.06, 0.5, 0.5], adaptation_weights=[paper, paper, ablation])
+    assert c.P.shape == (3, 2, 2, 2) and not torch.equal(c.P[0], c.P[1])
+    q0, qd0 = initial_state(3)
+    robot, traj = TwoLinkArm.paper_true("paper", dtype=F64), PaperTrajectory(dtype=F64)
+    theta0 = c.theta.clone()
+    res = simulate(robot, c, traj, q0, qd0, t_end=0.2)
+    assert torch.equal(c.theta[2], theta0[2])  # R = ∞: nothing adapts
+    for b, rho in enumerate([0.06, 0.5]):
+        s = make_controller(3, rho=rho, adaptation_weights=paper)
+        one = simulate(robot, s, traj, q0, qd0, t_end=0.2)
+        assert torch.allclose(res.q[:, b], one.q[:, b], atol=1e-12, rtol=0)
 
 
 def test_state_dict_round_trip_and_float32():
