@@ -22,7 +22,7 @@ from typing import Sequence
 import torch
 from torch import nn
 
-__all__ = ["PDController", "ComputedTorqueController", "SlotineLiController", "BASELINES"]
+__all__ = ["PDController", "ComputedTorqueController", "SlotineLiController", "ControllerBank", "BASELINES"]
 
 
 def _as_buffer(value, n, factory):
@@ -32,7 +32,7 @@ def _as_buffer(value, n, factory):
 class PDController(nn.Module):
     """``u = −K_p (q − q_d) − K_v (q̇ − q̇_d)`` with per-joint torque gains (no model)."""
 
-    def __init__(self, n: int, kp=(2000.0, 1000.0), kv=(500.0, 250.0), device=None, dtype=None):
+    def __init__(self, n: int, kp=2000.0, kv=500.0, device=None, dtype=None):
         super().__init__()
         factory = {"device": device, "dtype": dtype}
         self.register_buffer("kp", _as_buffer(kp, n, factory))
@@ -139,3 +139,37 @@ class SlotineLiController(nn.Module):
 
 
 BASELINES = {"pd": PDController, "computed_torque": ComputedTorqueController, "slotine_li": SlotineLiController}
+
+
+class ControllerBank(nn.Module):
+    """Different controllers side by side in one batch: rows ``[o_k, o_k + sizes[k])`` belong to controller k.
+
+    Lets baselines share one simulation loop (and one plant integration) with each
+    other. Each controller sees only its rows; ``adapt_`` is forwarded to those that have it.
+
+    Shape: ``q, qd: (Σ sizes, n)`` → ``u: (Σ sizes, n)``.
+    """
+
+    def __init__(self, controllers: dict[str, nn.Module], sizes: Sequence[int]):
+        super().__init__()
+        if len(controllers) != len(sizes) or any(s < 1 for s in sizes):
+            raise ValueError(f"need one positive size per controller, got {len(controllers)} controllers, sizes {list(sizes)}")
+        self.labels = list(controllers)
+        self.members = nn.ModuleList(controllers.values())
+        offsets = [0]
+        for s in sizes:
+            offsets.append(offsets[-1] + int(s))
+        self.slices = [slice(a, b) for a, b in zip(offsets[:-1], offsets[1:])]
+
+    def _ref(self, ref, s):
+        return type(ref)(*(x[s] for x in ref))
+
+    def forward(self, t, q, qd, ref):
+        return torch.cat([c(t, q[s], qd[s], self._ref(ref, s)) for c, s in zip(self.members, self.slices)])
+
+    @torch.no_grad()
+    def adapt_(self, t, q, qd, ref, u, dt, active=None):
+        for c, s in zip(self.members, self.slices):
+            if hasattr(c, "adapt_"):
+                c.adapt_(t, q[s], qd[s], self._ref(ref, s), u[s], dt, None if active is None else active[s])
+        return None
