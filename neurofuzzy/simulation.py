@@ -182,7 +182,7 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
              dt: float = 1e-3, control_period: float = 1e-3, t0: float = 0.0, integrator: str = "rk4",
              adapt: bool = True, record_every: int = 1, q_limit: float = 1e2, qd_limit: float = 1e3,
              events: Iterable = (), progress: Callable | None = None,
-             frozen: torch.Tensor | None = None) -> SimulationResult:
+             frozen: torch.Tensor | None = None, engine: str = "auto") -> SimulationResult:
     """Simulate ``B`` robots of eq. (1) under ``controller`` tracking ``trajectory``.
 
     Control steps start at ``t_k = t0 + k · control_period`` (accumulated in float64,
@@ -207,6 +207,12 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
             end; ``info = {"t": float, "q": (B, n), "diverged": (B,)}`` (tensors, no sync).
         frozen: ``(B,)`` bool, elements frozen on entry (``resume_kwargs`` passes the
             previous ``diverged``).
+        engine: ``"eager"`` — the generic ``control_step`` (any controller and robot);
+            ``"fused"`` — :mod:`neurofuzzy.fused`, one fused pass per control period for an
+            ``AdaptiveFuzzyController`` on a ``PlanarArm``/``TwoLinkArm`` (``ConfigError``
+            naming what is unsupported otherwise); ``"compile"`` — the fused step under
+            ``torch.compile``; ``"auto"`` (default) — fused when supported, else eager.
+            Results, divergence freezing, events, diagnostics and resume are the same.
 
     Shape: ``q0, qd0: (B, n)`` -> ``SimulationResult`` with ``T = ceil(n_steps / record_every)``.
     """
@@ -227,6 +233,21 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
     step_of = torch.where(frozen, 0, -1)  # (B,) int64
     pending = sorted(((float(tm), fn) for tm, fn in events), key=lambda e: e[0])
     pending = [e for e in pending if e[0] >= t0 - control_period / 2]
+
+    if engine not in ENGINES:
+        raise ConfigError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}")
+    if engine != "eager":
+        from . import fused
+
+        why = fused.unsupported_reason(robot, controller, adapt=adapt, B=B)
+        if why is not None and engine != "auto":
+            raise ConfigError(f"engine={engine!r} does not support this setup: {why}")
+        if why is None:
+            loop = fused.FusedLoop(robot, controller, trajectory, integrator=integrator, dt=dt,
+                                   control_period=control_period, n_sub=n_sub, adapt=adapt, q_limit=q_limit,
+                                   qd_limit=qd_limit, B=B, dtype=dtype, device=dev, compile=engine == "compile")
+            return _simulate_fused(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason, step_of,
+                                   pending, progress)
 
     offsets = torch.arange(n_sub, dtype=torch.float64, device=dev) * dt  # (S,)
     t = torch.tensor(t0, dtype=torch.float64, device=dev)
@@ -263,4 +284,53 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
         t=rec_t, **rec, diverged=frozen, diverged_step=step_of, diverged_reason=reason,
         q_final=q, qd_final=qd, t_final=t_py, n_steps=n_steps, control_period=control_period,
         dt=dt, diagnostics=diagnostics,
+    )
+
+
+ENGINES = ("auto", "eager", "fused", "compile")
+
+
+def _simulate_fused(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason, step_of, pending, progress):
+    """The ``simulate`` loop on :class:`neurofuzzy.fused.FusedLoop`: same timing, events,
+    freezing, diagnostics and resume as the eager loop. A recorded step costs one row
+    copy into a preallocated ``(T, B, 5n [+ 4])`` buffer; the fields are split at the end."""
+    B, n = q0.shape
+    dev, dtype = q0.device, q0.dtype
+    cp = loop.cp
+    packed = torch.empty(T, B, loop.row_width, dtype=dtype, device=dev)
+    times = []
+    t = torch.tensor(t0, dtype=torch.float64, device=dev)
+    k_t = torch.zeros((), dtype=torch.int64, device=dev)
+    t_py = t0
+    q, qd = q0.clone(), qd0.clone()
+    for k in range(n_steps):
+        fired = False
+        while pending and pending[0][0] <= t_py + cp / 2:
+            pending.pop(0)[1](loop.robot)
+            fired = True
+        if fired:
+            loop.refresh_robot()
+        t_next, k_t, q1, qd1, frozen1, reason, step_of, row = loop.step(t, k_t, q, qd, frozen, reason, step_of)
+        if k % record_every == 0:
+            packed[k // record_every].copy_(row)
+            times.append(t_py)  # float64 accumulation, identical to ``t.add_``
+            if progress is not None:
+                progress(k, n_steps, {"t": t_py, "q": q, "diverged": frozen})
+        t, q, qd, frozen = t_next, q1, qd1, frozen1
+        t_py += cp
+    if progress is not None:
+        progress(n_steps, n_steps, {"t": t_py, "q": q, "diverged": frozen})
+    fields = packed.split(n, -1)[:5]
+    rec = {key: x.contiguous() for key, x in zip(("q", "qd", "q_ref", "qd_ref", "u"), fields)}
+    rec["e"] = torch.sub(rec["q"], rec["q_ref"])
+    rec["ed"] = torch.sub(rec["qd"], rec["qd_ref"])
+    diagnostics = {}
+    if loop.adapt and T > 0:
+        d = packed[..., 5 * n:]
+        diagnostics = {"in_dead_zone": d[..., 0] != 0, "projecting": d[..., 1] != 0,
+                       "s_norm": d[..., 2].contiguous(), "theta_norm": d[..., 3].contiguous()}
+    return SimulationResult(
+        t=torch.tensor(times, dtype=torch.float64, device=dev).reshape(T), **rec, diverged=frozen,
+        diverged_step=step_of, diverged_reason=reason, q_final=q, qd_final=qd, t_final=t_py, n_steps=n_steps,
+        control_period=cp, dt=loop.dt, diagnostics=diagnostics,
     )
