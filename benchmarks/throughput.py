@@ -1,0 +1,244 @@
+"""Throughput of the full paper controller on B uncertain robots (GitHub issue 4).
+
+The setup is the paper's (Sec. 6): 256 rules (n = 2), adaptation on with dead-zone,
+projection and the symmetric law, RK4 plant under zero-order hold, 1 ms control
+period; every robot has its own ±20 % masses and inertias. Each configuration runs
+``simulate(..., engine=...)`` and is compared with the plain-NumPy reference loop of
+ONE robot (``neurofuzzy.reference``) measured in the same process.
+
+Usage::
+
+    python benchmarks/throughput.py                       # full table, float32, eager + compile
+    python benchmarks/throughput.py --quick --json        # < 60 s, JSON line last
+    python benchmarks/throughput.py --dtype float64 --engines fused
+    python benchmarks/throughput.py --n 3 --batches 1 16 256   # 4096 rules (PlanarArm)
+    python benchmarks/throughput.py --scaling             # markdown cost-growth tables
+    python benchmarks/throughput.py --device cuda --batches 1 4096 65536 1000000
+
+``--json`` prints one line as the last output:
+``{"numpy_loop_steps_per_s": …, "batched": {"<B>": {"robot_steps_per_s": …, "us_per_step": …}},
+"dtype": …, "compile": …, "threads": …}`` (for the fastest engine of each B, or the one engine given).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from neurofuzzy import AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot, simulate  # noqa: E402
+from neurofuzzy.reference import numpy_plant  # noqa: E402
+from neurofuzzy.reference.numpy_controller import NumpyFuzzyController  # noqa: E402
+
+Q0 = {2: (-1.5, -1.2), 3: (-1.5, -1.2, 0.3)}
+
+
+def build(B: int, n: int, dtype, device, seed: int = 0):
+    """Robots, controller, trajectory and initial state for one configuration."""
+    g = torch.Generator().manual_seed(seed)
+    if n == 2:
+        robot = TwoLinkArm.paper_true("paper", dtype=dtype).sample_uncertain(B, generator=g)
+        ctrl = AdaptiveFuzzyController(2, batch_shape=(B,), dtype=dtype, d0=0.05, radius=470.0, validate=False)
+        nominal = TwoLinkArm.paper_nominal("paper", dtype=dtype)
+        traj = PaperTrajectory(dtype=dtype)
+        ctrl.initialize_least_squares_(nominal, traj, period=8.0, generator=torch.Generator().manual_seed(seed))
+    else:
+        robot = make_robot("planar3", dtype=dtype).sample_uncertain(B, generator=g)
+        inf = float("inf")
+        w = [[0.005, inf, 3000.0, 2000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0, 2000.0],
+             [0.0025, inf, 2000.0, 2000.0, 3000.0]]
+        ctrl = AdaptiveFuzzyController(3, batch_shape=(B,), dtype=dtype, d0=0.05, radius=470.0, validate=False,
+                                       adaptation_weights=w)
+        traj = SinusoidTrajectory([[0.3], [0.3], [0.2]], [[1.5], [1.5], [1.5]], dtype=dtype)
+    ctrl.randomize_consequents_(generator=torch.Generator().manual_seed(seed + 1))
+    robot, ctrl, traj = robot.to(device), ctrl.to(device), traj.to(device)
+    q0 = torch.tensor([Q0[n]] * B, dtype=dtype, device=device)
+    return robot, ctrl, traj, q0, torch.zeros_like(q0)
+
+
+def _sync(device):
+    if str(device).startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def time_config(B, n, dtype, device, engine, steps, record_every=1):
+    """Seconds per control step of ``simulate`` (steady state; compile time reported apart)."""
+    robot, ctrl, traj, q0, qd0 = build(B, n, dtype, device)
+    cp = 1e-3
+    t = time.perf_counter()
+    res = simulate(robot, ctrl, traj, q0, qd0, t_end=2 * cp, engine=engine)  # warm-up (compiles)
+    _sync(device)
+    warm = time.perf_counter() - t
+    kw = res.resume_kwargs()
+    reps = []
+    for _ in range(2):
+        t = time.perf_counter()
+        res = simulate(robot, ctrl, traj, t_end=kw["t0"] + steps * cp, record_every=record_every, engine=engine,
+                       **kw)
+        _sync(device)
+        reps.append((time.perf_counter() - t) / steps)
+        kw = res.resume_kwargs()
+    assert not bool(res.diverged.any()), "benchmark run diverged"
+    return min(reps), warm, ctrl, robot
+
+
+def state_bytes_per_robot(robot, ctrl, B):
+    """Bytes of every per-robot tensor: controller params and buffers, robot buffers, fused work buffers."""
+    total = 0
+    for mod in (ctrl, robot):
+        for x in list(mod.parameters()) + list(mod.buffers()):
+            if x.dim() and x.shape[0] == B:
+                total += x.numel() * x.element_size()
+    # fused work buffer (symmetric law: one ω-sized buffer) + state q, qd, recording row
+    om = ctrl.defuzzification.omega
+    total += om.numel() * om.element_size()
+    return total / B
+
+
+def numpy_loop_steps_per_s(seconds: float = 3.0) -> float:
+    """Control steps/s of the plain-NumPy reference (one robot, same controller and RK4 plant)."""
+    c = AdaptiveFuzzyController(2, batch_shape=(1,), dtype=torch.float64, d0=0.05, radius=470.0, validate=False)
+    c.randomize_consequents_(generator=torch.Generator().manual_seed(1))
+    th = c.theta[0]
+    ref = NumpyFuzzyController(th[:, 0].numpy(), th[:, 1].numpy(), th[:, 2:].numpy(), c.defuzzification.bias[0].numpy(),
+                               c.P.reshape(-1, 2, 2, 2)[0].numpy(), c.r_inv.reshape(-1, 2, 4)[0].numpy(), (100.0, 65.0), d0=c.d0, radius=c.radius,
+                               eps_star=c.eps_star, symmetric=True)
+    dyn = numpy_plant.make_dynamics(
+        lambda q, qd: numpy_plant.two_link_terms(q, qd, TwoLinkArm.true_parameters(), "paper"),
+        numpy_plant.paper_disturbance)
+
+    def control(t, q, qd, qr, qdr, qddr):
+        u = ref.torque(q, qd, qr, qdr, qddr)[0]
+        ref.adapt(q, qd, qr, qdr, qddr, u, 1e-3)
+        return u
+
+    steps, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        numpy_plant.simulate_numpy(dyn, control, numpy_plant.paper_reference, [-1.5, -1.2], [0.0, 0.0],
+                                   t_end=0.02, t0=0.0)
+        steps += 20
+    return steps / (time.perf_counter() - t0)
+
+
+def rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_table(args):
+    device = torch.device(args.device)
+    dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
+    np_sps = numpy_loop_steps_per_s(1.0 if args.quick else 3.0)
+    rows, best = [], {}
+    for B in args.batches:
+        for engine in args.engines:
+            m = 4 ** (2 * args.n)
+            steps = max(5, min(args.steps, int(2e6 / (B * m / 256))))  # keep each config short
+            if str(device).startswith("cuda"):
+                torch.cuda.reset_peak_memory_stats()
+                base = torch.cuda.memory_allocated()
+            rss0 = rss_mb()
+            sec, warm, ctrl, robot = time_config(B, args.n, dtype, device, engine, steps)
+            if str(device).startswith("cuda"):
+                peak = (torch.cuda.max_memory_allocated() - base) / B
+            else:
+                peak = (rss_mb() - rss0) * 2**20 / B
+            rec = ""
+            if args.record_cost and engine != "eager":
+                sec_norec, *_ = time_config(B, args.n, dtype, device, engine, steps, record_every=10**9)
+                rec = f"{100 * (sec - sec_norec) / sec_norec:+.1f}%"
+            sb = state_bytes_per_robot(robot, ctrl, B)
+            r = {"B": B, "engine": engine, "us_per_step": sec * 1e6, "robot_steps_per_s": B / sec,
+                 "x_numpy": B / sec / np_sps, "warmup_s": warm, "state_bytes_per_robot": sb,
+                 "peak_bytes_per_robot": peak, "record_cost": rec}
+            rows.append(r)
+            if B not in best or r["robot_steps_per_s"] > best[B]["robot_steps_per_s"]:
+                best[B] = r
+            print(f"B={B:>7} {engine:>8}: {r['us_per_step']:10.1f} us/step {r['robot_steps_per_s']:12.0f} "
+                  f"robot-steps/s  {r['x_numpy']:8.1f}x numpy  warm-up {warm:5.1f} s  "
+                  f"state {sb / 1024:.1f} KiB/robot  peak {peak / 1024:.1f} KiB/robot {rec}", flush=True)
+            del ctrl, robot
+    print()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch "
+          f"{torch.__version__}, threads={torch.get_num_threads()}, device={device}, dtype={args.dtype}, n={args.n}")
+    print(f"NumPy reference loop (1 robot): {np_sps:.0f} steps/s")
+    print("| B | engine | µs / step | robot-steps/s | × NumPy loop | state KiB/robot | record cost |")
+    print("|---:|---|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['B']} | {r['engine']} | {r['us_per_step']:.1f} | {r['robot_steps_per_s']:.3g} | "
+              f"{r['x_numpy']:.0f} | {r['state_bytes_per_robot'] / 1024:.1f} | {r['record_cost'] or '–'} |")
+    if args.json:
+        out = {"numpy_loop_steps_per_s": np_sps,
+               "batched": {str(B): {"robot_steps_per_s": r["robot_steps_per_s"], "us_per_step": r["us_per_step"],
+                                    "engine": r["engine"], "state_bytes_per_robot": r["state_bytes_per_robot"],
+                                    "peak_bytes_per_robot": r["peak_bytes_per_robot"]} for B, r in best.items()},
+               "dtype": args.dtype, "compile": "compile" in args.engines, "threads": torch.get_num_threads(),
+               "device": str(device), "n": args.n}
+        print(json.dumps(out))
+
+
+def run_scaling(args):
+    """Markdown tables: µs per step against B (through cache sizes) and against the rule count."""
+    device = torch.device(args.device)
+    dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
+    eng = args.engines[-1]
+    print(f"Time per control step, {args.dtype}, engine={eng}, threads={torch.get_num_threads()}, "
+          f"{os.cpu_count()} cores\n")
+    print("| n | rules m | B | θ MiB (all robots) | µs / step | ns / robot-step | ns / (robot·rule) |")
+    print("|---:|---:|---:|---:|---:|---:|---:|")
+    for n, batches in ((2, args.batches), (3, [b for b in args.batches if b <= 256])):
+        m = 4 ** (2 * n)
+        for B in batches:
+            steps = max(5, min(args.steps, int(2e6 / (B * m / 256))))
+            sec, _, ctrl, _ = time_config(B, n, dtype, device, eng, steps)
+            theta_mib = B * n * (1 + n) * m * torch.finfo(dtype).bits / 8 / 2**20
+            print(f"| {n} | {m} | {B} | {theta_mib:.2f} | {sec * 1e6:.1f} | {sec * 1e9 / B:.0f} | "
+                  f"{sec * 1e9 / B / m:.2f} |", flush=True)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="finish in under 60 s (fewer batches and steps)")
+    p.add_argument("--json", action="store_true", help="print one JSON line last")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
+    p.add_argument("--compile", action="store_true", help="also (only, with --engines unset) torch.compile")
+    p.add_argument("--engines", nargs="+", default=None, choices=("eager", "fused", "compile"))
+    p.add_argument("--batches", nargs="+", type=int, default=None)
+    p.add_argument("--n", "--rules", dest="n", type=int, default=2, choices=(2, 3),
+                   help="joints: n = 2 gives 256 rules, n = 3 gives 4096")
+    p.add_argument("--steps", type=int, default=200, help="timed control steps per configuration (capped)")
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--record-cost", action="store_true", help="also time without recording (record cost column)")
+    p.add_argument("--scaling", action="store_true", help="print the cost-growth tables (markdown)")
+    args = p.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.set_grad_enabled(False)
+    if args.engines is None:
+        args.engines = ["fused", "compile"] if args.compile or not args.quick else ["fused"]
+    if args.batches is None:
+        if args.device.startswith("cuda"):
+            args.batches = [1, 16, 256, 4096, 16384, 65536, 262144, 1000000]
+        elif args.quick:
+            args.batches = [1, 16, 256, 4096]
+        else:
+            args.batches = [1, 16, 256, 4096, 16384]
+    if args.quick:
+        args.steps = min(args.steps, 40)
+    if args.scaling:
+        run_scaling(args)
+    else:
+        run_table(args)
+
+
+if __name__ == "__main__":
+    main()
