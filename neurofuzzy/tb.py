@@ -24,12 +24,29 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["slug", "open_writer", "lyapunov_tracking", "log_settings", "log_chunk", "log_parameters",
-           "log_period_rms", "log_figure", "log_eval"]
+__all__ = ["slug", "slugs", "open_writer", "lyapunov_tracking", "log_settings", "log_chunk", "log_parameters",
+           "log_period_rms", "log_figure", "log_png", "log_eval"]
 
 
 def slug(label: str) -> str:
-    """A TensorBoard-safe tag part: ``"fuzzy ρ=0.5"`` → ``"fuzzy_rho_0.5"``."""
+    """A short TensorBoard-safe tag part: ``"fuzzy ρ=0.01 (run at 0.05137 = 1.05 γ*)"`` → ``"fuzzy_rho_0.01"``.
+
+    Parenthesised remarks are dropped; use :func:`slugs` for a set of labels (it keeps
+    them where dropping would make two tags equal).
+    """
+    short = re.sub(r"\s*\([^)]*\)", "", label)
+    return _slug(short if short.strip() else label)
+
+
+def slugs(labels) -> dict[str, str]:
+    """label → tag part, unique over ``labels``."""
+    short = {label: slug(label) for label in labels}
+    if len(set(short.values())) == len(short):
+        return short
+    return {label: _slug(label) for label in labels}
+
+
+def _slug(label: str) -> str:
     s = label.replace("ρ", "rho").replace("γ*", "gamma").replace("–", "-")
     s = re.sub(r"[^A-Za-z0-9_.\-]+", "_", s)
     return s.strip("_") or "_"
@@ -78,8 +95,9 @@ def log_chunk(writer, groups: dict[str, slice], chunk: dict[str, torch.Tensor], 
     rows = list(range(0, T, every))
     V = lyapunov_tracking(e, ed, P)[rows].cpu()  # (R, B)
     dz, pr = chunk.get("diag/in_dead_zone"), chunk.get("diag/projecting")
+    tags = slugs(groups)
     for label, s in groups.items():
-        tag = slug(label)
+        tag = tags[label]
         b = s.start
         e_b, u_b, V_b = e[rows, b].tolist(), u[rows, b].tolist(), V[:, b].tolist()  # (R, n), (R, n), (R,)
         fractions = {}
@@ -100,8 +118,9 @@ def log_parameters(writer, controller, groups: dict[str, slice], step: int) -> N
     """``‖θ‖`` per block (first element of each variant) and histograms of every block."""
     blocks = {"theta_c": controller.implication.theta_c, "alpha": controller.implication.alpha,
               "omega": controller.defuzzification.omega}
+    tags = slugs(groups)
     for label, s in groups.items():
-        tag = slug(label)
+        tag = tags[label]
         for name, p in blocks.items():
             x = p.detach()[s]
             if name != "alpha":
@@ -114,8 +133,9 @@ def log_period_rms(writer, groups: dict[str, slice], rms: torch.Tensor, steps: l
 
     Shape: ``rms: (P, B, n)``; ``steps[p]`` the control step at the end of period ``p``.
     """
+    tags = slugs(groups)
     for label, s in groups.items():
-        tag = slug(label)
+        tag = tags[label]
         for p in range(first, rms.shape[0]):
             for j in range(rms.shape[-1]):
                 writer.add_scalar(f"track/{tag}/rms_period_joint{j + 1}", float(rms[p, s, j].mean()), steps[p])
@@ -126,11 +146,20 @@ def log_figure(writer, tag: str, fig, step: int) -> None:
     writer.add_figure(tag, fig, step, close=False)
 
 
+def log_png(writer, tag: str, path, step: int) -> None:
+    """A PNG file as an image (cheaper than re-rendering the figure)."""
+    import matplotlib.image
+
+    img = matplotlib.image.imread(str(path))  # (H, W, 3 | 4) float in [0, 1]
+    writer.add_image(tag, img[..., :3], step, dataformats="HWC")
+
+
 def log_eval(writer, scenario: str, metrics: dict[str, dict]) -> None:
     """``eval/<scenario>/<controller>/…``: last-period RMS per joint (batch mean, step 0),
     RMS torque, diverged fraction, and the RMS-per-period curve (step = period)."""
+    tags = slugs(metrics)
     for label, row in metrics.items():
-        tag = f"eval/{slug(scenario)}/{slug(label)}"
+        tag = f"eval/{_slug(scenario)}/{tags[label]}"
         last = torch.tensor(row["rms_last_period"], dtype=torch.float64)  # (B, n)
         torque = torch.tensor(row["rms_torque"], dtype=torch.float64)
         for j in range(last.shape[-1]):

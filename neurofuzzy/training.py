@@ -399,14 +399,14 @@ def _figures(run_dir: Path, writer, hist, groups, step) -> dict[str, Path]:
 
     runs = {label: history_element(hist, s.start) for label, s in groups.items()}
     fig = plots.figure4(runs, title="Fig. 4: tracking errors and torques")
-    tb.log_figure(writer, "figures/fig4", fig, step)
     out = {"fig4": run_dir / "fig4.png", "learning": run_dir / "learning.png"}
     plots.save(fig, out["fig4"])
+    tb.log_png(writer, "figures/fig4", out["fig4"], step)
     rms = rms_per_period(hist["e"], hist["t"], PERIOD)  # (P, B, n)
     curves = {label: rms[:, s].mean(1) for label, s in groups.items()}
     fig = plots.learning_curves(curves, period=PERIOD, title="RMS position error per period")
-    tb.log_figure(writer, "figures/learning", fig, step)
     plots.save(fig, out["learning"])
+    tb.log_png(writer, "figures/learning", out["learning"], step)
     return out
 
 
@@ -417,6 +417,7 @@ def _log_hparams(writer, cfg, hist, groups) -> None:
     hp = {key: (v if isinstance(v, (int, float, str, bool)) else str(v)) for key, v in cfg.to_dict().items()}
     hp = {key: ("none" if v is None else v) for key, v in hp.items()}
     rms = last_period_rms(hist["e"], hist["t"], PERIOD)  # (B, n)
-    metrics = {f"hparams/rms_last_period/{tb.slug(label)}": float(rms[s].mean()) for label, s in groups.items()}
+    tags = tb.slugs(groups)
+    metrics = {f"hparams/rms_last_period/{tags[label]}": float(rms[s].mean()) for label, s in groups.items()}
     writer.add_hparams(hp, metrics, run_name=".")
 
