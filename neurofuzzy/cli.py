@@ -110,13 +110,13 @@ def _train(argv) -> int:
     if args.resume:
         result = train(resume=args.resume, run_dir=args.out, overrides=parse_overrides(items),
                        progress=not args.no_progress, chunk_steps=args.chunk_steps, max_chunks=args.max_chunks,
-                       echo=print)
+                       echo=_echo)
     else:
         cfg = load_config(args.config)
         defaults = [f"{k}={v}" for k, v in TRAIN_DEFAULTS.items()]
         cfg = apply_overrides(cfg, defaults + items)
         result = train(cfg, run_dir=args.out, runs_dir=args.runs_dir, progress=not args.no_progress,
-                       chunk_steps=args.chunk_steps, max_chunks=args.max_chunks, echo=print)
+                       chunk_steps=args.chunk_steps, max_chunks=args.max_chunks, echo=_echo)
     _train_summary(result)
     if result.interrupted is not None:
         name = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}.get(result.interrupted, "a stop request")
@@ -124,6 +124,10 @@ def _train(argv) -> int:
               f"continue with: python -m train --resume {result.run_dir}", file=sys.stderr)
         return EXIT_SIGTERM if result.interrupted == signal.SIGTERM else EXIT_SIGINT
     return 0
+
+
+def _echo(msg: str) -> None:
+    print(msg, flush=True)
 
 
 def _train_summary(r) -> None:

@@ -308,17 +308,18 @@ def train(cfg: ExperimentConfig | None = None, *, run_dir=None, runs_dir="runs",
         return {"controller": _state_clone(controller), "robot": _state_clone(robot), "state": dict(state),
                 "step": step, "history": {key: list(parts) for key, parts in history.items()}}
 
-    bar = _Bar(progress and sys.stderr.isatty() and step < total, total, step, cfg.experiment)
-    say(f"run directory: {run_dir} ({'resuming at step ' + str(step) if ckpt else 'new run'}, "
-        f"{total} control steps, B = {B})")
     t_start = time.perf_counter()
     steps_at_start = step
     chunks = 0
     stopper = _StopFlag()
     snap = snapshot()
     last_ckpt_block = step // ckpt_steps
+    bar = _Bar(False, total, step, cfg.experiment)
     try:
         with stopper:
+            say(f"run directory: {run_dir} ({'resuming at step ' + str(step) if ckpt else 'new run'}, "
+                f"{total} control steps, B = {B})")  # from here on, Ctrl-C stops at the end of a chunk
+            bar = _Bar(progress and sys.stderr.isatty() and step < total, total, step, cfg.experiment)
             while step < total and stopper.signum is None:
                 if max_chunks is not None and chunks >= max_chunks:
                     stopper.signum = 0
@@ -352,7 +353,8 @@ def train(cfg: ExperimentConfig | None = None, *, run_dir=None, runs_dir="runs",
         save_checkpoint(ckpt_file, payload(snap))
         writer.flush()
         writer.close()
-        say(f"interrupted: checkpoint at step {snap['step']} of {total} written to {ckpt_file}")
+        say(f"interrupted: checkpoint at step {snap['step']} of {total} written to {ckpt_file}; "
+            f"continue with: python -m train --resume {run_dir}")
         raise
     except BaseException:
         bar.close()
