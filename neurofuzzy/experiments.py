@@ -13,6 +13,7 @@ Everything ``train/`` and ``eval/`` do is here, importable and testable:
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import math
@@ -239,16 +240,30 @@ def run(setup: Setup, controller, *, B: int, adapt: bool = True, t0: float = 0.0
         robot = _tile_robot(setup.robot, B)
     q0, qd0 = setup.initial_state(B)
     kw = dict(q0=q0, qd0=qd0, t0=t0) if state is None else state
-    return simulate(
-        robot, controller, setup.trajectory, t_end=setup.t_end if t_end is None else t_end, dt=cfg.dt,
-        control_period=cfg.control_period, integrator=cfg.integrator, adapt=adapt, record_every=cfg.record_every,
-        events=setup.events, progress=progress, **_engine(cfg), **kw,
-    )
+    with few_threads(B, setup.device):
+        return simulate(
+            robot, controller, setup.trajectory, t_end=setup.t_end if t_end is None else t_end, dt=cfg.dt,
+            control_period=cfg.control_period, integrator=cfg.integrator, adapt=adapt,
+            record_every=cfg.record_every, events=setup.events, progress=progress, engine=cfg.engine, **kw,
+        )
 
 
-def _engine(cfg):
-    import inspect
-    return {"engine": cfg.engine} if "engine" in inspect.signature(simulate).parameters else {}
+@contextlib.contextmanager
+def few_threads(B: int, device: torch.device, small: int = 64):
+    """One intra-op CPU thread while simulating ``B ≤ small`` elements, then restore.
+
+    With a handful of robots every tensor is tiny and the step is bound by per-op
+    overhead; a second thread only adds synchronisation (measured ~1.2× slower here).
+    """
+    if device.type != "cpu" or B > small:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def _tile_robot(robot, B: int):

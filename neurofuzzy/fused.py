@@ -35,6 +35,8 @@ Shape symbols: ``B`` robots, ``n`` joints, ``d = 2n``, ``L`` labels, ``m`` rules
 """
 from __future__ import annotations
 
+import warnings
+
 from typing import Callable
 
 import torch
@@ -400,8 +402,22 @@ class FusedLoop:
 
     # ------------------------------------------------------------------ driver
     def step(self, t, k, q, qd, frozen, reason, step_of):
-        """Run one control period; see :meth:`_step`."""
-        return self._fn(t, k, q, qd, frozen, reason, step_of, self.theta_c, self.alpha, self.omega)
+        """Run one control period; see :meth:`_step`.
+
+        With ``compile=True`` a failure to compile (no C++ compiler, an unsupported
+        backend) falls back to the uncompiled fused step with one warning; compilation
+        happens before the step runs, so no state has changed when it fails.
+        """
+        args = (t, k, q, qd, frozen, reason, step_of, self.theta_c, self.alpha, self.omega)
+        if self._fn is self._step:
+            return self._step(*args)
+        try:
+            return self._fn(*args)
+        except Exception as err:  # noqa: BLE001 - any compiler/backend failure
+            warnings.warn(f"torch.compile of the fused step failed ({type(err).__name__}: "
+                          f"{str(err).splitlines()[0] if str(err) else ''}); running uncompiled", stacklevel=2)
+            self._fn = self._step
+            return self._step(*args)
 
     def state_bytes(self) -> int:
         """Bytes of the per-robot state this loop touches: θ, buffers and work buffers."""
