@@ -73,9 +73,10 @@ def test_sigint_stops_at_the_end_of_the_chunk_with_a_checkpoint(uninterrupted, t
         return out
 
     monkeypatch.setattr(ex, "run", run_then_interrupt)
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN under CI's non-interactive shell
     part = train(short_cfg(), run_dir=tmp_path)
     assert part.interrupted == signal.SIGINT and part.steps_done == 80 and len(calls) == 1
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # handler restored
     monkeypatch.setattr(ex, "run", real_run)
     assert_same_run(uninterrupted, train(resume=tmp_path))
 
