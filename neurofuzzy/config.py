@@ -56,7 +56,7 @@ class ExperimentConfig:
     #: Block-scalar R_i, shape (n, 2 + n) for (θ_c, α, ω_i1..ω_in); null = the paper's (Sec. 6). "inf" holds a block fixed.
     adaptation_weights: Optional[list] = None
     #: Dead-zone size d0 of Sec. 4.2 (not given in the paper).
-    d0: float = 1e-4
+    d0: float = 3e-5
     #: Radius of the ball M_θ = {|θ_i| ≤ radius} of eqs. (22)-(23) (not given in the paper).
     radius: float = 2000.0
     #: ε* of eq. (23) (Sec. 6: 0.05).

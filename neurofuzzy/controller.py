@@ -120,7 +120,7 @@ class AdaptiveFuzzyController(nn.Module):
         q_weight: float = 10.0,
         rho: float = 0.5,
         adaptation_weights=None,
-        d0: float = 1e-3,
+        d0: float = 3e-5,
         radius: float = 2000.0,
         eps_star: float = 0.05,
         symmetric: bool = True,
