@@ -149,10 +149,20 @@ class ExperimentConfig:
             raise ConfigError("region_samples, d0 and consequent_range must be >= 0")
         if not 0 <= self.uncertainty < 1:
             raise ConfigError(f"uncertainty must be in [0, 1), got {self.uncertainty!r}")
-        if not self.rhos or any(not (isinstance(r, (int, float)) and r > 0) for r in self.rhos):
+        if not self.rhos or any(not (_is_number(r) and r > 0) for r in self.rhos):
             raise ConfigError(f"rhos must be a non-empty list of positive numbers, got {self.rhos!r}")
-        if len(self.gains) != 2 or any(g <= 0 for g in self.gains):
-            raise ConfigError(f"gains must be [k_p, k_v] with both > 0, got {self.gains!r}")
+        if len(self.gains) != 2 or any(not (_is_number(g) and g > 0) for g in self.gains):
+            raise ConfigError(f"gains must be [k_p, k_v], two positive numbers, got {self.gains!r}")
+        if self.q0 is not None and (len(self.q0) != self.n or not all(_is_number(v) for v in self.q0)):
+            raise ConfigError(f"q0 must be null or {self.n} numbers for robot {self.robot!r}, got {self.q0!r}")
+        w = self.adaptation_weights
+        if w is not None:
+            ok = isinstance(w, list) and len(w) == self.n and all(
+                isinstance(row, list) and len(row) == 2 + self.n
+                and all((_is_number(v) and v > 0) or v == "inf" for v in row) for row in w)
+            if not ok:
+                raise ConfigError(f"adaptation_weights must be null or {self.n} rows of {2 + self.n} positive "
+                                  f"numbers or \"inf\" (R_i blocks theta_c, alpha, omega_i1..), got {w!r}")
         ratio = self.control_period / self.dt
         if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
             raise ConfigError(f"control_period ({self.control_period}) must be an integer multiple of dt ({self.dt})")
@@ -162,6 +172,10 @@ class ExperimentConfig:
     def n(self) -> int:
         """Joints of the configured robot."""
         return 3 if self.robot == "planar3" else 2
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _coerce(key: str, value: Any) -> Any:

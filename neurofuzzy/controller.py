@@ -17,7 +17,10 @@ Discrete projection. In continuous time the projection keeps ``|θ_i|`` from
 growing once ``|θ_i| ≥ radius + ε*`` (``d_M = 1``). An Euler step still adds
 ``dt²|θ̇|²`` to ``|θ_i|²``; we remove that second-order growth by rescaling
 ``θ_i`` back to ``max(|θ_i(t)|, radius + ε*)`` when a step would exceed it. So
-``|θ_i| ≤ max(|θ_i(0)|, radius + ε*)`` holds exactly in discrete time.
+``|θ_i| ≤ max(|θ_i(0)|, radius + ε*)`` holds exactly in discrete time. The
+rescale is per joint, so with the symmetric law ``ω_ij = ω_ji`` holds exactly
+only while no rescale happens (``|θ_i|`` below ``radius + ε*``); a rescale
+leaves a second-order asymmetry.
 """
 from __future__ import annotations
 
@@ -232,13 +235,17 @@ class AdaptiveFuzzyController(nn.Module):
             SingularGainError: the fitted ``D`` has reciprocal condition below
                 ``min_rcond`` at some sample point.
         """
+        device = self.defuzzification.omega.device
         x = sample_points(
             trajectory, period=period, trajectory_samples=trajectory_samples, region_samples=region_samples,
-            q_box=q_box, qd_box=qd_box, generator=generator,
-        ).x  # (K, 2n) float64
+            q_box=q_box, qd_box=qd_box, generator=generator, device=device,
+        ).x  # (K, 2n) float64, on the controller's device
         n = self.n
-        rm64 = self.rule_matching.to(torch.float64)
-        basis = rm64(x)  # (K, m)
+        dtype = self.defuzzification.omega.dtype
+        try:
+            basis = self.rule_matching.to(torch.float64)(x)  # (K, m)
+        finally:
+            self.rule_matching.to(dtype)
         q, qd = x[:, :n], x[:, n:]
         M0 = nominal.inertia(q.to(_dtype_of(nominal))).to(torch.float64)  # (K, n, n)
         G0 = torch.linalg.inv(M0)
@@ -251,8 +258,6 @@ class AdaptiveFuzzyController(nn.Module):
                 f"least-squares initial D is nearly singular on the sample set (min reciprocal condition {worst:.2e} "
                 f"< {min_rcond:g}); use bias='mean' or more region_samples"
             )
-        dtype = self.defuzzification.omega.dtype
-        self.rule_matching.to(dtype)
         self.defuzzification.omega.copy_(omega.to(dtype).expand_as(self.defuzzification.omega))
         self.defuzzification.bias.copy_(C.to(dtype).expand_as(self.defuzzification.bias))
         if fit_f:

@@ -150,10 +150,10 @@ class FusedLoop:
         self.alpha = c.implication.alpha.detach()  # (*batch, n, m)
         self.omega = c.defuzzification.omega.detach()  # (*batch, n, n, m)
         self.bias = c.defuzzification.bias  # (*batch, n, n)
-        self.P1 = c.P[..., 1, :]  # (n, 2): second row of P_i
-        self.r_inv = c.r_inv  # (n, K)
+        self.P1 = c.P[..., 1, :]  # (*batch, n, 2): second row of P_i
+        self.r_inv = c.r_inv  # (*batch, n, K)
         # α fixed and zero (paper): every α term is an exact zero; skip the block.
-        self.alpha_live = bool((c.r_inv[:, 1] != 0).any()) or bool((self.alpha != 0).any())
+        self.alpha_live = bool((c.r_inv[..., 1] != 0).any()) or bool((self.alpha != 0).any())
         self.rcond, self.radius, self.eps_star = c.rcond, c.radius, c.eps_star
         self.d0, self.symmetric = c.d0, c.symmetric
         if self.adapt and self.symmetric:
