@@ -101,6 +101,9 @@ def resume_config(saved: dict, overrides: dict | None = None) -> ExperimentConfi
         if value != data[key] and key not in RESUMABLE_KEYS:
             raise ConfigError(f"{key} cannot change when resuming (it defines what was learned); "
                               f"only {list(RESUMABLE_KEYS)} can")
+        if key == "periods" and value != data[key] and data["payload_factor"] != 1.0 and data["payload_time"] is None:
+            # The payload change sits at half the run's length: pin it, or resuming would move it.
+            data["payload_time"] = data["periods"] * PERIOD / 2
         data[key] = value
     return ExperimentConfig.from_dict(data)
 
