@@ -225,8 +225,11 @@ def test_engine_selection_and_unsupported_setups():
         simulate(robot, c, traj, q0, qd0, t_end=0.01, engine="fused")
 
 
-@pytest.mark.skipif(not COMPILE, reason="slow (torch.compile takes ~15 s); set NEUROFUZZY_TEST_COMPILE=1")
-@pytest.mark.parametrize("dtype", [F64, torch.float32])
+@pytest.mark.parametrize("dtype", [
+    F64,  # the presets' engine and dtype: always tested (~15 s of compiling)
+    pytest.param(torch.float32, marks=pytest.mark.skipif(
+        not COMPILE, reason="slow (torch.compile takes ~15 s); set NEUROFUZZY_TEST_COMPILE=1")),
+])
 def test_compiled_step_matches_fused(dtype):
     c = make_controller(2, dtype=dtype, d0=0.05, radius=470.0)
     robot = TwoLinkArm.paper_true("paper", dtype=dtype)
