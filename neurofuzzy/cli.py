@@ -189,6 +189,12 @@ def _eval(argv) -> int:
     trained = trained_from_checkpoint(args.checkpoint) if args.checkpoint else None
     if trained is not None and "unseen" not in names:
         print("note: --checkpoint is used by the 'unseen' scenario only, which is not selected", file=sys.stderr)
+    if trained is not None and "unseen" in names:
+        from .evaluation import checkpoint_mismatch
+
+        why = checkpoint_mismatch(args.checkpoint, overrides)
+        if why:
+            print(f"note: {why}", file=sys.stderr)
     out = Path(args.out) if args.out else Path("runs") / f"eval__{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     report = evaluate_to(out, names, overrides, trained=trained, quick=args.quick,
                          echo=lambda msg: print(msg, file=sys.stderr, flush=True))

@@ -90,6 +90,19 @@ def trained_from_checkpoint(path) -> AdaptiveFuzzyController:
     return one
 
 
+def checkpoint_mismatch(path, overrides: dict | None = None) -> str | None:
+    """Why the checkpoint's training differs from the ``unseen`` scenario's plant and law, or None.
+
+    The scenario still runs (comparing across plants can be intended); the CLI prints this.
+    """
+    cfg = ExperimentConfig.from_dict(load_checkpoint(resolve_checkpoint(path))["config"])
+    target = ex.scenario_config("unseen", overrides)
+    keys = ("robot", "disturbance", "gains", "q_weight", "adaptation_weights", "normalize", "symmetric")
+    diff = [f"{k}={getattr(cfg, k)!r} (scenario: {getattr(target, k)!r})" for k in keys
+            if getattr(cfg, k) != getattr(target, k)]
+    return ("the checkpoint was trained with " + ", ".join(diff)) if diff else None
+
+
 def strict_json(x):
     """``x`` with NaN / ±inf replaced by ``None`` (so ``json.dumps(allow_nan=False)`` accepts it)."""
     if isinstance(x, float):
