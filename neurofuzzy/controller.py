@@ -17,10 +17,9 @@ Discrete projection. In continuous time the projection keeps ``|θ_i|`` from
 growing once ``|θ_i| ≥ radius + ε*`` (``d_M = 1``). An Euler step still adds
 ``dt²|θ̇|²`` to ``|θ_i|²``; we remove that second-order growth by rescaling
 ``θ_i`` back to ``max(|θ_i(t)|, radius + ε*)`` when a step would exceed it. So
-``|θ_i| ≤ max(|θ_i(0)|, radius + ε*)`` holds exactly in discrete time. The
-rescale is per joint, so with the symmetric law ``ω_ij = ω_ji`` holds exactly
-only while no rescale happens (``|θ_i|`` below ``radius + ε*``); a rescale
-leaves a second-order asymmetry.
+``|θ_i| ≤ max(|θ_i(0)|, radius + ε*)`` holds exactly in discrete time. With the
+symmetric law the ω blocks of all joints share the smallest joint's scale, so
+``ω_ij = ω_ji`` survives the rescale and each joint's bound still holds.
 """
 from __future__ import annotations
 
@@ -250,6 +249,8 @@ class AdaptiveFuzzyController(nn.Module):
         M0 = nominal.inertia(q.to(_dtype_of(nominal))).to(torch.float64)  # (K, n, n)
         G0 = torch.linalg.inv(M0)
         omega, C = fit_gain_matrix(basis, G0, bias=bias, ridge=ridge)
+        if self.symmetric:  # G0 is symmetric; remove the fit's rounding asymmetry so (25) keeps ω_ik = ω_ki exactly
+            omega, C = 0.5 * (omega + omega.transpose(0, 1)), 0.5 * (C + C.T)
         D = torch.einsum("ikm,sm->sik", omega, basis) + C
         sv = torch.linalg.svdvals(D)
         worst = float((sv[:, -1] / sv[:, 0]).min())
@@ -328,7 +329,9 @@ class AdaptiveFuzzyController(nn.Module):
         new_norm = new.flatten(-2).norm(dim=-1)
         cap = torch.clamp_min(old_norm, self.radius + self.eps_star)
         scale = torch.where(new_norm > cap, cap / new_norm.clamp_min(torch.finfo(new.dtype).tiny), torch.ones_like(new_norm))
-        new = new * scale[..., None, None]
+        # Symmetric law: one scale for every ω block keeps ω_ik = ω_ki (and ≤ each joint's own scale).
+        scale_w = scale.amin(-1, keepdim=True).expand_as(scale) if self.symmetric else scale
+        new = torch.cat([new[..., :2, :] * scale[..., None, None], new[..., 2:, :] * scale_w[..., None, None]], -2)
         keep = torch.isfinite(new).flatten(-3).all(-1)
         if active is not None:
             keep = keep & active

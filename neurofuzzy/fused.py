@@ -357,10 +357,13 @@ class FusedLoop:
             p = a[..., None].expand(-1, n, n)
             bw = dt * cu
             new_w = p * p * Sw + 2 * p * bw * Gw + bw * bw * gg[:, None, None]
-        new_sq = (new_sq + new_w.sum(-1)).clamp_min(0.0)
+        sq_a, sq_w = new_sq, new_w.sum(-1)  # (θ_c, α) part and ω part of |θ_i(t + dt)|²
+        new_sq = (sq_a + sq_w).clamp_min(0.0)
         new_norm = new_sq.sqrt()
         cap = torch.clamp_min(norm, self.radius + self.eps_star)
         scale = torch.where(new_norm > cap, cap / new_norm.clamp_min(tiny), torch.ones_like(new_norm))
+        # Symmetric law: one scale for every ω block keeps ω_ik = ω_ki (and ≤ each joint's own scale).
+        scale_w = scale.amin(-1, keepdim=True).expand_as(scale) if self.symmetric else scale
         keep = torch.isfinite(new_sq).all(-1) & active  # (B,)
         kk = keep[:, None]
         # Kept elements: θ ← scale·(θ + dt θ̇); others: identity (A = 1, b = 0).
@@ -369,7 +372,7 @@ class FusedLoop:
         self._axpy_(theta_c, one, torch.where(kk, scale * bc, zero), g)  # θ_c ← A θ_c + b ĝ
         if Aa is not None:
             self._axpy_(alpha, one, torch.where(kk, scale * ba, zero), ft)  # α ← A α + b f̃
-        kw, scw = kk[..., None], scale[..., None]
+        kw, scw = kk[..., None], scale_w[..., None]
         pk = torch.where(kw, scw * p, torch.ones_like(p))
         bwk = torch.where(kw, scw * bw, torch.zeros_like(bw))[..., None]
         gw = g[:, None, None, :]
@@ -384,7 +387,7 @@ class FusedLoop:
                 omega.copy_(omega * pk[..., None] + rk * omega.transpose(-2, -3) + bwk * gw)
         else:
             omega.mul_(pk[..., None]).addcmul_(bwk, gw)
-        theta_sq = torch.where(kk, scale * scale * new_sq, sq)
+        theta_sq = torch.where(kk, (scale * scale * sq_a + scale_w * scale_w * sq_w).clamp_min(0.0), sq)
         return [inside, (d_m > 0).any(-1), torch.linalg.vector_norm(s, dim=-1), theta_sq.sqrt().amax(-1)]
 
     def _cross(self, omega):

@@ -165,6 +165,21 @@ def test_symmetric_law_keeps_omega_symmetric():
     assert torch.allclose(om[:, 0, 1], om[:, 1, 0], atol=1e-12)
 
 
+@pytest.mark.parametrize("engine", ["eager", "fused"])
+def test_symmetric_law_keeps_omega_symmetric_while_the_projection_rescales(engine):
+    """Regression: a per-joint rescale scaled ω_12 (in θ_1) and ω_21 (in θ_2) differently."""
+    weights = [[5e-5, float("inf"), 30.0, 20.0], [2.5e-5, float("inf"), 20.0, 30.0]]
+    radius = 1.02 * float(make_controller(2, adaptation_weights=weights).theta.flatten(-2).norm(dim=-1).max())
+    c = make_controller(2, radius=radius, adaptation_weights=weights, symmetric=True)
+    q0, qd0 = initial_state(2)
+    res = simulate(TwoLinkArm.paper_true("paper", dtype=F64), c, PaperTrajectory(dtype=F64), q0, qd0, t_end=1.0,
+                   engine=engine)
+    assert res.diagnostics["theta_norm"].max() >= radius + c.eps_star - 1e-9, "the rescale must have acted"
+    assert res.diagnostics["theta_norm"].max() <= radius + c.eps_star + 1e-9
+    om = c.defuzzification.omega
+    assert torch.allclose(om[:, 0, 1], om[:, 1, 0], atol=1e-12, rtol=0)
+
+
 def test_asymmetric_law_breaks_symmetry():
     c = make_controller(2, symmetric=False, radius=1e9)
     q0, qd0 = initial_state(2)

@@ -78,9 +78,12 @@ class NumpyFuzzyController:
                     for k in range(n):
                         td[i, 2 + k] = 0.5 * (om[i, k] + om[k, i])
         new = theta + dt * td
+        scales = []
         for i in range(n):
             cap = max(np.linalg.norm(theta[i]), self.radius + self.eps_star)
             nn_ = np.linalg.norm(new[i])
-            if nn_ > cap:
-                new[i] *= cap / nn_
+            scales.append(cap / nn_ if nn_ > cap else 1.0)
+        for i in range(n):
+            new[i, :2] *= scales[i]
+            new[i, 2:] *= min(scales) if self.symmetric else scales[i]
         self.theta_c, self.alpha, self.omega = new[:, 0].copy(), new[:, 1].copy(), new[:, 2:].copy()
