@@ -187,16 +187,14 @@ def build_fuzzy(setup: Setup, variants: list[Variant], per_variant: int | None =
     c.initialize_least_squares_(setup.nominal, setup.trajectory, fit_f=any(v.init == "prior" for v in variants),
                                 **init)
     prior_theta = c.implication.theta_c.detach().clone()
-    draw = AdaptiveFuzzyController(setup.n, batch_shape=(k,), validate=False, dtype=setup.dtype,
-                                   device=setup.device, rho=float(variants[0].rho),
-                                   adaptation_weights=variants[0].weights, symmetric=False)
-    draw.randomize_consequents_(-cfg.consequent_range, cfg.consequent_range, generator=gen)
+    r = cfg.consequent_range  # c_u(0) uniform in (−r, r), as randomize_consequents_ draws it
+    draw = (-r + 2 * r * torch.rand((k, setup.n, c.m), generator=gen, dtype=setup.dtype)).to(setup.device)
     with torch.no_grad():
         tc = c.implication.theta_c
         for i, v in enumerate(variants):
             s = slice(i * k, (i + 1) * k)
             if v.init == "random":
-                tc[s] = draw.implication.theta_c
+                tc[s] = draw
             elif v.init == "zero":
                 tc[s] = 0.0
             elif v.init == "prior":
