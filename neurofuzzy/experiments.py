@@ -24,7 +24,7 @@ import torch
 
 from .baselines import ComputedTorqueController, ControllerBank, PDController, SlotineLiController
 from .config import ExperimentConfig, load_config
-from .controller import AdaptiveFuzzyController, resolve_rho
+from .controller import AdaptiveFuzzyController, paper_adaptation_weights, resolve_rho
 from .errors import ConfigError
 from .metrics import rms_per_period, summarize
 from .robots import PlanarArm, TwoLinkArm
@@ -149,7 +149,7 @@ def paper_variants(cfg: ExperimentConfig, *, ablation: bool = False, prior: bool
     if weights is None:
         if n != 2:
             raise ConfigError("adaptation_weights must be given for robots with n != 2 (the paper gives R for n = 2)")
-        weights = [[0.005, INF, 3000.0, 2000.0], [0.0025, INF, 2000.0, 3000.0]]
+        weights = paper_adaptation_weights(n)
     weights = [[float(w) for w in row] for row in weights]
     kp, kv = cfg.gains
     out = []
