@@ -211,7 +211,7 @@ def main(argv=None):
     p.add_argument("--device", default="cpu")
     p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
     p.add_argument("--compile", action="store_true", help="also (only, with --engines unset) torch.compile")
-    p.add_argument("--engines", nargs="+", default=None, choices=("eager", "fused", "compile"))
+    p.add_argument("--engines", nargs="+", default=None, choices=("eager", "fused", "compile", "native"))
     p.add_argument("--batches", nargs="+", type=int, default=None)
     p.add_argument("--n", "--rules", dest="n", type=int, default=2, choices=(2, 3),
                    help="joints: n = 2 gives 256 rules, n = 3 gives 4096")

@@ -95,7 +95,8 @@ class ExperimentConfig:
     record_every: int = 10
     #: Write a checkpoint every this many periods (and on SIGINT/SIGTERM and at the end).
     checkpoint_every: float = 1.0
-    #: Simulation engine: ``"auto"``, ``"fused"``, ``"compile"`` or ``"eager"``.
+    #: Simulation engine: ``"auto"`` (native where supported, else fused), ``"native"``, ``"fused"``,
+    #: ``"compile"`` or ``"eager"`` (see ``simulate``).
     engine: str = "auto"
     #: Tolerance band (rad) for "periods until |e| stays inside".
     tolerance: float = 0.05
@@ -131,7 +132,7 @@ class ExperimentConfig:
             "bias": ("mean", "paper"),
             "dtype": ("float64", "float32"),
             "device": ("cpu", "cuda", "auto"),
-            "engine": ("auto", "fused", "compile", "eager"),
+            "engine": ("auto", "native", "fused", "compile", "eager"),
         }
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:

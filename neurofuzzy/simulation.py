@@ -211,8 +211,12 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
             ``"fused"`` — :mod:`neurofuzzy.fused`, one fused pass per control period for an
             ``AdaptiveFuzzyController`` on a ``PlanarArm``/``TwoLinkArm`` (``ConfigError``
             naming what is unsupported otherwise); ``"compile"`` — the fused step under
-            ``torch.compile``; ``"auto"`` (default) — fused when supported, else eager.
-            Results, divergence freezing, events, diagnostics and resume are the same.
+            ``torch.compile``; ``"native"`` — :mod:`neurofuzzy.native`, a C kernel that runs
+            each robot through a segment of control periods with its parameters in cache
+            (CPU, two-link arm; falls back to fused with a warning when no C compiler is
+            found); ``"auto"`` (default) — native when supported, else fused, else eager.
+            Results, divergence freezing, events, diagnostics and resume are the same
+            (native calls ``progress`` once per segment of up to 1000 control periods).
 
     Shape: ``q0, qd0: (B, n)`` -> ``SimulationResult`` with ``T = ceil(n_steps / record_every)``.
     """
@@ -236,6 +240,22 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
 
     if engine not in ENGINES:
         raise ConfigError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}")
+    if engine in ("native", "auto"):
+        from . import native
+
+        why = native.unsupported_reason(robot, controller, trajectory, adapt=adapt, B=B, dtype=dtype, device=dev)
+        if why is not None and engine == "native":
+            raise ConfigError(f"engine='native' does not support this setup: {why}")
+        if why is None:
+            try:
+                loop = native.NativeLoop(robot, controller, trajectory, integrator=integrator, dt=dt,
+                                         control_period=control_period, n_sub=n_sub, adapt=adapt, q_limit=q_limit,
+                                         qd_limit=qd_limit, B=B, dtype=dtype, device=dev)
+            except native.NativeUnavailable as err:
+                native.warn_fallback(err)
+            else:
+                return native.simulate_native(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason,
+                                              step_of, pending, progress)
     if engine != "eager":
         from . import fused
 
@@ -287,7 +307,7 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
     )
 
 
-ENGINES = ("auto", "eager", "fused", "compile")
+ENGINES = ("auto", "eager", "fused", "compile", "native")
 
 
 def _simulate_fused(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason, step_of, pending, progress):
@@ -320,6 +340,12 @@ def _simulate_fused(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason,
         t_py += cp
     if progress is not None:
         progress(n_steps, n_steps, {"t": t_py, "q": q, "diverged": frozen})
+    return _result_from_packed(loop, packed, times, q, qd, frozen, reason, step_of, t_py, n_steps, T)
+
+
+def _result_from_packed(loop, packed, times, q, qd, frozen, reason, step_of, t_py, n_steps, T) -> SimulationResult:
+    """Split the packed ``(T, B, 5n [+ 4])`` record rows of the fused/native engines into fields."""
+    n, dev = q.shape[1], q.device
     fields = packed.split(n, -1)[:5]
     rec = {key: x.contiguous() for key, x in zip(("q", "qd", "q_ref", "qd_ref", "u"), fields)}
     rec["e"] = torch.sub(rec["q"], rec["q_ref"])
@@ -332,5 +358,5 @@ def _simulate_fused(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason,
     return SimulationResult(
         t=torch.tensor(times, dtype=torch.float64, device=dev).reshape(T), **rec, diverged=frozen,
         diverged_step=step_of, diverged_reason=reason, q_final=q, qd_final=qd, t_final=t_py, n_steps=n_steps,
-        control_period=cp, dt=loop.dt, diagnostics=diagnostics,
+        control_period=loop.cp, dt=loop.dt, diagnostics=diagnostics,
     )

@@ -1,4 +1,7 @@
-"""The fused fast path (``simulate(engine="fused" | "compile")``) against the eager path and the NumPy references.
+"""The fast engines (``simulate(engine="fused" | "compile" | "native")``) against the eager path and the NumPy references.
+
+Tests parametrised over ``FAST`` run for the fused engine and the native C kernel
+alike; ``tests/test_native.py`` has the native engine's own tests.
 
 No timed tests. The compile tests are slow (tens of seconds of compilation) and run
 only with ``NEUROFUZZY_TEST_COMPILE=1``.
@@ -20,6 +23,7 @@ F64 = torch.float64
 Q0 = (-1.5, -1.2)
 FIELDS = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")
 COMPILE = os.environ.get("NEUROFUZZY_TEST_COMPILE") == "1"
+FAST = ("fused", "native")
 
 
 @pytest.fixture(autouse=True)
@@ -77,17 +81,20 @@ def assert_runs_close(a, b, atol=1e-12, u_rtol=1e-11):
     assert ra.t_final == rb.t_final and torch.equal(ra.t, rb.t)
 
 
+@pytest.mark.parametrize("engine", FAST)
 @pytest.mark.parametrize("B, symmetric, t_end", [(2, True, 1.0), (4, False, 0.4)])  # B = n, B = K (= 2 + n)
-def test_fused_matches_eager_over_1000_steps_with_dead_zone_and_projection(B, symmetric, t_end):
-    eager, fused = both(B, t_end, spread=0.01, d0=0.05, radius=470.0 if symmetric else 466.0, symmetric=symmetric)
+def test_fused_matches_eager_over_1000_steps_with_dead_zone_and_projection(B, symmetric, t_end, engine):
+    eager, fused = both(B, t_end, spread=0.01, d0=0.05, radius=470.0 if symmetric else 466.0, symmetric=symmetric,
+                        engines=("eager", engine))
     assert eager[0].n_steps == round(1000 * t_end)
     d = eager[0].diagnostics
     assert d["projecting"].any() and d["in_dead_zone"].any() and not d["in_dead_zone"].all()
     assert_runs_close(eager, fused)
 
 
-def test_fused_matches_numpy_reference_controller_and_plant():
-    (res, c), = both(2, 1.0, engines=("fused",), d0=0.05, radius=470.0, symmetric=True)
+@pytest.mark.parametrize("engine", FAST)
+def test_fused_matches_numpy_reference_controller_and_plant(engine):
+    (res, c), = both(2, 1.0, engines=(engine,), d0=0.05, radius=470.0, symmetric=True)
     c0 = make_controller(2, d0=0.05, radius=470.0, symmetric=True)
     theta0 = c0.theta
     assert res.diagnostics["projecting"].any() and res.diagnostics["in_dead_zone"].any()
@@ -114,14 +121,15 @@ def test_fused_matches_numpy_reference_controller_and_plant():
         np.testing.assert_allclose(c.theta[b, :, 2:].numpy(), ref.omega, rtol=0, atol=1e-9)
 
 
-def test_singular_gain_and_state_limit_freeze_identically_across_engines():
+@pytest.mark.parametrize("engine", FAST)
+def test_singular_gain_and_state_limit_freeze_identically_across_engines(engine):
     """Element 1 gets the singular D = C (NaN torque → NONFINITE_TORQUE); a tight q_limit freezes others later."""
     def poison(c):
         with torch.no_grad():
             c.defuzzification.omega[1] = 0.0
             c.defuzzification.bias[1] = 1.0  # D = C = all ones: exactly singular
     runs = []
-    for eng in ("eager", "fused"):
+    for eng in ("eager", engine):
         c = make_controller(3, d0=0.05, radius=470.0)
         poison(c)
         q0, qd0 = initial_state(3, spread=-0.1)
@@ -135,7 +143,7 @@ def test_singular_gain_and_state_limit_freeze_identically_across_engines():
     assert_runs_close(*runs)
     # resume: frozen on entry, state held, parameters of frozen elements untouched
     more = []
-    for (r, c), eng in zip(runs, ("eager", "fused")):
+    for (r, c), eng in zip(runs, ("eager", engine)):
         before = c.theta.clone()
         m = simulate(TwoLinkArm.paper_true("paper", dtype=F64), c, PaperTrajectory(dtype=F64), t_end=0.35,
                      engine=eng, **r.resume_kwargs())
@@ -145,7 +153,8 @@ def test_singular_gain_and_state_limit_freeze_identically_across_engines():
     assert_runs_close(*more)
 
 
-def test_chunked_fused_run_with_event_equals_one_eager_run():
+@pytest.mark.parametrize("engine", FAST)
+def test_chunked_fused_run_with_event_equals_one_eager_run(engine):
     event = [(0.05, lambda r: r.set_parameters(m2=2 * r.masses[..., 1]))]
     (one, c1), = both(2, 0.1, engines=("eager",), sim_kw={"events": event})
     c2 = make_controller(2)
@@ -153,7 +162,7 @@ def test_chunked_fused_run_with_event_equals_one_eager_run():
     q0, qd0 = initial_state(2)
     parts, kw = [], dict(q0=q0, qd0=qd0, t0=0.0)
     for t_end in (0.03, 0.07, 0.1):
-        parts.append(simulate(robot, c2, PaperTrajectory(dtype=F64), t_end=t_end, events=event, engine="fused",
+        parts.append(simulate(robot, c2, PaperTrajectory(dtype=F64), t_end=t_end, events=event, engine=engine,
                               **kw))
         kw = parts[-1].resume_kwargs()
     for f in FIELDS:
@@ -164,9 +173,10 @@ def test_chunked_fused_run_with_event_equals_one_eager_run():
     torch.testing.assert_close(c2.theta, c1.theta, rtol=1e-12, atol=1e-9)
 
 
-def test_decimated_recording_and_state_dict_see_the_update():
-    (full, _), = both(2, 0.04, engines=("fused",))
-    (dec, c), = both(2, 0.04, engines=("fused",), sim_kw={"record_every": 3})
+@pytest.mark.parametrize("engine", FAST)
+def test_decimated_recording_and_state_dict_see_the_update(engine):
+    (full, _), = both(2, 0.04, engines=(engine,))
+    (dec, c), = both(2, 0.04, engines=(engine,), sim_kw={"record_every": 3})
     assert dec.q.shape[0] == 14
     for f in FIELDS:
         assert torch.equal(getattr(dec, f), getattr(full, f)[::3]), f
@@ -178,13 +188,14 @@ def test_decimated_recording_and_state_dict_see_the_update():
     assert torch.equal(sd["implication.theta_c"], c.implication.theta_c)
 
 
+@pytest.mark.parametrize("engine", FAST)
 @pytest.mark.parametrize("kw", [dict(normalize=False), dict(adapt=False), dict(integrator="euler"),
                                 dict(integrator="semi_implicit", preset="physical")])
-def test_fused_variants_match_eager(kw):
+def test_fused_variants_match_eager(kw, engine):
     kw = dict(kw)
     sim_kw = {k: kw.pop(k) for k in ("adapt", "integrator") if k in kw}
     robot = TwoLinkArm.paper_true(kw.pop("preset", "paper"), dtype=F64)
-    a, b = both(2, 0.05, robot=robot, sim_kw=sim_kw, **kw)
+    a, b = both(2, 0.05, robot=robot, sim_kw=sim_kw, engines=("eager", engine), **kw)
     assert_runs_close(a, b)
     if sim_kw.get("adapt") is False:
         assert a[0].diagnostics == {} == b[0].diagnostics

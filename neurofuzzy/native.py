@@ -1,0 +1,340 @@
+"""Robot-major CPU engine (``simulate(..., engine="native")``).
+
+The fused step (:mod:`neurofuzzy.fused`) advances all ``B`` robots one control
+period at a time, so every period streams each robot's adapted parameters (1536
+numbers for the paper's 256 rules) through memory several times. Robots are
+independent, so the loops can be swapped: ``csrc/native_loop.c`` runs a whole
+segment of control periods for one robot before it moves to the next, and the
+robot's parameters stay in the L1 cache. The arithmetic of each step is that of
+:class:`~neurofuzzy.fused.FusedLoop` (summation order aside): float64 runs agree with
+the eager and fused engines to ~1e-12 (``tests/test_native.py``).
+
+The C file is compiled on first use with the system C compiler (``$CC``, default
+``cc``; ``-O3 -march=native``) into ``$NEUROFUZZY_CACHE`` (default
+``~/.cache/neurofuzzy``), once per dtype, source and CPU, and loaded with
+:mod:`ctypes`. Robots are split over ``torch.get_num_threads()`` threads (the
+calls release the GIL).
+
+Scope: an :class:`~neurofuzzy.AdaptiveFuzzyController` with ``n = 2`` joints and one
+error rule per joint, Sigmoid/Gaussian labels (the paper's), product or min
+t-norm, on a :class:`~neurofuzzy.TwoLinkArm` with the paper's disturbance or none,
+tracking a reference shared by all robots, on the CPU in float32 or float64.
+:func:`unsupported_reason` names what is outside it; ``engine="auto"`` then uses the
+fused engine.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import warnings
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import torch
+
+from .disturbances import NoDisturbance, PaperDisturbance
+from .errors import ConfigError
+from .fused import FusedLoop, unsupported_reason as fused_unsupported_reason
+from .robots import TwoLinkArm
+from .simulation import SimulationResult
+
+__all__ = ["NativeLoop", "NativeUnavailable", "unsupported_reason", "available", "simulate_native"]
+
+SOURCE = Path(__file__).with_name("csrc") / "native_loop.c"
+SEGMENT = 1000  # control periods per kernel call (Ctrl-C and progress are seen between calls)
+
+# Argument layout of nf_native_run (mirrors the enums of native_loop.c).
+PTRS = ("q", "qd", "frozen", "reason", "step_of", "ref", "sint", "rec", "centre", "slope", "width", "is_sig",
+        "x_scale", "gains", "theta_c", "alpha", "omega", "bias", "P1", "r_inv", "plant", "work")
+INTS = ("L", "m", "k0", "nsteps", "rec_every", "B", "nsub", "nstage", "normalize", "tnorm_min", "alpha_live",
+        "adapt", "symmetric", "integrator", "dist", "paper_preset", "labels_batched", "ctrl_batched",
+        "plant_batched", "row_width")
+DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap", "rcond", "norm_eps", "tiny",
+        "K00", "K01", "K10", "K11", "kt0", "kt1")
+PLANT_KEYS = ("a", "a2", "b", "m11c", "J1", "m22", "g2c", "g1c")
+INTEGRATOR_CODES = {"rk4": 0, "euler": 1, "semi_implicit": 2}
+STAGES = {"rk4": 3, "euler": 1, "semi_implicit": 1}
+MAX_LABELS = 64
+
+
+class NativeUnavailable(RuntimeError):
+    """The C kernel could not be compiled or loaded (no C compiler, say)."""
+
+
+_lock = threading.Lock()
+_libs: dict[torch.dtype, ctypes.CDLL] = {}
+_failed: dict[torch.dtype, str] = {}
+_pool: ThreadPoolExecutor | None = None
+
+
+def _cpu_key() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return line
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("NEUROFUZZY_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "neurofuzzy")
+    return Path(root)
+
+
+def _compile(dtype: torch.dtype) -> Path:
+    real, suffix = ("float", "f32") if dtype == torch.float32 else ("double", "f64")
+    cc = os.environ.get("CC", "cc")
+    flags = ["-O3", "-march=native", "-ffp-contract=fast", "-mprefer-vector-width=512", "-fopenmp-simd", "-fPIC", "-shared", "-std=c11", f"-DREAL={real}",
+             f"-DSUFFIX={suffix}"]
+    src = SOURCE.read_bytes()
+    key = hashlib.sha256(src + " ".join([cc, *flags, _cpu_key()]).encode()).hexdigest()[:16]
+    out = _cache_dir() / f"native_loop_{suffix}_{key}.so"
+    if out.is_file():
+        return out
+    if shutil.which(cc) is None:
+        raise NativeUnavailable(f"no C compiler {cc!r} on PATH (set $CC)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
+    os.close(fd)
+    try:
+        proc = subprocess.run([cc, *flags, str(SOURCE), "-o", tmp, "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            first = next((ln for ln in proc.stderr.splitlines() if ln.strip()), "no message")
+            raise NativeUnavailable(f"{cc} failed to compile {SOURCE.name}: {first}")
+        os.replace(tmp, out)  # atomic: concurrent processes see a whole file or none
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def _library(dtype: torch.dtype) -> ctypes.CDLL:
+    """The compiled kernel for ``dtype`` (compiled once per process and cached on disk)."""
+    with _lock:
+        if dtype in _libs:
+            return _libs[dtype]
+        if dtype in _failed:
+            raise NativeUnavailable(_failed[dtype])
+        try:
+            lib = ctypes.CDLL(str(_compile(dtype)))
+        except (NativeUnavailable, OSError) as err:
+            _failed[dtype] = str(err)
+            raise NativeUnavailable(str(err)) from None
+        fn = getattr(lib, "nf_native_run_" + ("f32" if dtype == torch.float32 else "f64"))
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
+        fn.restype = None
+        lib.run = fn
+        _libs[dtype] = lib
+        return lib
+
+
+def available(dtype: torch.dtype = torch.float64) -> bool:
+    """Whether the kernel compiles and loads on this machine."""
+    try:
+        _library(dtype)
+        return True
+    except NativeUnavailable:
+        return False
+
+
+def unsupported_reason(robot, controller, trajectory, *, adapt: bool, B: int, dtype, device) -> str | None:
+    """Why the native engine cannot run this setup (``None`` when it can)."""
+    why = fused_unsupported_reason(robot, controller, adapt=adapt, B=B)
+    if why is not None:
+        return why
+    if torch.device(device).type != "cpu":
+        return f"it runs on the CPU, the state is on {device}"
+    if dtype not in (torch.float32, torch.float64):
+        return f"dtype must be float32 or float64, got {dtype}"
+    if type(robot) is not TwoLinkArm:
+        return f"robot must be a TwoLinkArm (closed-form dynamics), got {type(robot).__name__}"
+    if type(robot.disturbance) not in (PaperDisturbance, NoDisturbance):
+        return f"disturbance must be the paper's or none, got {type(robot.disturbance).__name__}"
+    c = controller
+    rm = c.rule_matching
+    from .fused import _direct_labels
+
+    labels = _direct_labels(rm.membership)
+    if labels is None:
+        return "memberships must be Sigmoid/Gaussian label sets (the paper's)"
+    if labels[0].shape[-1] > MAX_LABELS:
+        return f"at most {MAX_LABELS} labels per input, got {labels[0].shape[-1]}"
+    if rm.tnorm not in ("product", "min"):
+        return f"t-norm must be 'product' or 'min', got {rm.tnorm!r}"
+    for name, x in (("theta_c", c.implication.theta_c), ("alpha", c.implication.alpha),
+                    ("omega", c.defuzzification.omega)):
+        if x.dtype != dtype or x.device.type != "cpu" or not x.is_contiguous():
+            return f"controller parameter {name} must be a contiguous CPU {dtype} tensor"
+    try:
+        ref = trajectory(torch.zeros((), dtype=dtype))
+    except Exception as err:  # noqa: BLE001 - any trajectory that cannot be probed is out of scope
+        return f"the trajectory could not be evaluated at t = 0 ({type(err).__name__})"
+    if tuple(ref.q.shape) != (robot.n,):
+        return f"the reference must be shared by all robots (shape (n,)), got {tuple(ref.q.shape)}"
+    return None
+
+
+def _threads() -> ThreadPoolExecutor:
+    global _pool
+    n = max(1, torch.get_num_threads())
+    if _pool is None or _pool._max_workers != n:  # noqa: SLF001
+        if _pool is not None:
+            _pool.shutdown(wait=True)
+        _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="neurofuzzy-native")
+    return _pool
+
+
+class NativeLoop(FusedLoop):
+    """The fused loop's setup (hoisted constants, θ in place) driving the C kernel.
+
+    Shape: as :class:`~neurofuzzy.fused.FusedLoop`; :meth:`run` advances ``q, qd: (B, 2)``,
+    ``frozen: (B,)`` bool, ``reason, step_of: (B,)`` int64 in place and writes the record
+    rows ``(T, B, row_width)``.
+    """
+
+    def __init__(self, robot, controller, trajectory, *, integrator: str, dt: float, control_period: float,
+                 n_sub: int, adapt: bool, q_limit: float, qd_limit: float, B: int, dtype: torch.dtype, device):
+        why = unsupported_reason(robot, controller, trajectory, adapt=adapt, B=B, dtype=dtype, device=device)
+        if why is not None:
+            raise ConfigError(f"engine='native' does not support this setup: {why}")
+        self.lib = _library(dtype)  # NativeUnavailable propagates: the caller decides to fall back
+        super().__init__(robot, controller, trajectory, integrator=integrator, dt=dt, control_period=control_period,
+                         n_sub=n_sub, adapt=adapt, q_limit=q_limit, qd_limit=qd_limit, B=B, dtype=dtype,
+                         device=device)
+        self.integrator = integrator
+        centre, slope, width, is_sig = self.labels
+        L = centre.shape[-1]
+        self.L = L
+        self.keep = {  # read-only inputs, contiguous copies in the kernel's layout
+            "centre": centre.contiguous(), "slope": slope.contiguous(), "width": width.contiguous(),
+            "is_sig": is_sig.to(torch.uint8).contiguous(),
+            "x_scale": torch.as_tensor(self.x_scale, dtype=dtype).expand(4).contiguous(),
+            "gains": self.gains.contiguous(), "bias": self.bias.detach().contiguous(),
+            "P1": self.P1.contiguous(), "r_inv": self.r_inv.contiguous(),
+        }
+        self.labels_batched = centre.dim() == 3
+        tiny = torch.finfo(dtype).tiny
+        self.dbl = {"dt": self.dt, "cp": self.cp, "q_limit": self.q_limit, "qd_limit": self.qd_limit,
+                    "d0_sq": self.d0 * self.d0, "radius": self.radius, "eps_star": self.eps_star,
+                    "cap": self.radius + self.eps_star, "rcond": self.rcond, "norm_eps": float(self.norm_eps),
+                    "tiny": tiny, "K00": 0.0, "K01": 0.0, "K10": 0.0, "K11": 0.0, "kt0": 0.0, "kt1": 0.0}
+        self.ints = {"L": L, "m": self.m, "rec_every": 1, "B": B, "nsub": self.n_sub,
+                     "nstage": STAGES[integrator], "normalize": int(bool(self.normalize)),
+                     "tnorm_min": int(self.tnorm == "min"), "alpha_live": int(self.alpha_live),
+                     "adapt": int(self.adapt), "symmetric": int(bool(self.symmetric)),
+                     "integrator": INTEGRATOR_CODES[integrator], "labels_batched": int(self.labels_batched),
+                     "ctrl_batched": int(self.batched), "row_width": self.row_width}
+        self._native_robot()
+
+    def refresh_robot(self) -> None:
+        super().refresh_robot()
+        if hasattr(self, "ints"):
+            self._native_robot()
+
+    def _native_robot(self) -> None:
+        k = self.plant
+        consts = torch.broadcast_tensors(*(torch.as_tensor(k[name], dtype=self.dtype) for name in PLANT_KEYS))
+        self.plant_arr = torch.stack(consts, -1).contiguous()  # (B?, 8)
+        self.ints["plant_batched"] = int(self.plant_arr.dim() == 2)
+        self.ints["dist"] = int(self.dist_kind == "paper")
+        self.ints["paper_preset"] = int(self.robot.preset == "paper")
+        if self.dist_kind == "paper":
+            (self.dbl["K00"], self.dbl["K01"]), (self.dbl["K10"], self.dbl["K11"]) = self.dist_K
+            self.dbl["kt0"], self.dbl["kt1"] = self.dist_kt
+
+    def tables(self, times: list[float]):
+        """Reference ``(S, 3, 2)`` and sines of the plant's stage times ``(S, n_sub, stages)``
+        for control steps starting at ``times`` (python floats, float64 accumulation)."""
+        dtype = self.dtype
+        t = torch.tensor(times, dtype=torch.float64)
+        ref = self.trajectory(t.to(dtype))
+        ref = torch.stack([x.to(dtype).reshape(len(times), 2) for x in ref], 1).contiguous()
+        if self.dist_kind != "paper":
+            return ref, torch.zeros(1, dtype=dtype)
+        tj = (t[:, None] + torch.tensor(self.offsets, dtype=torch.float64)).to(dtype)  # (S, n_sub)
+        h = 0.5 * self.dt
+        stages = [tj] if STAGES[self.integrator] == 1 else [tj, tj + h, tj + self.dt]
+        return ref, torch.sin(torch.stack(stages, -1)).contiguous()
+
+    def run(self, q, qd, frozen, reason, step_of, packed, k0: int, times: list[float], record_every: int) -> None:
+        """Control steps ``k0 .. k0 + len(times) − 1`` of every robot, in place."""
+        S = len(times)
+        if S == 0:
+            return
+        ref, sint = self.tables(times)
+        tensors = dict(self.keep, q=q, qd=qd, frozen=frozen.view(torch.uint8), reason=reason, step_of=step_of,
+                       ref=ref, sint=sint, rec=packed, theta_c=self.theta_c, alpha=self.alpha, omega=self.omega,
+                       plant=self.plant_arr)
+        for name in ("q", "qd", "reason", "step_of", "rec"):
+            assert tensors[name].is_contiguous(), name
+        ints = dict(self.ints, k0=k0, nsteps=S, rec_every=record_every)
+        iv = (ctypes.c_int64 * len(INTS))(*(int(ints[name]) for name in INTS))
+        dv = (ctypes.c_double * len(DBLS))(*(float(self.dbl[name]) for name in DBLS))
+        B = self.B
+        n_threads = max(1, min(torch.get_num_threads(), B // 8 or 1))
+        bounds = [B * i // n_threads for i in range(n_threads + 1)]
+        work = torch.empty(n_threads, 2 * self.m, dtype=self.dtype)
+        calls = []
+        for i in range(n_threads):
+            tensors["work"] = work[i]
+            ptrs = (ctypes.c_void_p * len(PTRS))(*(tensors[name].data_ptr() for name in PTRS))
+            calls.append((ptrs, bounds[i], bounds[i + 1]))
+        if n_threads == 1:
+            ptrs, b0, b1 = calls[0]
+            self.lib.run(ptrs, iv, dv, b0, b1)
+        else:
+            futures = [_threads().submit(self.lib.run, ptrs, iv, dv, b0, b1) for ptrs, b0, b1 in calls]
+            for f in futures:
+                f.result()
+        del ref, sint, work  # kept alive until every call has returned
+        if self.adapt:  # the kernel wrote θ behind autograd's back: let it see the in-place change
+            for x in (self.theta_c, self.alpha, self.omega):
+                torch.autograd.graph.increment_version(x)
+
+
+def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, frozen, reason, step_of, pending,
+                    progress) -> SimulationResult:
+    """The ``simulate`` loop on :class:`NativeLoop`: segments of up to ``SEGMENT`` control
+    periods, split at events; same timing, freezing, diagnostics and resume as the other
+    engines. ``progress`` is called at the end of each segment."""
+    from .simulation import _result_from_packed
+
+    B, n = q0.shape
+    cp = loop.cp
+    packed = torch.empty(T, B, loop.row_width, dtype=loop.dtype)
+    q, qd = q0.clone().contiguous(), qd0.clone().contiguous()
+    frozen, reason, step_of = frozen.clone().contiguous(), reason.clone().contiguous(), step_of.clone().contiguous()
+    t_py, k, times = t0, 0, []
+    while k < n_steps:
+        fired = False
+        while pending and pending[0][0] <= t_py + cp / 2:
+            pending.pop(0)[1](loop.robot)
+            fired = True
+        if fired:
+            loop.refresh_robot()
+        seg = []
+        while k + len(seg) < n_steps and len(seg) < SEGMENT and not (seg and pending and pending[0][0] <= t_py + cp / 2):
+            seg.append(t_py)
+            if (k + len(seg) - 1) % record_every == 0:
+                times.append(t_py)
+            t_py += cp
+        loop.run(q, qd, frozen, reason, step_of, packed, k, seg, record_every)
+        k += len(seg)
+        if progress is not None:
+            progress(k, n_steps, {"t": t_py, "q": q, "diverged": frozen})
+    if progress is not None:
+        progress(n_steps, n_steps, {"t": t_py, "q": q, "diverged": frozen})
+    return _result_from_packed(loop, packed, times, q, qd, frozen, reason, step_of, t_py, n_steps, T)
+
+
+def warn_fallback(err: Exception) -> None:
+    warnings.warn(f"engine 'native' is unavailable ({err}); running the fused engine", stacklevel=3)

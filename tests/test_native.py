@@ -1,0 +1,165 @@
+"""The native C engine (``simulate(engine="native")``): its own variants, invariances and fallbacks.
+
+The tests it shares with the fused engine (eager agreement with dead-zone and
+projection, the NumPy references, divergence freezing, events, decimated recording)
+are parametrised in ``tests/test_fused.py``. No timed tests.
+"""
+import copy
+import warnings
+
+import pytest
+import torch
+
+from neurofuzzy import (AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot,
+                        native, simulate)
+from neurofuzzy.disturbances import NoDisturbance
+from neurofuzzy.errors import ConfigError
+from neurofuzzy.membership import paper_labels
+from tests.test_fused import FIELDS, assert_runs_close, both, initial_state, make_controller
+
+F64 = torch.float64
+
+pytestmark = pytest.mark.skipif(not native.available(F64), reason="no C compiler for the native engine")
+
+
+def run(engine, c, robot=None, t_end=0.1, B=2, traj=None, **kw):
+    c = copy.deepcopy(c)
+    robot = copy.deepcopy(robot) if robot is not None else TwoLinkArm.paper_true("paper", dtype=F64)
+    q0, qd0 = initial_state(B, spread=0.01)
+    res = simulate(robot, c, traj or PaperTrajectory(dtype=F64), q0, qd0, t_end=t_end, engine=engine, **kw)
+    return res, c
+
+
+def assert_identical(a, b):
+    (ra, ca), (rb, cb) = a, b
+    for f in FIELDS + ("diverged", "diverged_step", "diverged_reason", "q_final", "qd_final"):
+        assert torch.equal(getattr(ra, f), getattr(rb, f)), f
+    for k, v in ra.diagnostics.items():
+        assert torch.equal(v, rb.diagnostics[k]), k
+    assert torch.equal(ca.theta, cb.theta)
+
+
+@pytest.mark.parametrize("case", ["min_tnorm", "live_alpha", "batched_labels", "no_disturbance", "physical_rk4"])
+def test_native_variants_match_eager(case):
+    B, robot, kw = 2, TwoLinkArm.paper_true("paper", dtype=F64), {}
+    if case == "min_tnorm":
+        kw = dict(tnorm="min")
+    elif case == "live_alpha":  # R^(a) finite: the α block of eq. (21) adapts, f̃ enters every sum
+        kw = dict(adaptation_weights=[[0.01, 0.02, 500.0, 333.3], [0.005, 0.01, 333.3, 500.0]], d0=1e-4)
+    elif case == "batched_labels":  # one label set per robot
+        labels = paper_labels(4, dtype=F64, batch_shape=(B,), validate=False)
+        with torch.no_grad():
+            for p in labels.parameters():
+                p.mul_(1 + 0.05 * torch.arange(B, dtype=F64).view(B, *([1] * (p.dim() - 1))))
+        kw = dict(membership=labels)
+    elif case == "no_disturbance":
+        robot = TwoLinkArm.paper_true("paper", dtype=F64, disturbance=NoDisturbance())
+    else:
+        robot = TwoLinkArm.paper_true("physical", dtype=F64)
+    if case == "batched_labels":  # (the LS init takes shared labels; random consequents instead)
+        c = AdaptiveFuzzyController(2, batch_shape=(B,), dtype=F64, validate=False, d0=1e-4, **kw)
+        c.randomize_consequents_(generator=torch.Generator().manual_seed(3))
+        a, b = run("eager", c, t_end=0.2), run("native", c, t_end=0.2)
+    else:
+        a, b = both(B, 0.2, robot=robot, engines=("eager", "native"), **kw)
+    assert a[0].diagnostics["in_dead_zone"].float().mean() < 1  # the law ran
+    assert_runs_close(a, b)
+    if case == "live_alpha":
+        assert not torch.equal(b[1].implication.alpha, make_controller(B, **kw).implication.alpha)
+
+
+def test_segments_threads_and_chunks_do_not_change_a_single_bit(monkeypatch):
+    """Robot-major order: the kernel's segment length, the thread split and where a run is cut
+    leave every result bitwise the same."""
+    c = make_controller(16, d0=0.05, radius=470.0)
+    one = run("native", c, B=16, t_end=0.3)
+    monkeypatch.setattr(native, "SEGMENT", 7)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        split = run("native", c, B=16, t_end=0.3)
+    finally:
+        torch.set_num_threads(threads)
+    assert_identical(one, split)
+    # the same run in three calls
+    ce, robot = copy.deepcopy(c), TwoLinkArm.paper_true("paper", dtype=F64)
+    q0, qd0 = initial_state(16, spread=0.01)
+    kw, parts = dict(q0=q0, qd0=qd0, t0=0.0), []
+    for t_end in (0.05, 0.21, 0.3):
+        parts.append(simulate(robot, ce, PaperTrajectory(dtype=F64), t_end=t_end, engine="native", **kw))
+        kw = parts[-1].resume_kwargs()
+    for f in FIELDS:
+        assert torch.equal(torch.cat([getattr(p, f) for p in parts]), getattr(one[0], f)), f
+    assert torch.equal(ce.theta, one[1].theta)
+
+
+def test_float32_native_tracks_float64():
+    c64 = make_controller(4, d0=0.05, radius=470.0)
+    c32 = copy.deepcopy(c64).to(torch.float32)
+    r64, _ = run("native", c64, B=4, t_end=0.5)
+    q0, qd0 = initial_state(4, dtype=torch.float32, spread=0.01)
+    r32 = simulate(TwoLinkArm.paper_true("paper", dtype=torch.float32), c32, PaperTrajectory(dtype=torch.float32),
+                   q0, qd0, t_end=0.5, engine="native")
+    assert r32.q.dtype == torch.float32
+    torch.testing.assert_close(r32.e.double(), r64.e, rtol=0, atol=1e-4)
+
+
+def test_progress_is_called_per_segment_and_at_the_end(monkeypatch):
+    monkeypatch.setattr(native, "SEGMENT", 30)
+    seen = []
+    run("native", make_controller(2), t_end=0.1, progress=lambda k, total, info: seen.append((k, total)))
+    assert seen == [(30, 100), (60, 100), (90, 100), (100, 100), (100, 100)]
+
+
+def test_unsupported_setups_name_the_reason_and_auto_falls_back():
+    c = make_controller(2)
+    traj = SinusoidTrajectory(torch.rand(2, 2, 1, dtype=F64), torch.ones(2, 2, 1, dtype=F64))  # one per robot
+    with pytest.raises(ConfigError, match="shared by all robots"):
+        run("native", c, traj=traj)
+    auto, fused = run("auto", c, traj=traj), run("fused", c, traj=traj)
+    assert_identical(auto, fused)
+    inf = float("inf")
+    w = [[0.005, inf, 3000.0, 2000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0, 2000.0],
+         [0.0025, inf, 2000.0, 2000.0, 3000.0]]
+    c3 = AdaptiveFuzzyController(3, batch_shape=(2,), dtype=F64, validate=False, adaptation_weights=w)
+    q0 = torch.zeros(2, 3, dtype=F64)
+    with pytest.raises(ConfigError, match="TwoLinkArm"):
+        simulate(make_robot("planar3", dtype=F64), c3, SinusoidTrajectory([[0.3], [0.3], [0.2]], [[1.5]] * 3,
+                                                                        dtype=F64), q0, q0, t_end=0.01,
+                 engine="native")
+
+
+def test_auto_prefers_native_on_the_paper_setup():
+    c = make_controller(2)
+    assert_identical(run("auto", c), run("native", c))
+
+
+def test_without_a_c_compiler_native_warns_and_runs_fused(monkeypatch, tmp_path):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setenv("NEUROFUZZY_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(native, "_libs", {})
+    monkeypatch.setattr(native, "_failed", {})
+    assert not native.available(F64)
+    c = make_controller(2)
+    with pytest.warns(UserWarning, match="no C compiler"):
+        res = run("native", c)
+    assert_identical(res, run("fused", c))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(native.NativeUnavailable, match="no C compiler"):
+            native.NativeLoop(TwoLinkArm.paper_true("paper", dtype=F64), c, PaperTrajectory(dtype=F64),
+                              integrator="rk4", dt=1e-3, control_period=1e-3, n_sub=1, adapt=True, q_limit=100.0,
+                              qd_limit=1000.0, B=2, dtype=F64, device="cpu")
+
+
+def test_a_compile_error_is_one_line_and_cached(monkeypatch, tmp_path):
+    bad = tmp_path / "broken.c"
+    bad.write_text("this is not C\n")
+    monkeypatch.setattr(native, "SOURCE", bad)
+    monkeypatch.setenv("NEUROFUZZY_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(native, "_libs", {})
+    monkeypatch.setattr(native, "_failed", {})
+    with pytest.raises(native.NativeUnavailable, match="failed to compile broken.c") as err:
+        native._library(F64)
+    assert "\n" not in str(err.value)
+    assert not any((tmp_path / "cache").iterdir())  # no half-written library left behind
