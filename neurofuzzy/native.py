@@ -27,6 +27,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -41,6 +42,7 @@ from .disturbances import NoDisturbance, PaperDisturbance
 from .errors import ConfigError
 from .fused import FusedLoop, unsupported_reason as fused_unsupported_reason
 from .robots import TwoLinkArm
+from .trajectories import QuinticTrajectory, SinusoidTrajectory
 from .simulation import SimulationResult
 
 __all__ = ["NativeLoop", "NativeUnavailable", "unsupported_reason", "available", "simulate_native"]
@@ -90,26 +92,35 @@ def _cache_dir() -> Path:
     return Path(root)
 
 
-def _compile(dtype: torch.dtype) -> Path:
+def _compile(dtype: torch.dtype, rebuild: bool = False) -> Path:
+    """Path of the compiled kernel for ``dtype``, building it if it is not cached.
+
+    ``-ffp-contract=fast`` lets the compiler fuse multiply-adds (rounding differs from
+    torch's by an ulp here and there). Where ``-march=native`` is not understood, the
+    build is retried without it."""
     real, suffix = ("float", "f32") if dtype == torch.float32 else ("double", "f64")
-    cc = os.environ.get("CC", "cc")
-    flags = ["-O3", "-march=native", "-ffp-contract=fast", "-mprefer-vector-width=512", "-fopenmp-simd", "-fPIC", "-shared", "-std=c11", f"-DREAL={real}",
-             f"-DSUFFIX={suffix}"]
+    cc = shlex.split(os.environ.get("CC") or "cc")
+    base = ["-O3", "-ffp-contract=fast", "-fopenmp-simd", "-fPIC", "-shared", "-std=c11", f"-DREAL={real}",
+            f"-DSUFFIX={suffix}"]
     src = SOURCE.read_bytes()
-    key = hashlib.sha256(src + " ".join([cc, *flags, _cpu_key()]).encode()).hexdigest()[:16]
+    key = hashlib.sha256(src + " ".join([*cc, *base, _cpu_key()]).encode()).hexdigest()[:16]
     out = _cache_dir() / f"native_loop_{suffix}_{key}.so"
-    if out.is_file():
+    if out.is_file() and not rebuild:
         return out
-    if shutil.which(cc) is None:
-        raise NativeUnavailable(f"no C compiler {cc!r} on PATH (set $CC)")
+    if not cc or shutil.which(cc[0]) is None:
+        raise NativeUnavailable(f"no C compiler {' '.join(cc)!r} on PATH (set $CC)")
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
     try:
-        proc = subprocess.run([cc, *flags, str(SOURCE), "-o", tmp, "-lm"], capture_output=True, text=True)
-        if proc.returncode != 0:
+        for flags in (["-march=native", *base], base):
+            proc = subprocess.run([*cc, *flags, str(SOURCE), "-o", tmp, "-lm"], capture_output=True, text=True)
+            if proc.returncode == 0:
+                break
+        else:
             first = next((ln for ln in proc.stderr.splitlines() if ln.strip()), "no message")
-            raise NativeUnavailable(f"{cc} failed to compile {SOURCE.name}: {first}")
+            raise NativeUnavailable(f"{' '.join(cc)} failed to compile {SOURCE.name}: {first}")
+        os.chmod(tmp, 0o755)  # mkstemp made it private; a shared cache must be loadable by all
         os.replace(tmp, out)  # atomic: concurrent processes see a whole file or none
     finally:
         if os.path.exists(tmp):
@@ -125,7 +136,10 @@ def _library(dtype: torch.dtype) -> ctypes.CDLL:
         if dtype in _failed:
             raise NativeUnavailable(_failed[dtype])
         try:
-            lib = ctypes.CDLL(str(_compile(dtype)))
+            try:
+                lib = ctypes.CDLL(str(_compile(dtype)))
+            except OSError:  # a corrupt cached library: build it again, once
+                lib = ctypes.CDLL(str(_compile(dtype, rebuild=True)))
         except (NativeUnavailable, OSError) as err:
             _failed[dtype] = str(err)
             raise NativeUnavailable(str(err)) from None
@@ -166,8 +180,8 @@ def unsupported_reason(robot, controller, trajectory, *, adapt: bool, B: int, dt
     labels = _direct_labels(rm.membership)
     if labels is None:
         return "memberships must be Sigmoid/Gaussian label sets (the paper's)"
-    if labels[0].shape[-1] > MAX_LABELS:
-        return f"at most {MAX_LABELS} labels per input, got {labels[0].shape[-1]}"
+    if not 2 <= labels[0].shape[-1] <= MAX_LABELS:
+        return f"needs 2 to {MAX_LABELS} labels per input, got {labels[0].shape[-1]}"
     if rm.tnorm not in ("product", "min"):
         return f"t-norm must be 'product' or 'min', got {rm.tnorm!r}"
     for name, x in (("theta_c", c.implication.theta_c), ("alpha", c.implication.alpha),
@@ -183,14 +197,15 @@ def unsupported_reason(robot, controller, trajectory, *, adapt: bool, B: int, dt
     return None
 
 
-def _threads() -> ThreadPoolExecutor:
+def _threads(n: int) -> ThreadPoolExecutor:
+    """A pool of at least ``n`` worker threads (grown, never shrunk, under the lock)."""
     global _pool
-    n = max(1, torch.get_num_threads())
-    if _pool is None or _pool._max_workers != n:  # noqa: SLF001
-        if _pool is not None:
-            _pool.shutdown(wait=True)
-        _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="neurofuzzy-native")
-    return _pool
+    with _lock:
+        if _pool is None or _pool._max_workers < n:  # noqa: SLF001
+            old, _pool = _pool, ThreadPoolExecutor(max_workers=n, thread_name_prefix="neurofuzzy-native")
+            if old is not None:
+                old.shutdown(wait=False)
+        return _pool
 
 
 class NativeLoop(FusedLoop):
@@ -214,13 +229,17 @@ class NativeLoop(FusedLoop):
         centre, slope, width, is_sig = self.labels
         L = centre.shape[-1]
         self.L = L
-        self.keep = {  # read-only inputs, contiguous copies in the kernel's layout
-            "centre": centre.contiguous(), "slope": slope.contiguous(), "width": width.contiguous(),
-            "is_sig": is_sig.to(torch.uint8).contiguous(),
-            "x_scale": torch.as_tensor(self.x_scale, dtype=dtype).expand(4).contiguous(),
-            "gains": self.gains.contiguous(), "bias": self.bias.detach().contiguous(),
-            "P1": self.P1.contiguous(), "r_inv": self.r_inv.contiguous(),
+        real = dict(dtype=dtype, device="cpu")
+        self.keep = {  # read-only inputs: contiguous copies in the kernel's dtype and layout
+            "centre": centre.to(**real).contiguous(), "slope": slope.to(**real).contiguous(),
+            "width": width.to(**real).contiguous(), "is_sig": is_sig.to(torch.uint8).contiguous(),
+            "x_scale": torch.as_tensor(self.x_scale).to(**real).expand(4).contiguous(),
+            "gains": self.gains.to(**real).contiguous(), "bias": self.bias.detach().to(**real).contiguous(),
+            "P1": self.P1.to(**real).contiguous(), "r_inv": self.r_inv.to(**real).contiguous(),
         }
+        # Trajectories documented to take a vector of times are evaluated once per segment;
+        # any other callable is called per step with a 0-dim time, as the fused engine does.
+        self.vector_time = isinstance(trajectory, (SinusoidTrajectory, QuinticTrajectory))
         self.labels_batched = centre.dim() == 3
         tiny = torch.finfo(dtype).tiny
         self.dbl = {"dt": self.dt, "cp": self.cp, "q_limit": self.q_limit, "qd_limit": self.qd_limit,
@@ -241,6 +260,10 @@ class NativeLoop(FusedLoop):
             self._native_robot()
 
     def _native_robot(self) -> None:
+        if not self.closed_form or self.dist_kind == "call":
+            raise ConfigError(
+                "engine='native': an event changed the robot to one it does not support (a "
+                f"{type(self.robot).__name__} with a {type(self.robot.disturbance).__name__}); use engine='fused'")
         k = self.plant
         consts = torch.broadcast_tensors(*(torch.as_tensor(k[name], dtype=self.dtype) for name in PLANT_KEYS))
         self.plant_arr = torch.stack(consts, -1).contiguous()  # (B?, 8)
@@ -254,12 +277,16 @@ class NativeLoop(FusedLoop):
     def tables(self, times: list[float]):
         """Reference ``(S, 3, 2)`` and sines of the plant's stage times ``(S, n_sub, stages)``
         for control steps starting at ``times`` (python floats, float64 accumulation)."""
-        dtype = self.dtype
+        dtype, S = self.dtype, len(times)
         t = torch.tensor(times, dtype=torch.float64)
-        ref = self.trajectory(t.to(dtype))
-        ref = torch.stack([x.to(dtype).reshape(len(times), 2) for x in ref], 1).contiguous()
+        if self.vector_time:
+            ref = torch.stack([x.to(dtype).expand(S, 2) for x in self.trajectory(t.to(dtype))], 1)
+        else:
+            ref = torch.stack([torch.stack([x.to(dtype).reshape(2) for x in self.trajectory(tk)])
+                               for tk in t.to(dtype)])
+        ref = ref.contiguous()  # (S, 3, 2)
         if self.dist_kind != "paper":
-            return ref, torch.zeros(1, dtype=dtype)
+            return ref, torch.zeros(S, self.n_sub, STAGES[self.integrator], dtype=dtype)
         tj = (t[:, None] + torch.tensor(self.offsets, dtype=torch.float64)).to(dtype)  # (S, n_sub)
         h = 0.5 * self.dt
         stages = [tj] if STAGES[self.integrator] == 1 else [tj, tj + h, tj + self.dt]
@@ -282,7 +309,7 @@ class NativeLoop(FusedLoop):
         B = self.B
         n_threads = max(1, min(torch.get_num_threads(), B // 8 or 1))
         bounds = [B * i // n_threads for i in range(n_threads + 1)]
-        work = torch.empty(n_threads, 2 * self.m, dtype=self.dtype)
+        work = torch.empty(n_threads, 2 * self.m + self.L ** 2 + self.L ** 3, dtype=self.dtype)
         calls = []
         for i in range(n_threads):
             tensors["work"] = work[i]
@@ -292,7 +319,8 @@ class NativeLoop(FusedLoop):
             ptrs, b0, b1 = calls[0]
             self.lib.run(ptrs, iv, dv, b0, b1)
         else:
-            futures = [_threads().submit(self.lib.run, ptrs, iv, dv, b0, b1) for ptrs, b0, b1 in calls]
+            pool = _threads(n_threads)
+            futures = [pool.submit(self.lib.run, ptrs, iv, dv, b0, b1) for ptrs, b0, b1 in calls]
             for f in futures:
                 f.result()
         del ref, sint, work  # kept alive until every call has returned
@@ -329,8 +357,8 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
             t_py += cp
         loop.run(q, qd, frozen, reason, step_of, packed, k, seg, record_every)
         k += len(seg)
-        if progress is not None:
-            progress(k, n_steps, {"t": t_py, "q": q, "diverged": frozen})
+        if progress is not None and k < n_steps:  # snapshots: the kernel updates q and frozen in place
+            progress(k, n_steps, {"t": t_py, "q": q.clone(), "diverged": frozen.clone()})
     if progress is not None:
         progress(n_steps, n_steps, {"t": t_py, "q": q, "diverged": frozen})
     return _result_from_packed(loop, packed, times, q, qd, frozen, reason, step_of, t_py, n_steps, T)

@@ -108,7 +108,7 @@ def test_progress_is_called_per_segment_and_at_the_end(monkeypatch):
     monkeypatch.setattr(native, "SEGMENT", 30)
     seen = []
     run("native", make_controller(2), t_end=0.1, progress=lambda k, total, info: seen.append((k, total)))
-    assert seen == [(30, 100), (60, 100), (90, 100), (100, 100), (100, 100)]
+    assert seen == [(30, 100), (60, 100), (90, 100), (100, 100)]
 
 
 def test_unsupported_setups_name_the_reason_and_auto_falls_back():
@@ -163,3 +163,62 @@ def test_a_compile_error_is_one_line_and_cached(monkeypatch, tmp_path):
         native._library(F64)
     assert "\n" not in str(err.value)
     assert not any((tmp_path / "cache").iterdir())  # no half-written library left behind
+
+
+def test_a_trajectory_written_for_scalar_time_is_called_per_step():
+    """simulate's protocol promises a 0-dim t; a callable that stacks its joints on dim 0
+    must not be handed a vector of times."""
+    from neurofuzzy.trajectories import Reference
+
+    def traj(t):
+        t = torch.as_tensor(t, dtype=F64)
+        return Reference(torch.stack((0.3 * torch.sin(t), 0.2 * torch.cos(3 * t))),
+                         torch.stack((0.3 * torch.cos(t), -0.6 * torch.sin(3 * t))),
+                         torch.stack((-0.3 * torch.sin(t), -1.8 * torch.cos(3 * t))))
+
+    c = make_controller(2)
+    a, b = run("fused", c, traj=traj, t_end=0.05), run("native", c, traj=traj, t_end=0.05)
+    assert_runs_close(a, b)
+    torch.testing.assert_close(b[0].q_ref[5, 0], torch.stack(traj(torch.tensor(0.005, dtype=F64)).q.unbind()))
+
+
+def test_an_event_that_installs_an_unsupported_disturbance_is_refused():
+    class Push(torch.nn.Module):
+        def forward(self, q, qd, t):
+            return torch.full_like(q, 50.0)
+
+    def install(robot):
+        robot.disturbance = Push()
+
+    with pytest.raises(ConfigError, match="use engine='fused'"):
+        run("native", make_controller(2), t_end=0.05, events=[(0.02, install)])
+
+
+def test_nan_propagates_as_in_the_fused_clamps():
+    """float32 R^(c) = 1e-39 makes r_inv = inf: the law's NaNs must keep θ unchanged (keep = false),
+    as torch's clamp_min does in the fused step, not be clamped to 0."""
+    w = torch.tensor([[1e-39, float("inf"), 1.0, 1.0], [1.0, float("inf"), 1.0, 1.0]], dtype=F64)
+    c = AdaptiveFuzzyController(2, batch_shape=(2,), dtype=torch.float32, validate=False, adaptation_weights=w)
+    c.randomize_consequents_(generator=torch.Generator().manual_seed(1))
+    assert torch.isinf(c.r_inv[0, 0, 0])
+    robot = TwoLinkArm.paper_true("paper", dtype=torch.float32)
+    q0, qd0 = initial_state(2, dtype=torch.float32, spread=0.01)
+    out = []
+    for eng in ("fused", "native"):
+        ce = copy.deepcopy(c)
+        out.append((simulate(copy.deepcopy(robot), ce, PaperTrajectory(dtype=torch.float32), q0, qd0, t_end=0.005,
+                             engine=eng), ce))
+    (f, cf), (n, cn) = out
+    assert torch.isfinite(cn.theta).all() and not n.diverged.any()
+    assert torch.equal(cn.theta, cf.theta) and torch.equal(cn.theta, c.theta)  # no update was kept
+    torch.testing.assert_close(n.diagnostics["theta_norm"], f.diagnostics["theta_norm"])
+
+
+def test_one_label_per_input_is_outside_the_kernel_and_auto_runs_fused():
+    from neurofuzzy.membership import Gaussian
+
+    c = AdaptiveFuzzyController(2, batch_shape=(2,), dtype=F64, validate=False,
+                                membership=Gaussian(4, centres=[0.0], widths=[1.0], dtype=F64))
+    with pytest.raises(ConfigError, match="2 to 64 labels"):
+        run("native", c, t_end=0.01)
+    assert_identical(run("auto", c, t_end=0.01), run("fused", c, t_end=0.01))

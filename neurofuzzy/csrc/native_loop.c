@@ -122,7 +122,13 @@ static inline real dot(const real *restrict a, const real *restrict b, int64_t m
     return acc;
 }
 
-static inline int finite(real x) { return isfinite(x); }
+static inline int is_finite(real x) { return isfinite(x); }
+
+/* torch's clamp_min / clamp_max / amax / amin: NaN propagates (a plain ternary would drop it). */
+static inline real clamp_lo(real x, real lo) { return x < lo ? lo : x; }
+static inline real clamp_hi(real x, real hi) { return x > hi ? hi : x; }
+static inline real max_nan(real a, real b) { return (a > b || a != a) ? a : b; }
+static inline real min_nan(real a, real b) { return (a < b || a != a) ? a : b; }
 
 /* out[a L + l] = T(x[a], y[l]) for the product or minimum t-norm T (eq. 8). */
 static inline void outer(const real *restrict x, int64_t nx, const real *restrict y, int64_t L,
@@ -153,7 +159,7 @@ static inline void outer(const real *restrict x, int64_t nx, const real *restric
  *   k % rec_every == 0; centre, slope, width (B?, 4, L); is_sig (4, L) uint8; x_scale (4,);
  *   gains (B?, 2, 2); theta_c, alpha (B?, 2, m) and omega (B?, 2, 2, m) in/out;
  *   bias (B?, 2, 2); P1 (B?, 2, 2): second rows of P_i; r_inv (B?, 2, 4);
- *   plant (B?, N_PLANT); work: 2 m reals per robot range (firing and f̃).
+ *   plant (B?, N_PLANT); work: 2 m + L² + L³ reals per robot range (ĝ, f̃, staging).
  */
 void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv, int64_t b0, int64_t b1) {
     real *Q = ptr[P_Q], *QD = ptr[P_QD];
@@ -209,8 +215,8 @@ void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv,
                     mu[dd][l] = IS_SIG[dd * L + l] ? 1 / (1 + exp(-(slo[dd * L + l] * z))) : exp(-gz * gz);
                 }
             {   /* ĝ_j = ((μ0 μ1) μ2) μ3 over j = ((i0 L + i1) L + i2) L + i3, the fused order;
-                   the partial products are staged in the f̃ buffer (L² + L³ ≤ m). */
-                real *p01 = ft, *p012 = ft + L * L;
+                   the partial products are staged after ĝ and f̃ in the work row. */
+                real *p01 = g + 2 * m, *p012 = p01 + L * L;
                 outer(mu[0], L, mu[1], L, p01, tmin);
                 outer(p01, L * L, mu[2], L, p012, tmin);
                 outer(p012, L * L * L, mu[3], L, g, tmin);
@@ -219,9 +225,15 @@ void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv,
                 real sum = 0;
 #pragma omp simd reduction(+ : sum)
                 for (int64_t j = 0; j < m; j++) sum += g[j];
-                real inv = sum > norm_eps ? 1 / sum : 0;
+                if (!(sum > norm_eps)) {
+                    for (int64_t j = 0; j < m; j++) g[j] = 0;
+                } else if (isnormal(sum)) {  /* 1/Σ is finite: multiply (within an ulp of g/Σ) */
+                    real inv = 1 / sum;
 #pragma omp simd
-                for (int64_t j = 0; j < m; j++) g[j] = g[j] * inv;
+                    for (int64_t j = 0; j < m; j++) g[j] = g[j] * inv;
+                } else {
+                    for (int64_t j = 0; j < m; j++) g[j] = g[j] / sum;
+                }
             }
             /* ---- layers 3-4: dot products over the rules, eq. (12) */
             real e[2][2] = {{q[0] - rf[0], qd[0] - rf[2]}, {q[1] - rf[1], qd[1] - rf[3]}};
@@ -257,7 +269,7 @@ void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv,
             if (alpha_live) {
                 for (int64_t j = 0; j < m; j++) {
                     real v = g[j] * (1 - g[j]);
-                    ft[j] = v > 0 ? sqrt(v) : 0;
+                    ft[j] = sqrt(clamp_lo(v, 0));
                 }
                 for (int i = 0; i < 2; i++) Aa[i] = dot(al + i * m, ft, m);
             }
@@ -267,17 +279,17 @@ void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv,
             {
                 real Da = Gw[0][0] + bias[0], Db = Gw[0][1] + bias[1], Dc = Gw[1][0] + bias[2],
                      Dd = Gw[1][1] + bias[3];
-                int fin = finite(Da) && finite(Db) && finite(Dc) && finite(Dd);
+                int fin = is_finite(Da) && is_finite(Db) && is_finite(Dc) && is_finite(Dd);
                 real fro2 = Da * Da + Db * Db + Dc * Dc + Dd * Dd;
                 real det = Da * Dd - Db * Dc, adet = fabs(det);
                 real disc = fro2 * fro2 - 4 * adet * adet;
-                real smax2 = (real)0.5 * (fro2 + sqrt(disc > 0 ? disc : 0));
-                int bad = !fin || !(adet / (smax2 > tiny ? smax2 : tiny) >= rcond);
+                real smax2 = (real)0.5 * (fro2 + sqrt(clamp_lo(disc, 0)));
+                int bad = !fin || !(adet / clamp_lo(smax2, tiny) >= rcond);
                 real r0 = F[0] + h[0], r1 = F[1] + h[1];
                 u[0] = bad ? nan : (Dd * r0 - Db * r1) / det;
                 u[1] = bad ? nan : (Da * r1 - Dc * r0) / det;
             }
-            int bad_u = !(finite(u[0]) && finite(u[1])) && !fz;
+            int bad_u = !(is_finite(u[0]) && is_finite(u[1])) && !fz;
             int active = !(fz || bad_u);
             if (!active) u[0] = u[1] = 0;
             real *row = (k % rec_every == 0) ? REC + ((k / rec_every) * B + b) * rw : 0;
@@ -308,10 +320,10 @@ void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv,
                     }
                     norm[i] = sqrt(sq[i]);
                     real dist = norm[i] - radius;
-                    dist = dist > 0 ? dist : 0;
+                    dist = clamp_lo(dist, 0);
                     real r = dist / eps_star;
-                    d_m[i] = inner[i] > 0 ? (r < 1 ? r : 1) : 0;
-                    coef[i] = d_m[i] * inner[i] / (sq[i] > tiny ? sq[i] : tiny);
+                    d_m[i] = inner[i] > 0 ? clamp_hi(r, 1) : 0;
+                    coef[i] = d_m[i] * inner[i] / clamp_lo(sq[i], tiny);
                     a[i] = 1 - cp * coef[i];
                     bc[i] = -cp * c[i][0];
                     nsq[i] = a[i] * a[i] * Sc[i] + 2 * a[i] * bc[i] * Gc[i] + bc[i] * bc[i] * gg;
@@ -343,14 +355,14 @@ void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv,
                 for (int i = 0; i < 2; i++) {
                     sq_w[i] = nw[i][0] + nw[i][1];
                     real ns = nsq[i] + sq_w[i];
-                    ns = ns > 0 ? ns : 0;
-                    if (!finite(ns)) keep = 0;
+                    ns = clamp_lo(ns, 0);
+                    if (!is_finite(ns)) keep = 0;
                     real nn = sqrt(ns);
-                    real cap = norm[i] > cap0 ? norm[i] : cap0;
-                    scale[i] = nn > cap ? cap / (nn > tiny ? nn : tiny) : 1;
+                    real cap = clamp_lo(norm[i], cap0);
+                    scale[i] = nn > cap ? cap / clamp_lo(nn, tiny) : 1;
                 }
                 for (int i = 0; i < 2; i++)
-                    scale_w[i] = sym ? (scale[0] < scale[1] ? scale[0] : scale[1]) : scale[i];
+                    scale_w[i] = sym ? min_nan(scale[0], scale[1]) : scale[i];
                 if (keep) {
                     for (int i = 0; i < 2; i++) {
                         real A = scale[i] * a[i], bb = scale[i] * bc[i];
@@ -393,21 +405,21 @@ void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv,
                 }
                 for (int i = 0; i < 2; i++) {
                     real v = scale[i] * scale[i] * nsq[i] + scale_w[i] * scale_w[i] * sq_w[i];
-                    tsq[i] = keep ? (v > 0 ? v : 0) : sq[i];
+                    tsq[i] = keep ? clamp_lo(v, 0) : sq[i];
                 }
                 if (row) {
                     row[10] = (real)inside;
                     row[11] = (real)(d_m[0] > 0 || d_m[1] > 0);
                     row[12] = sqrt(sv[0] * sv[0] + sv[1] * sv[1]);
                     real t0 = sqrt(tsq[0]), t1 = sqrt(tsq[1]);
-                    row[13] = t0 > t1 ? t0 : t1;
+                    row[13] = max_nan(t0, t1);
                 }
             }
             /* ---- plant: zero-order hold over the substeps, then the divergence check */
             real q1[2] = {q[0], q[1]}, qd1[2] = {qd[0], qd[1]};
             for (int64_t j = 0; j < nsub; j++)
                 plant_step(&pl, integrator, q1, qd1, u, SINT + (s * nsub + j) * nstage, dt);
-            int bad_x = !(finite(q1[0]) && finite(q1[1]) && finite(qd1[0]) && finite(qd1[1]));
+            int bad_x = !(is_finite(q1[0]) && is_finite(q1[1]) && is_finite(qd1[0]) && is_finite(qd1[1]));
             int over = fabs(q1[0]) > q_limit || fabs(q1[1]) > q_limit || fabs(qd1[0]) > qd_limit
                        || fabs(qd1[1]) > qd_limit;
             int64_t nw_reason = bad_x ? DIV_NONFINITE_STATE : over ? DIV_STATE_LIMIT : DIV_NONE;
