@@ -70,8 +70,12 @@ def _sync(device):
         torch.cuda.synchronize()
 
 
-def time_config(B, n, dtype, device, engine, steps, record_every=1):
-    """Seconds per control step of ``simulate`` (steady state; compile time reported apart)."""
+def time_config(B, n, dtype, device, engine, steps, record_every=1, target_s=0.25):
+    """Seconds per control step of ``simulate`` (steady state; compile time reported apart).
+
+    After the warm-up, a short run sizes the timed runs to about ``target_s`` each
+    (at least 5 and at most ``steps`` control periods), so the per-call set-up of
+    ``simulate`` is a small share of what is timed; the best of two runs is kept."""
     robot, ctrl, traj, q0, qd0 = build(B, n, dtype, device)
     cp = 1e-3
     t = time.perf_counter()
@@ -79,6 +83,12 @@ def time_config(B, n, dtype, device, engine, steps, record_every=1):
     _sync(device)
     warm = time.perf_counter() - t
     kw = res.resume_kwargs()
+    t = time.perf_counter()
+    res = simulate(robot, ctrl, traj, t_end=kw["t0"] + 5 * cp, engine=engine, **kw)
+    _sync(device)
+    probe = (time.perf_counter() - t) / 5
+    kw = res.resume_kwargs()
+    steps = max(5, min(steps, int(target_s / probe)))
     reps = []
     for _ in range(2):
         t = time.perf_counter()
@@ -140,20 +150,22 @@ def run_table(args):
     rows, best = [], {}
     for B in args.batches:
         for engine in args.engines:
-            m = 4 ** (2 * args.n)
-            steps = max(5, min(args.steps, int(2e6 / (B * m / 256))))  # keep each config short
+            if engine == "native" and args.n != 2:
+                print(f"B={B:>7} {engine:>8}: skipped (the native kernel is for the two-link arm, n = 2)")
+                continue
             if str(device).startswith("cuda"):
                 torch.cuda.reset_peak_memory_stats()
                 base = torch.cuda.memory_allocated()
             rss0 = rss_mb()
-            sec, warm, ctrl, robot = time_config(B, args.n, dtype, device, engine, steps)
+            sec, warm, ctrl, robot = time_config(B, args.n, dtype, device, engine, args.steps, target_s=args.seconds)
             if str(device).startswith("cuda"):
                 peak = (torch.cuda.max_memory_allocated() - base) / B
             else:
                 peak = (rss_mb() - rss0) * 2**20 / B
             rec = ""
             if args.record_cost and engine != "eager":
-                sec_norec, *_ = time_config(B, args.n, dtype, device, engine, steps, record_every=10**9)
+                sec_norec, *_ = time_config(B, args.n, dtype, device, engine, args.steps, record_every=10**9,
+                                             target_s=args.seconds)
                 rec = f"{100 * (sec - sec_norec) / sec_norec:+.1f}%"
             sb = state_bytes_per_robot(robot, ctrl, B)
             r = {"B": B, "engine": engine, "us_per_step": sec * 1e6, "robot_steps_per_s": B / sec,
@@ -174,7 +186,7 @@ def run_table(args):
     print("|---:|---|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['B']} | {r['engine']} | {r['us_per_step']:.1f} | {r['robot_steps_per_s']:.3g} | "
-              f"{r['x_numpy']:.0f} | {r['state_bytes_per_robot'] / 1024:.1f} | {r['record_cost'] or '–'} |")
+              f"{r['x_numpy']:.3g} | {r['state_bytes_per_robot'] / 1024:.1f} | {r['record_cost'] or '–'} |")
     if args.json:
         out = {"numpy_loop_steps_per_s": np_sps,
                "batched": {str(B): {"robot_steps_per_s": r["robot_steps_per_s"], "us_per_step": r["us_per_step"],
@@ -190,17 +202,17 @@ def run_scaling(args):
     device = torch.device(args.device)
     dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
     eng = args.engines[-1]
-    print(f"Time per control step, {args.dtype}, engine={eng}, threads={torch.get_num_threads()}, "
+    print(f"Time per control step, {args.dtype}, threads={torch.get_num_threads()}, "
           f"{os.cpu_count()} cores\n")
-    print("| n | rules m | B | θ MiB (all robots) | µs / step | ns / robot-step | ns / (robot·rule) |")
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+    print("| n | rules m | engine | B | θ MiB (all robots) | µs / step | ns / robot-step | ns / (robot·rule) |")
+    print("|---:|---:|---|---:|---:|---:|---:|---:|")
     for n, batches in ((2, args.batches), (3, [b for b in args.batches if b <= 256])):
         m = 4 ** (2 * n)
+        eng_n = eng if (eng != "native" or n == 2) else args.engines[0] if args.engines[0] != "native" else "compile"
         for B in batches:
-            steps = max(5, min(args.steps, int(2e6 / (B * m / 256))))
-            sec, _, ctrl, _ = time_config(B, n, dtype, device, eng, steps)
+            sec, _, ctrl, _ = time_config(B, n, dtype, device, eng_n, args.steps, target_s=args.seconds)
             theta_mib = B * n * (1 + n) * m * torch.finfo(dtype).bits / 8 / 2**20
-            print(f"| {n} | {m} | {B} | {theta_mib:.2f} | {sec * 1e6:.1f} | {sec * 1e9 / B:.0f} | "
+            print(f"| {n} | {m} | {eng_n} | {B} | {theta_mib:.2f} | {sec * 1e6:.1f} | {sec * 1e9 / B:.0f} | "
                   f"{sec * 1e9 / B / m:.2f} |", flush=True)
 
 
@@ -211,20 +223,26 @@ def main(argv=None):
     p.add_argument("--device", default="cpu")
     p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
     p.add_argument("--compile", action="store_true", help="also (only, with --engines unset) torch.compile")
-    p.add_argument("--engines", nargs="+", default=None, choices=("eager", "fused", "compile", "native"))
+    p.add_argument("--engines", nargs="+", default=None, choices=("eager", "fused", "compile", "native"),
+                   help="default: native fused compile (--quick: native fused); --scaling times the last one "
+                        "(n = 3 falls back to the one before it, or compile, when the last is native)")
     p.add_argument("--batches", nargs="+", type=int, default=None)
     p.add_argument("--n", "--rules", dest="n", type=int, default=2, choices=(2, 3),
                    help="joints: n = 2 gives 256 rules, n = 3 gives 4096")
-    p.add_argument("--steps", type=int, default=200, help="timed control steps per configuration (capped)")
+    p.add_argument("--steps", type=int, default=200000,
+                   help="most timed control steps per run (each run is sized to about 0.25 s)")
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--record-cost", action="store_true", help="also time without recording (record cost column)")
     p.add_argument("--scaling", action="store_true", help="print the cost-growth tables (markdown)")
+    p.add_argument("--seconds", type=float, default=None, help="length of each timed run (default 0.25; --quick 0.05)")
     args = p.parse_args(argv)
+    if args.seconds is None:
+        args.seconds = 0.05 if args.quick else 0.25
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.set_grad_enabled(False)
     if args.engines is None:
-        args.engines = ["fused", "compile"] if args.compile or not args.quick else ["fused"]
+        args.engines = ["native", "fused", "compile"] if args.compile or not args.quick else ["native", "fused"]
     if args.batches is None:
         if args.device.startswith("cuda"):
             args.batches = [1, 16, 256, 4096, 16384, 65536, 262144, 1000000]
@@ -232,8 +250,6 @@ def main(argv=None):
             args.batches = [1, 16, 256, 4096]
         else:
             args.batches = [1, 16, 256, 4096, 16384]
-    if args.quick:
-        args.steps = min(args.steps, 40)
     if args.scaling:
         run_scaling(args)
     else:

@@ -24,6 +24,8 @@ instead of the generic ``control_step``. It is the same math as
 
 Agreement: float64 results match the eager path to ~1e-12 and the NumPy
 reference to 1e-9 (``tests/test_fused.py``); only the summation order differs.
+:mod:`neurofuzzy.native` runs this same math, robot by robot, in C; a change to
+the law here must be made in ``csrc/native_loop.c`` too (the shared tests catch it).
 
 Blocks that are held fixed and zero (the paper's α: ``R^{(a)} = ∞``, α = 0)
 contribute exact zeros to every sum and are skipped.
