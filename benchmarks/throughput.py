@@ -70,12 +70,15 @@ def _sync(device):
         torch.cuda.synchronize()
 
 
-def time_config(B, n, dtype, device, engine, steps, record_every=1, target_s=0.25):
-    """Seconds per control step of ``simulate`` (steady state; compile time reported apart).
+def time_config(B, n, dtype, device, engine, steps, record_every=(1,), target_s=0.25, reps=2):
+    """Seconds per control step of ``simulate`` for each ``record_every`` (steady state;
+    compile time reported apart).
 
     After the warm-up, a short run sizes the timed runs to about ``target_s`` each
     (at least 5 and at most ``steps`` control periods), so the per-call set-up of
-    ``simulate`` is a small share of what is timed; the best of two runs is kept."""
+    ``simulate`` is a small share of what is timed. The settings in ``record_every``
+    alternate ``reps`` times on the same robots and controller; the best run of each
+    is kept (the machine is shared and noisy)."""
     robot, ctrl, traj, q0, qd0 = build(B, n, dtype, device)
     cp = 1e-3
     t = time.perf_counter()
@@ -89,16 +92,16 @@ def time_config(B, n, dtype, device, engine, steps, record_every=1, target_s=0.2
     probe = (time.perf_counter() - t) / 5
     kw = res.resume_kwargs()
     steps = max(5, min(steps, int(target_s / probe)))
-    reps = []
-    for _ in range(2):
-        t = time.perf_counter()
-        res = simulate(robot, ctrl, traj, t_end=kw["t0"] + steps * cp, record_every=record_every, engine=engine,
-                       **kw)
-        _sync(device)
-        reps.append((time.perf_counter() - t) / steps)
-        kw = res.resume_kwargs()
+    best = {r: math.inf for r in record_every}
+    for _ in range(reps):
+        for r in record_every:
+            t = time.perf_counter()
+            res = simulate(robot, ctrl, traj, t_end=kw["t0"] + steps * cp, record_every=r, engine=engine, **kw)
+            _sync(device)
+            best[r] = min(best[r], (time.perf_counter() - t) / steps)
+            kw = res.resume_kwargs()
     assert not bool(res.diverged.any()), "benchmark run diverged"
-    return min(reps), warm, ctrl, robot
+    return best, warm, ctrl, robot
 
 
 def state_bytes_per_robot(robot, ctrl, B):
@@ -157,16 +160,15 @@ def run_table(args):
                 torch.cuda.reset_peak_memory_stats()
                 base = torch.cuda.memory_allocated()
             rss0 = rss_mb()
-            sec, warm, ctrl, robot = time_config(B, args.n, dtype, device, engine, args.steps, target_s=args.seconds)
+            recs = (1, 10**9) if args.record_cost and engine != "eager" else (1,)
+            secs, warm, ctrl, robot = time_config(B, args.n, dtype, device, engine, args.steps, record_every=recs,
+                                                  target_s=args.seconds, reps=3 if len(recs) > 1 else 2)
+            sec = secs[1]
             if str(device).startswith("cuda"):
                 peak = (torch.cuda.max_memory_allocated() - base) / B
             else:
                 peak = (rss_mb() - rss0) * 2**20 / B
-            rec = ""
-            if args.record_cost and engine != "eager":
-                sec_norec, *_ = time_config(B, args.n, dtype, device, engine, args.steps, record_every=10**9,
-                                             target_s=args.seconds)
-                rec = f"{100 * (sec - sec_norec) / sec_norec:+.1f}%"
+            rec = f"{100 * (sec - secs[10**9]) / secs[10**9]:+.1f}%" if len(recs) > 1 else ""
             sb = state_bytes_per_robot(robot, ctrl, B)
             r = {"B": B, "engine": engine, "us_per_step": sec * 1e6, "robot_steps_per_s": B / sec,
                  "x_numpy": B / sec / np_sps, "warmup_s": warm, "state_bytes_per_robot": sb,
@@ -210,7 +212,8 @@ def run_scaling(args):
         m = 4 ** (2 * n)
         eng_n = eng if (eng != "native" or n == 2) else args.engines[0] if args.engines[0] != "native" else "compile"
         for B in batches:
-            sec, _, ctrl, _ = time_config(B, n, dtype, device, eng_n, args.steps, target_s=args.seconds)
+            secs, _, ctrl, _ = time_config(B, n, dtype, device, eng_n, args.steps, target_s=args.seconds)
+            sec = secs[1]
             theta_mib = B * n * (1 + n) * m * torch.finfo(dtype).bits / 8 / 2**20
             print(f"| {n} | {m} | {eng_n} | {B} | {theta_mib:.2f} | {sec * 1e6:.1f} | {sec * 1e9 / B:.0f} | "
                   f"{sec * 1e9 / B / m:.2f} |", flush=True)
@@ -232,7 +235,9 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=200000,
                    help="most timed control steps per run (each run is sized to about 0.25 s)")
     p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--record-cost", action="store_true", help="also time without recording (record cost column)")
+    p.add_argument("--record-cost", action="store_true",
+                   help="also time without recording (record cost column: every step recorded against only "
+                        "the first; three alternating runs of each, best kept)")
     p.add_argument("--scaling", action="store_true", help="print the cost-growth tables (markdown)")
     p.add_argument("--seconds", type=float, default=None, help="length of each timed run (default 0.25; --quick 0.05)")
     args = p.parse_args(argv)

@@ -51,11 +51,14 @@ SOURCE = Path(__file__).with_name("csrc") / "native_loop.c"
 SEGMENT = 1000  # control periods per kernel call (Ctrl-C and progress are seen between calls)
 
 # Argument layout of nf_native_run (mirrors the enums of native_loop.c).
-PTRS = ("q", "qd", "frozen", "reason", "step_of", "ref", "sint", "rec", "centre", "slope", "width", "is_sig",
+RECORD = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")  # (T, B, 2) fields of SimulationResult
+DIAGNOSTICS = ("in_dead_zone", "projecting", "s_norm", "theta_norm")  # (T, B); the first two bool
+PTRS = ("q", "qd", "frozen", "reason", "step_of", "ref", "sint", *(f"rec_{k}" for k in RECORD + DIAGNOSTICS),
+        "centre", "slope", "width", "is_sig",
         "x_scale", "gains", "theta_c", "alpha", "omega", "bias", "P1", "r_inv", "plant", "work")
 INTS = ("L", "m", "k0", "nsteps", "rec_every", "B", "nsub", "nstage", "normalize", "tnorm_min", "alpha_live",
         "adapt", "symmetric", "integrator", "dist", "paper_preset", "labels_batched", "ctrl_batched",
-        "plant_batched", "row_width")
+        "plant_batched")
 DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap", "rcond", "norm_eps", "tiny",
         "K00", "K01", "K10", "K11", "kt0", "kt1")
 PLANT_KEYS = ("a", "a2", "b", "m11c", "J1", "m22", "g2c", "g1c")
@@ -212,8 +215,9 @@ class NativeLoop(FusedLoop):
     """The fused loop's setup (hoisted constants, θ in place) driving the C kernel.
 
     Shape: as :class:`~neurofuzzy.fused.FusedLoop`; :meth:`run` advances ``q, qd: (B, 2)``,
-    ``frozen: (B,)`` bool, ``reason, step_of: (B,)`` int64 in place and writes the record
-    rows ``(T, B, row_width)``.
+    ``frozen: (B,)`` bool, ``reason, step_of: (B,)`` int64 in place and writes the recorded
+    samples straight into the ``SimulationResult`` fields: ``record[k]`` of shape
+    ``(T, B, 2)`` for ``RECORD`` and ``(T, B)`` for ``DIAGNOSTICS`` (bool or dtype).
     """
 
     def __init__(self, robot, controller, trajectory, *, integrator: str, dt: float, control_period: float,
@@ -251,7 +255,7 @@ class NativeLoop(FusedLoop):
                      "tnorm_min": int(self.tnorm == "min"), "alpha_live": int(self.alpha_live),
                      "adapt": int(self.adapt), "symmetric": int(bool(self.symmetric)),
                      "integrator": INTEGRATOR_CODES[integrator], "labels_batched": int(self.labels_batched),
-                     "ctrl_batched": int(self.batched), "row_width": self.row_width}
+                     "ctrl_batched": int(self.batched)}
         self._native_robot()
 
     def refresh_robot(self) -> None:
@@ -292,16 +296,19 @@ class NativeLoop(FusedLoop):
         stages = [tj] if STAGES[self.integrator] == 1 else [tj, tj + h, tj + self.dt]
         return ref, torch.sin(torch.stack(stages, -1)).contiguous()
 
-    def run(self, q, qd, frozen, reason, step_of, packed, k0: int, times: list[float], record_every: int) -> None:
+    def run(self, q, qd, frozen, reason, step_of, record: dict, k0: int, times: list[float],
+            record_every: int) -> None:
         """Control steps ``k0 .. k0 + len(times) − 1`` of every robot, in place."""
         S = len(times)
         if S == 0:
             return
         ref, sint = self.tables(times)
         tensors = dict(self.keep, q=q, qd=qd, frozen=frozen.view(torch.uint8), reason=reason, step_of=step_of,
-                       ref=ref, sint=sint, rec=packed, theta_c=self.theta_c, alpha=self.alpha, omega=self.omega,
+                       ref=ref, sint=sint, theta_c=self.theta_c, alpha=self.alpha, omega=self.omega,
                        plant=self.plant_arr)
-        for name in ("q", "qd", "reason", "step_of", "rec"):
+        for key, x in record.items():
+            tensors[f"rec_{key}"] = x.view(torch.uint8) if x.dtype == torch.bool else x
+        for name in ("q", "qd", "reason", "step_of", *(f"rec_{k}" for k in record)):
             assert tensors[name].is_contiguous(), name
         ints = dict(self.ints, k0=k0, nsteps=S, rec_every=record_every)
         iv = (ctypes.c_int64 * len(INTS))(*(int(ints[name]) for name in INTS))
@@ -334,11 +341,16 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
     """The ``simulate`` loop on :class:`NativeLoop`: segments of up to ``SEGMENT`` control
     periods, split at events; same timing, freezing, diagnostics and resume as the other
     engines. ``progress`` is called at the end of each segment."""
-    from .simulation import _result_from_packed
-
     B, n = q0.shape
-    cp = loop.cp
-    packed = torch.empty(T, B, loop.row_width, dtype=loop.dtype)
+    cp, dtype = loop.cp, loop.dtype
+    record = {k: torch.empty(T, B, n, dtype=dtype) for k in RECORD}
+    diagnostics = {}
+    if loop.adapt:
+        diagnostics = {k: torch.empty(T, B, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
+                       for k in DIAGNOSTICS}
+    else:  # the kernel writes no diagnostics; give it valid (unused) buffers
+        scratch = {k: torch.empty(1, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
+                   for k in DIAGNOSTICS}
     q, qd = q0.clone().contiguous(), qd0.clone().contiguous()
     frozen, reason, step_of = frozen.clone().contiguous(), reason.clone().contiguous(), step_of.clone().contiguous()
     t_py, k, times = t0, 0, []
@@ -355,13 +367,17 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
             if (k + len(seg) - 1) % record_every == 0:
                 times.append(t_py)
             t_py += cp
-        loop.run(q, qd, frozen, reason, step_of, packed, k, seg, record_every)
+        loop.run(q, qd, frozen, reason, step_of, {**record, **(diagnostics or scratch)}, k, seg, record_every)
         k += len(seg)
         if progress is not None and k < n_steps:  # snapshots: the kernel updates q and frozen in place
             progress(k, n_steps, {"t": t_py, "q": q.clone(), "diverged": frozen.clone()})
     if progress is not None:
         progress(n_steps, n_steps, {"t": t_py, "q": q, "diverged": frozen})
-    return _result_from_packed(loop, packed, times, q, qd, frozen, reason, step_of, t_py, n_steps, T)
+    return SimulationResult(
+        t=torch.tensor(times, dtype=torch.float64).reshape(T), **record, diverged=frozen, diverged_step=step_of,
+        diverged_reason=reason, q_final=q, qd_final=qd, t_final=t_py, n_steps=n_steps, control_period=cp,
+        dt=loop.dt, diagnostics=diagnostics if T > 0 else {},
+    )
 
 
 def warn_fallback(err: Exception) -> None:
