@@ -56,9 +56,9 @@ DIAGNOSTICS = ("in_dead_zone", "projecting", "s_norm", "theta_norm")  # (T, B); 
 PTRS = ("q", "qd", "frozen", "reason", "step_of", "ref", "sint", *(f"rec_{k}" for k in RECORD + DIAGNOSTICS),
         "centre", "slope", "width", "is_sig",
         "x_scale", "gains", "theta_c", "alpha", "omega", "bias", "P1", "r_inv", "plant", "work")
-INTS = ("L", "m", "k0", "nsteps", "rec_every", "B", "nsub", "nstage", "normalize", "tnorm_min", "alpha_live",
+INTS = ("L", "m", "k0", "nsteps", "rec_every", "nsub", "nstage", "normalize", "tnorm_min", "alpha_live",
         "adapt", "symmetric", "integrator", "dist", "paper_preset", "labels_batched", "ctrl_batched",
-        "plant_batched")
+        "plant_batched", "T_rec")
 DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap", "rcond", "norm_eps", "tiny",
         "K00", "K01", "K10", "K11", "kt0", "kt1")
 PLANT_KEYS = ("a", "a2", "b", "m11c", "J1", "m22", "g2c", "g1c")
@@ -216,8 +216,9 @@ class NativeLoop(FusedLoop):
 
     Shape: as :class:`~neurofuzzy.fused.FusedLoop`; :meth:`run` advances ``q, qd: (B, 2)``,
     ``frozen: (B,)`` bool, ``reason, step_of: (B,)`` int64 in place and writes the recorded
-    samples straight into the ``SimulationResult`` fields: ``record[k]`` of shape
-    ``(T, B, 2)`` for ``RECORD`` and ``(T, B)`` for ``DIAGNOSTICS`` (bool or dtype).
+    samples into robot-major buffers: ``record[k]`` of shape ``(B, T, 2)`` for ``RECORD``
+    and ``(B, T)`` for ``DIAGNOSTICS`` (bool or dtype), so that each robot writes
+    sequential runs.
     """
 
     def __init__(self, robot, controller, trajectory, *, integrator: str, dt: float, control_period: float,
@@ -250,7 +251,7 @@ class NativeLoop(FusedLoop):
                     "d0_sq": self.d0 * self.d0, "radius": self.radius, "eps_star": self.eps_star,
                     "cap": self.radius + self.eps_star, "rcond": self.rcond, "norm_eps": float(self.norm_eps),
                     "tiny": tiny, "K00": 0.0, "K01": 0.0, "K10": 0.0, "K11": 0.0, "kt0": 0.0, "kt1": 0.0}
-        self.ints = {"L": L, "m": self.m, "rec_every": 1, "B": B, "nsub": self.n_sub,
+        self.ints = {"L": L, "m": self.m, "rec_every": 1, "nsub": self.n_sub,
                      "nstage": STAGES[integrator], "normalize": int(bool(self.normalize)),
                      "tnorm_min": int(self.tnorm == "min"), "alpha_live": int(self.alpha_live),
                      "adapt": int(self.adapt), "symmetric": int(bool(self.symmetric)),
@@ -310,7 +311,8 @@ class NativeLoop(FusedLoop):
             tensors[f"rec_{key}"] = x.view(torch.uint8) if x.dtype == torch.bool else x
         for name in ("q", "qd", "reason", "step_of", *(f"rec_{k}" for k in record)):
             assert tensors[name].is_contiguous(), name
-        ints = dict(self.ints, k0=k0, nsteps=S, rec_every=record_every)
+        T_rec = next(iter(record.values())).shape[1]
+        ints = dict(self.ints, k0=k0, nsteps=S, rec_every=record_every, T_rec=T_rec)
         iv = (ctypes.c_int64 * len(INTS))(*(int(ints[name]) for name in INTS))
         dv = (ctypes.c_double * len(DBLS))(*(float(self.dbl[name]) for name in DBLS))
         B = self.B
@@ -343,13 +345,14 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
     engines. ``progress`` is called at the end of each segment."""
     B, n = q0.shape
     cp, dtype = loop.cp, loop.dtype
-    record = {k: torch.empty(T, B, n, dtype=dtype) for k in RECORD}
+    # Robot-major storage; the result holds (T, B, ...) views of it (``.contiguous()`` for a copy).
+    record = {k: torch.empty(B, T, n, dtype=dtype) for k in RECORD}
     diagnostics = {}
     if loop.adapt:
-        diagnostics = {k: torch.empty(T, B, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
+        diagnostics = {k: torch.empty(B, T, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
                        for k in DIAGNOSTICS}
     else:  # the kernel writes no diagnostics; give it valid (unused) buffers
-        scratch = {k: torch.empty(1, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
+        scratch = {k: torch.empty(B, 1, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
                    for k in DIAGNOSTICS}
     q, qd = q0.clone().contiguous(), qd0.clone().contiguous()
     frozen, reason, step_of = frozen.clone().contiguous(), reason.clone().contiguous(), step_of.clone().contiguous()
@@ -361,8 +364,9 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
             fired = True
         if fired:
             loop.refresh_robot()
-        seg = []
-        while k + len(seg) < n_steps and len(seg) < SEGMENT and not (seg and pending and pending[0][0] <= t_py + cp / 2):
+        seg = []  # start times of this segment's steps: up to SEGMENT, and none past a due event
+        while (k + len(seg) < n_steps and len(seg) < SEGMENT
+               and not (seg and pending and pending[0][0] <= t_py + cp / 2)):
             seg.append(t_py)
             if (k + len(seg) - 1) % record_every == 0:
                 times.append(t_py)
@@ -374,9 +378,10 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
     if progress is not None:
         progress(n_steps, n_steps, {"t": t_py, "q": q, "diverged": frozen})
     return SimulationResult(
-        t=torch.tensor(times, dtype=torch.float64).reshape(T), **record, diverged=frozen, diverged_step=step_of,
-        diverged_reason=reason, q_final=q, qd_final=qd, t_final=t_py, n_steps=n_steps, control_period=cp,
-        dt=loop.dt, diagnostics=diagnostics if T > 0 else {},
+        t=torch.tensor(times, dtype=torch.float64).reshape(T), **{k: x.transpose(0, 1) for k, x in record.items()},
+        diverged=frozen, diverged_step=step_of, diverged_reason=reason, q_final=q, qd_final=qd, t_final=t_py,
+        n_steps=n_steps, control_period=cp, dt=loop.dt,
+        diagnostics={k: x.transpose(0, 1) for k, x in diagnostics.items()} if T > 0 else {},
     )
 
 
