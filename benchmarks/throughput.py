@@ -8,12 +8,16 @@ ONE robot (``neurofuzzy.reference``) measured in the same process.
 
 Usage::
 
-    python benchmarks/throughput.py                       # full table, float32, eager + compile
+    python benchmarks/throughput.py                       # full table, float32: native, fused, compile
     python benchmarks/throughput.py --quick --json        # < 60 s, JSON line last
-    python benchmarks/throughput.py --dtype float64 --engines fused
-    python benchmarks/throughput.py --n 3 --batches 1 16 256   # 4096 rules (PlanarArm)
+    python benchmarks/throughput.py --dtype float64 --engines native fused
+    python benchmarks/throughput.py --n 3 --engines compile --batches 1 16 256   # 4096 rules (PlanarArm)
     python benchmarks/throughput.py --scaling             # markdown cost-growth tables
-    python benchmarks/throughput.py --device cuda --batches 1 4096 65536 1000000
+    python benchmarks/throughput.py --device cuda --batches 1 4096 65536 1000000   # fused + compile
+
+Timings are of whole ``simulate`` calls (controller, adaptation, the RK4 plant and the
+recording of every step) divided by their control steps; each run is sized to about
+0.25 s and the best of two (three with ``--record-cost``) is kept.
 
 ``--json`` prints one line as the last output:
 ``{"numpy_loop_steps_per_s": …, "batched": {"<B>": {"robot_steps_per_s": …, "us_per_step": …}},
@@ -153,8 +157,8 @@ def run_table(args):
     rows, best = [], {}
     for B in args.batches:
         for engine in args.engines:
-            if engine == "native" and args.n != 2:
-                print(f"B={B:>7} {engine:>8}: skipped (the native kernel is for the two-link arm, n = 2)")
+            if engine == "native" and (args.n != 2 or device.type != "cpu"):
+                print(f"B={B:>7} {engine:>8}: skipped (the native kernel is for the two-link arm, n = 2, on the CPU)")
                 continue
             if str(device).startswith("cuda"):
                 torch.cuda.reset_peak_memory_stats()
@@ -248,6 +252,8 @@ def main(argv=None):
     torch.set_grad_enabled(False)
     if args.engines is None:
         args.engines = ["native", "fused", "compile"] if args.compile or not args.quick else ["native", "fused"]
+        if args.device.startswith("cuda"):  # the native kernel is CPU-only
+            args.engines.remove("native")
     if args.batches is None:
         if args.device.startswith("cuda"):
             args.batches = [1, 16, 256, 4096, 16384, 65536, 262144, 1000000]

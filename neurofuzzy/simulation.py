@@ -67,6 +67,9 @@ class SimulationResult:
         call at which the element froze (0 for ``FROZEN_ON_ENTRY``, −1 if never);
         diverged_reason: ``(B,)`` int64 ``Divergence`` codes;
         q_final, qd_final: ``(B, n)`` state at ``t_final``.
+
+    The native engine stores its records robot-major and returns ``(T, B, ...)`` views of
+    them (not contiguous); ``.contiguous()`` gives a time-major copy.
     """
 
     t: torch.Tensor
