@@ -17,7 +17,8 @@ Usage::
 
 Timings are of whole ``simulate`` calls (controller, adaptation, the RK4 plant and the
 recording of every step) divided by their control steps; each run is sized to about
-0.25 s and the best of two (three with ``--record-cost``) is kept.
+0.25 s and the best of two is kept. ``--record-cost`` compares recording every step with
+recording only the first: the median ratio over seven back-to-back pairs of runs.
 
 ``--json`` prints one line as the last output:
 ``{"numpy_loop_steps_per_s": …, "batched": {"<B>": {"robot_steps_per_s": …, "us_per_step": …}},
@@ -27,16 +28,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import resource
+import statistics
 import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from neurofuzzy import AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot, simulate  # noqa: E402
@@ -81,8 +81,8 @@ def time_config(B, n, dtype, device, engine, steps, record_every=(1,), target_s=
     After the warm-up, a short run sizes the timed runs to about ``target_s`` each
     (at least 5 and at most ``steps`` control periods), so the per-call set-up of
     ``simulate`` is a small share of what is timed. The settings in ``record_every``
-    alternate ``reps`` times on the same robots and controller; the best run of each
-    is kept (the machine is shared and noisy)."""
+    alternate ``reps`` times on the same robots and controller. Returns every run's
+    seconds per step, by setting (the caller keeps the best, or pairs them up)."""
     robot, ctrl, traj, q0, qd0 = build(B, n, dtype, device)
     cp = 1e-3
     t = time.perf_counter()
@@ -96,16 +96,16 @@ def time_config(B, n, dtype, device, engine, steps, record_every=(1,), target_s=
     probe = (time.perf_counter() - t) / 5
     kw = res.resume_kwargs()
     steps = max(5, min(steps, int(target_s / probe)))
-    best = {r: math.inf for r in record_every}
+    runs = {r: [] for r in record_every}
     for _ in range(reps):
         for r in record_every:
             t = time.perf_counter()
             res = simulate(robot, ctrl, traj, t_end=kw["t0"] + steps * cp, record_every=r, engine=engine, **kw)
             _sync(device)
-            best[r] = min(best[r], (time.perf_counter() - t) / steps)
+            runs[r].append((time.perf_counter() - t) / steps)
             kw = res.resume_kwargs()
     assert not bool(res.diverged.any()), "benchmark run diverged"
-    return best, warm, ctrl, robot
+    return runs, warm, ctrl, robot
 
 
 def state_bytes_per_robot(robot, ctrl, B):
@@ -165,14 +165,17 @@ def run_table(args):
                 base = torch.cuda.memory_allocated()
             rss0 = rss_mb()
             recs = (1, 10**9) if args.record_cost and engine != "eager" else (1,)
-            secs, warm, ctrl, robot = time_config(B, args.n, dtype, device, engine, args.steps, record_every=recs,
-                                                  target_s=args.seconds, reps=3 if len(recs) > 1 else 2)
-            sec = secs[1]
+            runs, warm, ctrl, robot = time_config(B, args.n, dtype, device, engine, args.steps, record_every=recs,
+                                                  target_s=args.seconds / (2 if len(recs) > 1 else 1),
+                                                  reps=7 if len(recs) > 1 else 2)
+            sec = min(runs[1])
             if str(device).startswith("cuda"):
                 peak = (torch.cuda.max_memory_allocated() - base) / B
             else:
                 peak = (rss_mb() - rss0) * 2**20 / B
-            rec = f"{100 * (sec - secs[10**9]) / secs[10**9]:+.1f}%" if len(recs) > 1 else ""
+            # record cost: median over back-to-back pairs (robust to the machine's drifts)
+            rec = f"{100 * (statistics.median(a / b for a, b in zip(runs[1], runs[10**9])) - 1):+.1f}%" \
+                if len(recs) > 1 else ""
             sb = state_bytes_per_robot(robot, ctrl, B)
             r = {"B": B, "engine": engine, "us_per_step": sec * 1e6, "robot_steps_per_s": B / sec,
                  "x_numpy": B / sec / np_sps, "warmup_s": warm, "state_bytes_per_robot": sb,
@@ -216,8 +219,8 @@ def run_scaling(args):
         m = 4 ** (2 * n)
         eng_n = eng if (eng != "native" or n == 2) else args.engines[0] if args.engines[0] != "native" else "compile"
         for B in batches:
-            secs, _, ctrl, _ = time_config(B, n, dtype, device, eng_n, args.steps, target_s=args.seconds)
-            sec = secs[1]
+            runs, _, ctrl, _ = time_config(B, n, dtype, device, eng_n, args.steps, target_s=args.seconds)
+            sec = min(runs[1])
             theta_mib = B * n * (1 + n) * m * torch.finfo(dtype).bits / 8 / 2**20
             print(f"| {n} | {m} | {eng_n} | {B} | {theta_mib:.2f} | {sec * 1e6:.1f} | {sec * 1e9 / B:.0f} | "
                   f"{sec * 1e9 / B / m:.2f} |", flush=True)
@@ -241,7 +244,7 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--record-cost", action="store_true",
                    help="also time without recording (record cost column: every step recorded against only "
-                        "the first; three alternating runs of each, best kept)")
+                        "the first; median over seven back-to-back pairs of runs)")
     p.add_argument("--scaling", action="store_true", help="print the cost-growth tables (markdown)")
     p.add_argument("--seconds", type=float, default=None, help="length of each timed run (default 0.25; --quick 0.05)")
     args = p.parse_args(argv)
