@@ -72,9 +72,7 @@ def _one_line(err: BaseException) -> str:
 
 
 def _guard(fn, argv) -> int:
-    from .errors import ConfigError  # noqa: F401  (ConfigError and CheckpointError are ValueErrors)
-
-    try:
+    try:  # ConfigError and CheckpointError are ValueErrors
         return fn(argv)
     except (ValueError, OSError) as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)

@@ -276,7 +276,6 @@ class FusedLoop:
 
         Returns ``(t + period, k + 1, q, qd, frozen, reason, step_of, row)``.
         """
-        n = self.n
         tt = t.to(q.dtype)
         ref = reference_like(self.trajectory, tt, q)
         # ---- forward, eq. (12)

@@ -65,6 +65,7 @@ PLANT_KEYS = ("a", "a2", "b", "m11c", "J1", "m22", "g2c", "g1c")
 INTEGRATOR_CODES = {"rk4": 0, "euler": 1, "semi_implicit": 2}
 STAGES = {"rk4": 3, "euler": 1, "semi_implicit": 1}
 MAX_LABELS = 64
+MIN_ROBOTS_PER_THREAD = 32  # below this a second thread costs more than it brings
 
 
 class NativeUnavailable(RuntimeError):
@@ -316,7 +317,7 @@ class NativeLoop(FusedLoop):
         iv = (ctypes.c_int64 * len(INTS))(*(int(ints[name]) for name in INTS))
         dv = (ctypes.c_double * len(DBLS))(*(float(self.dbl[name]) for name in DBLS))
         B = self.B
-        n_threads = max(1, min(torch.get_num_threads(), B // 8 or 1))
+        n_threads = max(1, min(torch.get_num_threads(), B // MIN_ROBOTS_PER_THREAD))
         bounds = [B * i // n_threads for i in range(n_threads + 1)]
         work = torch.empty(n_threads, 2 * self.m + self.L ** 2 + self.L ** 3, dtype=self.dtype)
         calls = []

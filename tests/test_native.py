@@ -74,6 +74,7 @@ def test_segments_threads_and_chunks_do_not_change_a_single_bit(monkeypatch):
     c = make_controller(16, d0=0.05, radius=470.0)
     one = run("native", c, B=16, t_end=0.3)
     monkeypatch.setattr(native, "SEGMENT", 7)
+    monkeypatch.setattr(native, "MIN_ROBOTS_PER_THREAD", 1)  # 16 robots over 2 threads
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
     try:

@@ -1,6 +1,4 @@
 """The batched simulation loop: batch consistency, divergence isolation, events, resume."""
-import copy
-
 import pytest
 import torch
 from torch import nn
