@@ -146,6 +146,26 @@ def numpy_loop_steps_per_s(seconds: float = 3.0) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def control_step_latency(dtype, calls: int = 20000) -> float:
+    """Median µs of one ``ControlStep`` call (B = 1: torque and one adaptation step, no plant),
+    fed a state that wanders around the reference, so that the law runs (dead-zone, projection)."""
+    from neurofuzzy.realtime import ControlStep
+
+    _, ctrl, traj, _, _ = build(1, 2, dtype, "cpu")
+    step = ControlStep(ctrl)
+    t = torch.arange(calls, dtype=torch.float64) * 1e-3
+    ref = traj(t.to(dtype))  # (calls, 2) each
+    off = 0.05 * torch.sin(torch.stack((3 * t, 5 * t), -1)).to(dtype)
+    q, qd = (ref.q + off).unsqueeze(1), (ref.qd + off).unsqueeze(1)  # (calls, 1, 2)
+    times = []
+    for k in range(calls):
+        a, b, r0, r1, r2 = q[k], qd[k], ref.q[k], ref.qd[k], ref.qdd[k]
+        t0 = time.perf_counter()
+        step(a, b, r0, r1, r2)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e6
+
+
 def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -191,6 +211,11 @@ def run_table(args):
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch "
           f"{torch.__version__}, threads={torch.get_num_threads()}, device={device}, dtype={args.dtype}, n={args.n}")
     print(f"NumPy reference loop (1 robot): {np_sps:.0f} steps/s")
+    latency = None
+    if device.type == "cpu" and args.n == 2 and "native" in args.engines:
+        latency = control_step_latency(dtype)
+        print(f"ControlStep, B = 1 (torque + one adaptation step per call, no plant; neurofuzzy.realtime): "
+              f"{latency:.1f} µs per call, median of 20000 calls  ")
     print("| B | engine | µs / step | robot-steps/s | × NumPy loop | state KiB/robot | record cost |")
     print("|---:|---|---:|---:|---:|---:|---:|")
     for r in rows:
@@ -202,7 +227,7 @@ def run_table(args):
                                     "engine": r["engine"], "state_bytes_per_robot": r["state_bytes_per_robot"],
                                     "peak_bytes_per_robot": r["peak_bytes_per_robot"]} for B, r in best.items()},
                "dtype": args.dtype, "compile": "compile" in args.engines, "threads": torch.get_num_threads(),
-               "device": str(device), "n": args.n}
+               "device": str(device), "n": args.n, "control_step_us": latency}
         print(json.dumps(out))
 
 

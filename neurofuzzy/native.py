@@ -6,8 +6,9 @@ numbers for the paper's 256 rules) through memory several times. Robots are
 independent, so the loops can be swapped: ``csrc/native_loop.c`` runs a whole
 segment of control periods for one robot before it moves to the next, and the
 robot's parameters stay in the L1 cache. The arithmetic of each step is that of
-:class:`~neurofuzzy.fused.FusedLoop` (summation order aside): float64 runs agree with
-the eager and fused engines to ~1e-12 (``tests/test_native.py``).
+:class:`~neurofuzzy.fused.FusedLoop`, up to rounding (summation order, fused
+multiply-adds, ``ĝ·(1/Σĝ)`` for ``ĝ/Σĝ``): float64 runs agree with the eager and fused
+engines to ~1e-12 (``tests/test_native.py``, ``tests/test_fused.py``).
 
 The C file is compiled on first use with the system C compiler (``$CC``, default
 ``cc``; ``-O3 -march=native``) into ``$NEUROFUZZY_CACHE`` (default

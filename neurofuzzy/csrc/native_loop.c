@@ -6,12 +6,15 @@
  * row, so the robot's adapted parameters (1536 numbers for the paper's 256 rules)
  * stay in the L1 cache for the whole segment instead of streaming through memory
  * once per step. Robots are independent, so the order of the loops does not change
- * any result: every step of every robot does exactly the arithmetic of the fused
- * step (summation order aside).
+ * any result: every step of every robot does the arithmetic of the fused step, up to
+ * rounding (summation order, fused multiply-adds, multiplying by 1/Σĝ). Each robot
+ * writes its recorded samples into robot-major (B, T, ...) buffers, as sequential runs.
  *
  * Scope (checked in neurofuzzy/native.py before this is called): n = 2 joints, the
  * two-link arm's closed-form dynamics, the paper's disturbance or none, Sigmoid and
- * Gaussian labels, one error rule per joint, a reference shared by all robots.
+ * Gaussian labels (2 to 64 per input), one error rule per joint, a reference shared
+ * by all robots. A change to the law in fused.py must be made here too; the tests
+ * shared by the engines (tests/test_fused.py) catch a mismatch.
  *
  * Compiled twice by neurofuzzy/native.py, with -DREAL=float and -DREAL=double.
  * No allocation and no library calls in the loop except libm's exp/sin/cos/sqrt.

@@ -1,0 +1,129 @@
+"""One control period of the adaptive controller per call, for a real control loop.
+
+``simulate`` drives a simulated plant. A controller on hardware (or inside another
+simulator) instead gets a measured state every control period and must answer with a
+torque before the next one. :class:`ControlStep` does that: each call computes
+``u`` of eq. (12) from the state and the reference and applies one step of the law
+(21)–(25) (dead-zone, projection, symmetric variant, discrete projection rescale, as
+the controller is configured), in one call of the native C kernel with no plant
+substeps. The controller's parameters are updated in place.
+
+Shape: ``q, qd: (B, 2)``; ``q_ref, qd_ref, qdd_ref: (2,)`` (one reference for the
+batch; ``B`` is usually 1) → ``u: (B, 2)``.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+
+import torch
+
+from . import native
+from ._checks import check_finite
+from .controller import AdaptiveFuzzyController
+from .errors import ConfigError, ShapeError
+from .robots import TwoLinkArm
+from .simulation import Divergence
+from .trajectories import PaperTrajectory
+
+__all__ = ["ControlStep"]
+
+
+class ControlStep:
+    """``u = controller(q, q̇, reference)`` and one adaptation step, in one call.
+
+    Args:
+        controller: an ``AdaptiveFuzzyController`` with ``n = 2`` and ``batch_shape (B,)``
+            (one element per robot), within the native kernel's scope
+            (:func:`neurofuzzy.native.unsupported_reason`).
+        control_period: the law's time step (s).
+        adapt: apply the law; ``False`` computes the torque only.
+
+    θ is shared with the controller (updated in place, ``state_dict`` sees it). The
+    other constants (``P``, ``R⁻¹``, gains, bias, labels) are copied when the step is
+    built: build a new one after changing them.
+
+    Call: ``step(q, qd, q_ref, qd_ref, qdd_ref) -> u`` with ``q, qd: (B, 2)`` and the
+    reference ``(2,)``, all in the controller's dtype; ``u: (B, 2)``, a new tensor, NaN in
+    the rows whose gain ``D`` is singular (as ``on_singular="nan"``; those rows do not
+    adapt). A wrong shape or dtype raises ``ShapeError``; a NaN or infinite input raises
+    ``NonFiniteError`` (it is detected from the torque, so a valid call pays no check). ``step.diagnostics`` holds the last call's ``in_dead_zone``, ``projecting``,
+    ``s_norm`` and ``theta_norm`` (``(B,)`` each).
+    """
+
+    def __init__(self, controller: AdaptiveFuzzyController, *, control_period: float = 1e-3, adapt: bool = True):
+        if type(controller) is not AdaptiveFuzzyController:
+            raise ConfigError(f"ControlStep needs an AdaptiveFuzzyController, got {type(controller).__name__}")
+        if controller.n != 2 or len(controller.batch_shape) != 1:
+            raise ConfigError(f"ControlStep needs n = 2 and batch_shape (B,), got n = {controller.n} and "
+                              f"batch_shape {tuple(controller.batch_shape)}")
+        if not control_period > 0:
+            raise ConfigError(f"control_period must be positive, got {control_period}")
+        B = controller.batch_shape[0]
+        dtype = controller.implication.theta_c.dtype
+        self.B, self.dtype = B, dtype
+        # The kernel needs a plant and a reference to set up; with no substeps neither is used.
+        placeholder = TwoLinkArm("paper", dtype=dtype, disturbance=None)
+        self.loop = native.NativeLoop(placeholder, controller, PaperTrajectory(dtype=dtype), integrator="euler",
+                                      dt=control_period, control_period=control_period, n_sub=1, adapt=adapt,
+                                      q_limit=math.inf, qd_limit=math.inf, B=B, dtype=dtype, device="cpu")
+        f = dict(dtype=dtype)
+        self.q, self.qd = torch.zeros(B, 2, **f), torch.zeros(B, 2, **f)
+        self.ref = torch.zeros(1, 3, 2, **f)  # q_d, q̇_d, q̈_d
+        self.frozen = torch.zeros(B, dtype=torch.bool)
+        self.reason = torch.zeros(B, dtype=torch.int64)
+        self.step_of = torch.full((B,), -1, dtype=torch.int64)
+        self.record = {k: torch.zeros(B, 1, 2, **f) for k in native.RECORD}
+        for k in native.DIAGNOSTICS:
+            self.record[k] = torch.zeros(B, 1, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
+        tensors = dict(self.loop.keep, q=self.q, qd=self.qd, frozen=self.frozen.view(torch.uint8), reason=self.reason,
+                       step_of=self.step_of, ref=self.ref, sint=torch.zeros(1, **f), theta_c=self.loop.theta_c,
+                       alpha=self.loop.alpha, omega=self.loop.omega, plant=self.loop.plant_arr,
+                       work=torch.empty(2 * self.loop.m + self.loop.L ** 2 + self.loop.L ** 3, **f))
+        for k, x in self.record.items():
+            tensors[f"rec_{k}"] = x.view(torch.uint8) if x.dtype == torch.bool else x
+        self._tensors = tensors  # keeps every buffer alive as long as the pointers
+        self._ptrs = (ctypes.c_void_p * len(native.PTRS))(*(tensors[k].data_ptr() for k in native.PTRS))
+        ints = dict(self.loop.ints, k0=0, nsteps=1, rec_every=1, T_rec=1, nsub=0)  # nsub = 0: no plant
+        self._iv = (ctypes.c_int64 * len(native.INTS))(*(int(ints[k]) for k in native.INTS))
+        self._dv = (ctypes.c_double * len(native.DBLS))(*(float(self.loop.dbl[k]) for k in native.DBLS))
+        self._adapt = bool(adapt)
+        self._state_shape, self._ref_shape = torch.Size((B, 2)), torch.Size((2,))
+        self._reason_np = self.reason.numpy()  # a view: checked without a tensor op
+
+    def __call__(self, q, qd, q_ref, qd_ref, qdd_ref) -> torch.Tensor:
+        args = (("q", q, self._state_shape), ("qd", qd, self._state_shape), ("q_ref", q_ref, self._ref_shape),
+                ("qd_ref", qd_ref, self._ref_shape), ("qdd_ref", qdd_ref, self._ref_shape))
+        for name, x, shape in args:  # attribute checks only: no tensor op, no sync
+            if not isinstance(x, torch.Tensor) or x.shape != shape or x.dtype != self.dtype:
+                got = f"{tuple(x.shape)} {x.dtype}" if isinstance(x, torch.Tensor) else type(x).__name__
+                raise ShapeError(f"{name} must be a {self.dtype} tensor of shape {tuple(shape)} "
+                                 f"({'(B, 2)' if shape == self._state_shape else 'one reference for the batch'}), "
+                                 f"got {got}")
+        self.q.copy_(q)
+        self.qd.copy_(qd)
+        self.ref[0, 0].copy_(q_ref)
+        self.ref[0, 1].copy_(qd_ref)
+        self.ref[0, 2].copy_(qdd_ref)
+        self.loop.lib.run(self._ptrs, self._iv, self._dv, 0, self.B)
+        u = self.record["u"][:, 0].clone()
+        if self._reason_np.any():
+            # Only NONFINITE_TORQUE can occur (no plant). A NaN or infinite input always ends
+            # here too (its torque is not finite), so the inputs are checked only now.
+            for name, x, _ in args:
+                check_finite(name, x)
+            u[self.reason == int(Divergence.NONFINITE_TORQUE)] = math.nan  # the kernel froze it with u = 0
+            self.frozen.zero_()
+            self.reason.zero_()
+        if self._adapt:
+            for x in (self.loop.theta_c, self.loop.alpha, self.loop.omega):
+                torch.autograd.graph.increment_version(x)
+        return u
+
+    @property
+    def diagnostics(self) -> dict[str, torch.Tensor]:
+        """The last call's ``in_dead_zone``, ``projecting``, ``s_norm``, ``theta_norm``: ``(B,)`` each
+        (empty without adaptation)."""
+        if not self._adapt:
+            return {}
+        return {k: self.record[k][:, 0].clone() for k in native.DIAGNOSTICS}

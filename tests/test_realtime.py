@@ -1,0 +1,84 @@
+"""ControlStep: one control period per call (controller + law, no plant) for a real control loop."""
+import copy
+
+import pytest
+import torch
+
+from neurofuzzy import PaperTrajectory, TwoLinkArm, native, simulate
+from neurofuzzy.errors import ConfigError, NonFiniteError, ShapeError
+from neurofuzzy.realtime import ControlStep
+from tests.test_fused import initial_state, make_controller
+
+F64 = torch.float64
+
+pytestmark = pytest.mark.skipif(not native.available(F64), reason="no C compiler for the native engine")
+
+
+def test_control_step_replays_an_eager_closed_loop():
+    """Fed the states of an eager simulate run, the step gives that run's torques and θ."""
+    B = 2
+    c = make_controller(B, d0=0.05, radius=470.0)
+    step_c = copy.deepcopy(c)
+    traj = PaperTrajectory(dtype=F64)
+    q0, qd0 = initial_state(B, spread=0.01)
+    res = simulate(TwoLinkArm.paper_true("paper", dtype=F64), c, traj, q0, qd0, t_end=0.3, engine="eager")
+    assert res.diagnostics["projecting"].any() and not res.diagnostics["in_dead_zone"].all()
+    step = ControlStep(step_c)
+    for k in range(res.n_steps):
+        ref = traj(res.t[k])
+        u = step(res.q[k], res.qd[k], ref.q, ref.qd, ref.qdd)
+        torch.testing.assert_close(u, res.u[k], rtol=0, atol=1e-9 * (1 + float(res.u[k].abs().max())))
+        for key, v in step.diagnostics.items():
+            if v.dtype == torch.bool:
+                assert torch.equal(v, res.diagnostics[key][k]), (k, key)
+            else:
+                torch.testing.assert_close(v, res.diagnostics[key][k], rtol=1e-9, atol=1e-12)
+    torch.testing.assert_close(step_c.theta, c.theta, rtol=0, atol=1e-9 * float(c.theta.abs().max()))
+
+
+def test_torque_only_leaves_theta_alone_and_matches_forward():
+    c = make_controller(1)
+    before = c.theta.clone()
+    step = ControlStep(c, adapt=False)
+    traj = PaperTrajectory(dtype=F64)
+    q, qd = torch.tensor([[0.1, -0.2]], dtype=F64), torch.tensor([[0.3, 0.0]], dtype=F64)
+    ref = traj(torch.tensor(0.5, dtype=F64))
+    u = step(q, qd, ref.q, ref.qd, ref.qdd)
+    expect = c(torch.tensor(0.5, dtype=F64), q, qd, type(ref)(*(x.expand(1, 2) for x in ref)))
+    torch.testing.assert_close(u, expect, rtol=1e-12, atol=1e-9)
+    assert torch.equal(c.theta, before) and step.diagnostics == {}
+
+
+def test_a_singular_gain_gives_nan_for_that_robot_only_and_no_update():
+    c = make_controller(2)
+    with torch.no_grad():
+        c.defuzzification.omega[1] = 0.0
+        c.defuzzification.bias[1] = 1.0  # D = all ones: singular
+    before = c.theta.clone()
+    step = ControlStep(c)
+    q, qd = initial_state(2)
+    ref = PaperTrajectory(dtype=F64)(torch.tensor(0.0, dtype=F64))
+    for _ in range(2):  # the NaN row does not stick: every call starts unfrozen
+        u = step(q, qd, ref.q, ref.qd, ref.qdd)
+        assert torch.isnan(u[1]).all() and torch.isfinite(u[0]).all()
+    assert torch.equal(c.theta[1], before[1]) and not torch.equal(c.theta[0], before[0])
+
+
+def test_bad_calls_and_setups_are_refused_with_what_is_allowed():
+    step = ControlStep(make_controller(1))
+    ok = torch.zeros(1, 2, dtype=F64)
+    r = torch.zeros(2, dtype=F64)
+    with pytest.raises(ShapeError, match=r"q must be a torch.float64 tensor of shape \(1, 2\) \(\(B, 2\)\), got \(3, 2\)"):
+        step(torch.zeros(3, 2, dtype=F64), ok, r, r, r)
+    with pytest.raises(ShapeError, match="float32"):
+        step(ok.float(), ok, r, r, r)
+    with pytest.raises(NonFiniteError, match="qdd_ref holds NaN or infinite"):
+        step(ok, ok, r, r, torch.tensor([0.0, float("inf")], dtype=F64))
+    with pytest.raises(NonFiniteError, match="qd holds NaN"):
+        step(ok, torch.full((1, 2), float("nan"), dtype=F64), r, r, r)
+    with pytest.raises(ShapeError, match="one reference for the batch"):
+        step(ok, ok, ok, r, r)
+    with pytest.raises(ConfigError, match="batch_shape"):
+        ControlStep(make_controller(1).__class__(2, dtype=F64, validate=False))
+    with pytest.raises(ConfigError, match="control_period"):
+        ControlStep(make_controller(1), control_period=0.0)
