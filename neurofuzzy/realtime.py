@@ -90,6 +90,8 @@ class ControlStep:
         self._adapt = bool(adapt)
         self._state_shape, self._ref_shape = torch.Size((B, 2)), torch.Size((2,))
         self._reason_np = self.reason.numpy()  # a view: checked without a tensor op
+        self._ref_rows = tuple(self.ref[0, i] for i in range(3))  # views made once (indexing costs µs)
+        self._u = self.record["u"][:, 0]
 
     def __call__(self, q, qd, q_ref, qd_ref, qdd_ref) -> torch.Tensor:
         args = (("q", q, self._state_shape), ("qd", qd, self._state_shape), ("q_ref", q_ref, self._ref_shape),
@@ -102,11 +104,12 @@ class ControlStep:
                                  f"got {got}")
         self.q.copy_(q)
         self.qd.copy_(qd)
-        self.ref[0, 0].copy_(q_ref)
-        self.ref[0, 1].copy_(qd_ref)
-        self.ref[0, 2].copy_(qdd_ref)
+        r0, r1, r2 = self._ref_rows
+        r0.copy_(q_ref)
+        r1.copy_(qd_ref)
+        r2.copy_(qdd_ref)
         self.loop.lib.run(self._ptrs, self._iv, self._dv, 0, self.B)
-        u = self.record["u"][:, 0].clone()
+        u = self._u.clone()
         if self._reason_np.any():
             # Only NONFINITE_TORQUE can occur (no plant). A NaN or infinite input always ends
             # here too (its torque is not finite), so the inputs are checked only now.
