@@ -43,8 +43,8 @@ from .disturbances import NoDisturbance, PaperDisturbance
 from .errors import ConfigError
 from .fused import FusedLoop, unsupported_reason as fused_unsupported_reason
 from .robots import TwoLinkArm
+from .simulation import SimulationResult, _fire_due
 from .trajectories import QuinticTrajectory, SinusoidTrajectory
-from .simulation import SimulationResult
 
 __all__ = ["NativeLoop", "NativeUnavailable", "unsupported_reason", "available", "simulate_native"]
 
@@ -360,11 +360,7 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
     frozen, reason, step_of = frozen.clone().contiguous(), reason.clone().contiguous(), step_of.clone().contiguous()
     t_py, k, times = t0, 0, []
     while k < n_steps:
-        fired = False
-        while pending and pending[0][0] <= t_py + cp / 2:
-            pending.pop(0)[1](loop.robot)
-            fired = True
-        if fired:
+        if _fire_due(pending, t_py, cp, loop.robot):
             loop.refresh_robot()
         seg = []  # start times of this segment's steps: up to SEGMENT, and none past a due event
         while (k + len(seg) < n_steps and len(seg) < SEGMENT

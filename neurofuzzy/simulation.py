@@ -277,8 +277,7 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
     t_py = t0
     q, qd = q0.clone(), qd0.clone()
     for k in range(n_steps):
-        while pending and pending[0][0] <= t_py + control_period / 2:
-            pending.pop(0)[1](robot)
+        _fire_due(pending, t_py, control_period, robot)
         out = control_step(robot, controller, trajectory, step_fn, t, q, qd, frozen, offsets, dt=dt,
                            control_period=control_period, adapt=adapt, q_limit=q_limit, qd_limit=qd_limit)
         if k % record_every == 0:
@@ -313,6 +312,16 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
 ENGINES = ("auto", "eager", "fused", "compile", "native")
 
 
+def _fire_due(pending: list, t_py: float, control_period: float, robot) -> bool:
+    """Call (and drop) the events due at the control step starting at ``t_py``, i.e. those
+    with ``time ≤ t_py + control_period / 2``; ``True`` if any fired."""
+    fired = False
+    while pending and pending[0][0] <= t_py + control_period / 2:
+        pending.pop(0)[1](robot)
+        fired = True
+    return fired
+
+
 def _simulate_fused(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason, step_of, pending, progress):
     """The ``simulate`` loop on :class:`neurofuzzy.fused.FusedLoop`: same timing, events,
     freezing, diagnostics and resume as the eager loop. A recorded step costs one row
@@ -327,11 +336,7 @@ def _simulate_fused(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason,
     t_py = t0
     q, qd = q0.clone(), qd0.clone()
     for k in range(n_steps):
-        fired = False
-        while pending and pending[0][0] <= t_py + cp / 2:
-            pending.pop(0)[1](loop.robot)
-            fired = True
-        if fired:
+        if _fire_due(pending, t_py, cp, loop.robot):
             loop.refresh_robot()
         t_next, k_t, q1, qd1, frozen1, reason, step_of, row = loop.step(t, k_t, q, qd, frozen, reason, step_of)
         if k % record_every == 0:
