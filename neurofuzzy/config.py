@@ -1,6 +1,6 @@
 """Experiment configuration: one dataclass, a docstring per field, strict keys.
 
-A config is built from a preset name (``train/configs/<name>.json``) or a dict,
+A config is built from a preset name (``neurofuzzy/configs/<name>.json``) or a dict,
 then overridden field by field (``key=value`` strings from the command line).
 Unknown keys and values of the wrong type are :class:`~neurofuzzy.ConfigError`.
 The checkpoint stores the config it ran with (:meth:`ExperimentConfig.to_dict`).
@@ -19,8 +19,8 @@ from .errors import ConfigError
 
 __all__ = ["ExperimentConfig", "CONFIG_DIR", "load_config", "apply_overrides"]
 
-#: Where the named presets live (``train/configs/*.json`` of a source checkout or editable install).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "train" / "configs"
+#: Where the named presets live (``neurofuzzy/configs/*.json``, package data: every install has them).
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 @dataclass
