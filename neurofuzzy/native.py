@@ -49,7 +49,10 @@ from .trajectories import QuinticTrajectory, SinusoidTrajectory
 __all__ = ["NativeLoop", "NativeUnavailable", "unsupported_reason", "available", "simulate_native"]
 
 SOURCE = Path(__file__).with_name("csrc") / "native_loop.c"
-SEGMENT = 1000  # control periods per kernel call (Ctrl-C and progress are seen between calls)
+# Control periods per kernel call: at most SEGMENT, and about SEGMENT_ROBOT_STEPS robot-steps
+# (a second or two here), since Ctrl-C and progress are seen only between calls.
+SEGMENT = 1000
+SEGMENT_ROBOT_STEPS = 4_000_000
 
 # Argument layout of nf_native_run (mirrors the enums of native_loop.c).
 RECORD = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")  # (T, B, 2) fields of SimulationResult
@@ -343,8 +346,9 @@ class NativeLoop(FusedLoop):
 def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, frozen, reason, step_of, pending,
                     progress) -> SimulationResult:
     """The ``simulate`` loop on :class:`NativeLoop`: segments of up to ``SEGMENT`` control
-    periods, split at events; same timing, freezing, diagnostics and resume as the other
-    engines. ``progress`` is called at the end of each segment."""
+    periods (fewer for large batches, see ``SEGMENT_ROBOT_STEPS``), split at events; same
+    timing, freezing, diagnostics and resume as the other engines. ``progress`` is called
+    at the end of each segment."""
     B, n = q0.shape
     cp, dtype = loop.cp, loop.dtype
     # Robot-major storage; the result holds (T, B, ...) views of it (``.contiguous()`` for a copy).
@@ -359,11 +363,12 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
     q, qd = q0.clone().contiguous(), qd0.clone().contiguous()
     frozen, reason, step_of = frozen.clone().contiguous(), reason.clone().contiguous(), step_of.clone().contiguous()
     t_py, k, times = t0, 0, []
+    seg_len = min(SEGMENT, max(16, SEGMENT_ROBOT_STEPS // B))
     while k < n_steps:
         if _fire_due(pending, t_py, cp, loop.robot):
             loop.refresh_robot()
-        seg = []  # start times of this segment's steps: up to SEGMENT, and none past a due event
-        while (k + len(seg) < n_steps and len(seg) < SEGMENT
+        seg = []  # start times of this segment's steps: up to seg_len, and none past a due event
+        while (k + len(seg) < n_steps and len(seg) < seg_len
                and not (seg and pending and pending[0][0] <= t_py + cp / 2)):
             seg.append(t_py)
             if (k + len(seg) - 1) % record_every == 0:

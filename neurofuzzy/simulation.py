@@ -219,7 +219,8 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
             (CPU, two-link arm; falls back to fused with a warning when no C compiler is
             found); ``"auto"`` (default) — native when supported, else fused, else eager.
             Results, divergence freezing, events, diagnostics and resume are the same
-            (native calls ``progress`` once per segment of up to 1000 control periods).
+            (native calls ``progress`` once per segment of up to 1000 control periods,
+            fewer for large batches).
 
     Shape: ``q0, qd0: (B, n)`` -> ``SimulationResult`` with ``T = ceil(n_steps / record_every)``.
     """
