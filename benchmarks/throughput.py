@@ -30,7 +30,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import statistics
 import sys
 import time
@@ -78,9 +77,10 @@ def time_config(B, n, dtype, device, engine, steps, record_every=(1,), target_s=
     """Seconds per control step of ``simulate`` for each ``record_every`` (steady state;
     compile time reported apart).
 
-    After the warm-up, a short run sizes the timed runs to about ``target_s`` each
-    (at least 5 and at most ``steps`` control periods), so the per-call set-up of
-    ``simulate`` is a small share of what is timed. The settings in ``record_every``
+    After the warm-up, two short runs (5 and 25 control periods) give the cost of one
+    more period, without ``simulate``'s per-call set-up; the timed runs are sized from it
+    to about ``target_s`` each (at least 5 and at most ``steps`` periods), so the set-up
+    is a small share of what is timed. The settings in ``record_every``
     alternate ``reps`` times on the same robots and controller. Returns every run's
     seconds per step, by setting (the caller keeps the best, or pairs them up)."""
     robot, ctrl, traj, q0, qd0 = build(B, n, dtype, device)
@@ -90,12 +90,15 @@ def time_config(B, n, dtype, device, engine, steps, record_every=(1,), target_s=
     _sync(device)
     warm = time.perf_counter() - t
     kw = res.resume_kwargs()
-    t = time.perf_counter()
-    res = simulate(robot, ctrl, traj, t_end=kw["t0"] + 5 * cp, engine=engine, **kw)
-    _sync(device)
-    probe = (time.perf_counter() - t) / 5
-    kw = res.resume_kwargs()
-    steps = max(5, min(steps, int(target_s / probe)))
+    probe = {}
+    for n_probe in (5, 25):
+        t = time.perf_counter()
+        res = simulate(robot, ctrl, traj, t_end=kw["t0"] + n_probe * cp, engine=engine, **kw)
+        _sync(device)
+        probe[n_probe] = time.perf_counter() - t
+        kw = res.resume_kwargs()
+    per_step = max((probe[25] - probe[5]) / 20, probe[25] / 25 / 100)  # guard against noise below zero
+    steps = max(5, min(steps, int(target_s / per_step)))
     runs = {r: [] for r in record_every}
     for _ in range(reps):
         for r in record_every:
@@ -108,16 +111,18 @@ def time_config(B, n, dtype, device, engine, steps, record_every=(1,), target_s=
     return runs, warm, ctrl, robot
 
 
-def state_bytes_per_robot(robot, ctrl, B):
-    """Bytes of every per-robot tensor: controller params and buffers, robot buffers, fused work buffers."""
+def state_bytes_per_robot(robot, ctrl, B, engine):
+    """Bytes per robot of the per-robot tensors a step uses: the controller's parameters and
+    buffers (θ including α, P, R⁻¹, ...), the robot's buffers, and the fused/compiled
+    engines' ω work buffer of the symmetric law (the native kernel needs none)."""
     total = 0
     for mod in (ctrl, robot):
         for x in list(mod.parameters()) + list(mod.buffers()):
             if x.dim() and x.shape[0] == B:
                 total += x.numel() * x.element_size()
-    # fused work buffer (symmetric law: one ω-sized buffer) + state q, qd, recording row
-    om = ctrl.defuzzification.omega
-    total += om.numel() * om.element_size()
+    if engine in ("fused", "compile") and ctrl.symmetric:
+        om = ctrl.defuzzification.omega
+        total += om.numel() * om.element_size()
     return total / B
 
 
@@ -146,28 +151,31 @@ def numpy_loop_steps_per_s(seconds: float = 3.0) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def control_step_latency(dtype, calls: int = 20000) -> float:
-    """Median µs of one ``ControlStep`` call (B = 1: torque and one adaptation step, no plant),
-    fed a state that wanders around the reference, so that the law runs (dead-zone, projection)."""
+def control_step_latency(dtype, calls: int = 20000) -> dict:
+    """µs per ``ControlStep`` call (B = 1: torque and one adaptation step, no plant): median,
+    99th percentile and maximum over ``calls`` calls. The state wanders ±1 rad around the
+    reference, so that the law runs outside the dead-zone; the shares of calls outside it and
+    projecting are returned too."""
     from neurofuzzy.realtime import ControlStep
 
     _, ctrl, traj, _, _ = build(1, 2, dtype, "cpu")
     step = ControlStep(ctrl)
     t = torch.arange(calls, dtype=torch.float64) * 1e-3
     ref = traj(t.to(dtype))  # (calls, 2) each
-    off = 0.05 * torch.sin(torch.stack((3 * t, 5 * t), -1)).to(dtype)
+    off = torch.sin(torch.stack((3 * t, 5 * t), -1)).to(dtype)
     q, qd = (ref.q + off).unsqueeze(1), (ref.qd + off).unsqueeze(1)  # (calls, 1, 2)
-    times = []
+    times, outside, projecting = [], 0, 0
     for k in range(calls):
         a, b, r0, r1, r2 = q[k], qd[k], ref.q[k], ref.qd[k], ref.qdd[k]
         t0 = time.perf_counter()
         step(a, b, r0, r1, r2)
         times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e6
-
-
-def rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        d = step.diagnostics
+        outside += not bool(d["in_dead_zone"][0])
+        projecting += bool(d["projecting"][0])
+    times.sort()
+    return {"median_us": times[calls // 2] * 1e6, "p99_us": times[int(0.99 * calls)] * 1e6, "max_us": times[-1] * 1e6,
+            "calls": calls, "outside_dead_zone": outside / calls, "projecting": projecting / calls}
 
 
 def run_table(args):
@@ -183,20 +191,18 @@ def run_table(args):
             if str(device).startswith("cuda"):
                 torch.cuda.reset_peak_memory_stats()
                 base = torch.cuda.memory_allocated()
-            rss0 = rss_mb()
             recs = (1, 10**9) if args.record_cost and engine != "eager" else (1,)
             runs, warm, ctrl, robot = time_config(B, args.n, dtype, device, engine, args.steps, record_every=recs,
                                                   target_s=args.seconds / (2 if len(recs) > 1 else 1),
                                                   reps=7 if len(recs) > 1 else 2)
             sec = min(runs[1])
-            if str(device).startswith("cuda"):
-                peak = (torch.cuda.max_memory_allocated() - base) / B
-            else:
-                peak = (rss_mb() - rss0) * 2**20 / B
+            # Peak memory per robot only where the allocator counts it (CUDA); a CPU process's
+            # peak RSS says little about one configuration.
+            peak = (torch.cuda.max_memory_allocated() - base) / B if str(device).startswith("cuda") else None
             # record cost: median over back-to-back pairs (robust to the machine's drifts)
             rec = f"{100 * (statistics.median(a / b for a, b in zip(runs[1], runs[10**9])) - 1):+.1f}%" \
                 if len(recs) > 1 else ""
-            sb = state_bytes_per_robot(robot, ctrl, B)
+            sb = state_bytes_per_robot(robot, ctrl, B, engine)
             r = {"B": B, "engine": engine, "us_per_step": sec * 1e6, "robot_steps_per_s": B / sec,
                  "x_numpy": B / sec / np_sps, "warmup_s": warm, "state_bytes_per_robot": sb,
                  "peak_bytes_per_robot": peak, "record_cost": rec}
@@ -205,7 +211,8 @@ def run_table(args):
                 best[B] = r
             print(f"B={B:>7} {engine:>8}: {r['us_per_step']:10.1f} us/step {r['robot_steps_per_s']:12.0f} "
                   f"robot-steps/s  {r['x_numpy']:8.1f}x numpy  warm-up {warm:5.1f} s  "
-                  f"state {sb / 1024:.1f} KiB/robot  peak {peak / 1024:.1f} KiB/robot {rec}", flush=True)
+                  f"state {sb / 1024:.1f} KiB/robot"
+                  + (f"  peak {peak / 1024:.1f} KiB/robot" if peak is not None else "") + f" {rec}", flush=True)
             del ctrl, robot
     print()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch "
@@ -214,8 +221,11 @@ def run_table(args):
     latency = None
     if device.type == "cpu" and args.n == 2 and "native" in args.engines:
         latency = control_step_latency(dtype)
-        print(f"ControlStep, B = 1 (torque + one adaptation step per call, no plant; neurofuzzy.realtime): "
-              f"{latency:.1f} µs per call, median of 20000 calls  ")
+        print(f"ControlStep, B = 1 (neurofuzzy.realtime: torque + one adaptation step per call, no plant), "
+              f"{latency['calls']} calls: median {latency['median_us']:.1f} µs, 99th percentile "
+              f"{latency['p99_us']:.1f} µs, max {latency['max_us']:.1f} µs; the law ran outside the dead-zone in "
+              f"{100 * latency['outside_dead_zone']:.0f} % of the calls and projected in "
+              f"{100 * latency['projecting']:.0f} %  ")
     print("| B | engine | µs / step | robot-steps/s | × NumPy loop | state KiB/robot | record cost |")
     print("|---:|---|---:|---:|---:|---:|---:|")
     for r in rows:
@@ -227,7 +237,7 @@ def run_table(args):
                                     "engine": r["engine"], "state_bytes_per_robot": r["state_bytes_per_robot"],
                                     "peak_bytes_per_robot": r["peak_bytes_per_robot"]} for B, r in best.items()},
                "dtype": args.dtype, "compile": "compile" in args.engines, "threads": torch.get_num_threads(),
-               "device": str(device), "n": args.n, "control_step_us": latency}
+               "device": str(device), "n": args.n, "control_step": latency}
         print(json.dumps(out))
 
 

@@ -62,7 +62,7 @@ PTRS = ("q", "qd", "frozen", "reason", "step_of", "ref", "sint", *(f"rec_{k}" fo
         "x_scale", "gains", "theta_c", "alpha", "omega", "bias", "P1", "r_inv", "plant", "work")
 INTS = ("L", "m", "k0", "nsteps", "rec_every", "nsub", "nstage", "normalize", "tnorm_min", "alpha_live",
         "adapt", "symmetric", "integrator", "dist", "paper_preset", "labels_batched", "ctrl_batched",
-        "plant_batched", "T_rec")
+        "plant_batched", "T_rec", "check_inputs")
 DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap", "rcond", "norm_eps", "tiny",
         "K00", "K01", "K10", "K11", "kt0", "kt1")
 PLANT_KEYS = ("a", "a2", "b", "m11c", "J1", "m22", "g2c", "g1c")
@@ -153,7 +153,7 @@ def _library(dtype: torch.dtype) -> ctypes.CDLL:
             raise NativeUnavailable(str(err)) from None
         fn = getattr(lib, "nf_native_run_" + ("f32" if dtype == torch.float32 else "f64"))
         fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
-        fn.restype = None
+        fn.restype = ctypes.c_int64
         lib.run = fn
         _libs[dtype] = lib
         return lib
@@ -261,7 +261,7 @@ class NativeLoop(FusedLoop):
                      "tnorm_min": int(self.tnorm == "min"), "alpha_live": int(self.alpha_live),
                      "adapt": int(self.adapt), "symmetric": int(bool(self.symmetric)),
                      "integrator": INTEGRATOR_CODES[integrator], "labels_batched": int(self.labels_batched),
-                     "ctrl_batched": int(self.batched)}
+                     "ctrl_batched": int(self.batched), "check_inputs": 0}
         self._native_robot()
 
     def refresh_robot(self) -> None:
@@ -388,5 +388,12 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
     )
 
 
+_warned: set[str] = set()
+
+
 def warn_fallback(err: Exception) -> None:
-    warnings.warn(f"engine 'native' is unavailable ({err}); running the fused engine", stacklevel=3)
+    """Warn, once per process and reason, that the native engine falls back to fused."""
+    msg = f"engine 'native' is unavailable ({err}); running the fused engine"
+    if msg not in _warned:
+        _warned.add(msg)
+        warnings.warn(msg, stacklevel=3)

@@ -39,16 +39,19 @@ class ControlStep:
         control_period: the law's time step (s).
         adapt: apply the law; ``False`` computes the torque only.
 
-    θ is shared with the controller (updated in place, ``state_dict`` sees it). The
-    other constants (``P``, ``R⁻¹``, gains, bias, labels) are copied when the step is
-    built: build a new one after changing them.
+    θ is the controller's own storage (updated in place, ``state_dict`` sees it). The
+    kernel reads the other constants (``P``, ``R⁻¹``, gains, bias, labels) from copies;
+    when any parameter or buffer of the controller is changed from outside (a loaded
+    checkpoint, say), the next call sees it through the tensors' version counters and
+    reads everything again.
 
     Call: ``step(q, qd, q_ref, qd_ref, qdd_ref) -> u`` with ``q, qd: (B, 2)`` and the
     reference ``(2,)``, all in the controller's dtype; ``u: (B, 2)``, a new tensor, NaN in
     the rows whose gain ``D`` is singular (as ``on_singular="nan"``; those rows do not
-    adapt). A wrong shape or dtype raises ``ShapeError``; a NaN or infinite input raises
-    ``NonFiniteError`` (it is detected from the torque, so a valid call pays no check). ``step.diagnostics`` holds the last call's ``in_dead_zone``, ``projecting``,
-    ``s_norm`` and ``theta_norm`` (``(B,)`` each).
+    adapt). A wrong shape or dtype raises ``ShapeError`` and a NaN or infinite input
+    raises ``NonFiniteError``; either way nothing was changed. ``step.diagnostics`` holds
+    the last call's ``in_dead_zone``, ``projecting``, ``s_norm`` and ``theta_norm``
+    (``(B,)`` each).
     """
 
     def __init__(self, controller: AdaptiveFuzzyController, *, control_period: float = 1e-3, adapt: bool = True):
@@ -59,15 +62,11 @@ class ControlStep:
                               f"batch_shape {tuple(controller.batch_shape)}")
         if not control_period > 0:
             raise ConfigError(f"control_period must be positive, got {control_period}")
-        B = controller.batch_shape[0]
-        dtype = controller.implication.theta_c.dtype
-        self.B, self.dtype = B, dtype
-        # The kernel needs a plant and a reference to set up; with no substeps neither is used.
-        placeholder = TwoLinkArm("paper", dtype=dtype, disturbance=None)
-        self.loop = native.NativeLoop(placeholder, controller, PaperTrajectory(dtype=dtype), integrator="euler",
-                                      dt=control_period, control_period=control_period, n_sub=1, adapt=adapt,
-                                      q_limit=math.inf, qd_limit=math.inf, B=B, dtype=dtype, device="cpu")
-        f = dict(dtype=dtype)
+        self.controller, self.control_period, self._adapt = controller, float(control_period), bool(adapt)
+        self.B = controller.batch_shape[0]
+        self.dtype = controller.implication.theta_c.dtype
+        f = dict(dtype=self.dtype)
+        B = self.B
         self.q, self.qd = torch.zeros(B, 2, **f), torch.zeros(B, 2, **f)
         self.ref = torch.zeros(1, 3, 2, **f)  # q_d, q̇_d, q̈_d
         self.frozen = torch.zeros(B, dtype=torch.bool)
@@ -75,7 +74,25 @@ class ControlStep:
         self.step_of = torch.full((B,), -1, dtype=torch.int64)
         self.record = {k: torch.zeros(B, 1, 2, **f) for k in native.RECORD}
         for k in native.DIAGNOSTICS:
-            self.record[k] = torch.zeros(B, 1, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
+            self.record[k] = torch.zeros(B, 1, dtype=torch.bool if k in ("in_dead_zone", "projecting") else self.dtype)
+        self._state_shape, self._ref_shape = torch.Size((B, 2)), torch.Size((2,))
+        self._reason_np = self.reason.numpy()  # a view: checked without a tensor op
+        self._ref_rows = tuple(self.ref[0, i] for i in range(3))  # views made once (indexing costs µs)
+        self._u = self.record["u"][:, 0]
+        self._sources = list(controller.parameters()) + list(controller.buffers())
+        theta = (controller.implication.theta_c, controller.implication.alpha, controller.defuzzification.omega)
+        self._theta_at = [i for i, x in enumerate(self._sources) if any(x is t for t in theta)]
+        self._setup()
+
+    def _setup(self) -> None:
+        """(Re)read the controller: hoisted constants, the α decision, the kernel's arguments."""
+        c, f = self.controller, dict(dtype=self.dtype)
+        # The kernel needs a plant and a reference to set up; with no substeps neither is used.
+        placeholder = TwoLinkArm("paper", dtype=self.dtype, disturbance=None)
+        self.loop = native.NativeLoop(placeholder, c, PaperTrajectory(dtype=self.dtype), integrator="euler",
+                                      dt=self.control_period, control_period=self.control_period, n_sub=1,
+                                      adapt=self._adapt, q_limit=math.inf, qd_limit=math.inf, B=self.B,
+                                      dtype=self.dtype, device="cpu")
         tensors = dict(self.loop.keep, q=self.q, qd=self.qd, frozen=self.frozen.view(torch.uint8), reason=self.reason,
                        step_of=self.step_of, ref=self.ref, sint=torch.zeros(1, **f), theta_c=self.loop.theta_c,
                        alpha=self.loop.alpha, omega=self.loop.omega, plant=self.loop.plant_arr,
@@ -84,14 +101,13 @@ class ControlStep:
             tensors[f"rec_{k}"] = x.view(torch.uint8) if x.dtype == torch.bool else x
         self._tensors = tensors  # keeps every buffer alive as long as the pointers
         self._ptrs = (ctypes.c_void_p * len(native.PTRS))(*(tensors[k].data_ptr() for k in native.PTRS))
-        ints = dict(self.loop.ints, k0=0, nsteps=1, rec_every=1, T_rec=1, nsub=0)  # nsub = 0: no plant
+        ints = dict(self.loop.ints, k0=0, nsteps=1, rec_every=1, T_rec=1, nsub=0, check_inputs=1)  # no plant
         self._iv = (ctypes.c_int64 * len(native.INTS))(*(int(ints[k]) for k in native.INTS))
         self._dv = (ctypes.c_double * len(native.DBLS))(*(float(self.loop.dbl[k]) for k in native.DBLS))
-        self._adapt = bool(adapt)
-        self._state_shape, self._ref_shape = torch.Size((B, 2)), torch.Size((2,))
-        self._reason_np = self.reason.numpy()  # a view: checked without a tensor op
-        self._ref_rows = tuple(self.ref[0, i] for i in range(3))  # views made once (indexing costs µs)
-        self._u = self.record["u"][:, 0]
+        self._versions = self._signature()
+
+    def _signature(self) -> list[int]:
+        return [x._version for x in self._sources]  # noqa: SLF001 - autograd's in-place counters
 
     def __call__(self, q, qd, q_ref, qd_ref, qdd_ref) -> torch.Tensor:
         args = (("q", q, self._state_shape), ("qd", qd, self._state_shape), ("q_ref", q_ref, self._ref_shape),
@@ -102,25 +118,27 @@ class ControlStep:
                 raise ShapeError(f"{name} must be a {self.dtype} tensor of shape {tuple(shape)} "
                                  f"({'(B, 2)' if shape == self._state_shape else 'one reference for the batch'}), "
                                  f"got {got}")
+        if self._signature() != self._versions:  # changed from outside since the last call
+            self._setup()
         self.q.copy_(q)
         self.qd.copy_(qd)
         r0, r1, r2 = self._ref_rows
         r0.copy_(q_ref)
         r1.copy_(qd_ref)
         r2.copy_(qdd_ref)
-        self.loop.lib.run(self._ptrs, self._iv, self._dv, 0, self.B)
-        u = self._u.clone()
-        if self._reason_np.any():
-            # Only NONFINITE_TORQUE can occur (no plant). A NaN or infinite input always ends
-            # here too (its torque is not finite), so the inputs are checked only now.
+        if self.loop.lib.run(self._ptrs, self._iv, self._dv, 0, self.B):  # refused: nothing changed
             for name, x, _ in args:
                 check_finite(name, x)
+        u = self._u.clone()
+        if self._reason_np.any():  # only NONFINITE_TORQUE can occur (no plant): a singular D
             u[self.reason == int(Divergence.NONFINITE_TORQUE)] = math.nan  # the kernel froze it with u = 0
             self.frozen.zero_()
             self.reason.zero_()
         if self._adapt:
             for x in (self.loop.theta_c, self.loop.alpha, self.loop.omega):
                 torch.autograd.graph.increment_version(x)
+            for i in self._theta_at:  # our own update is not a change from outside
+                self._versions[i] = self._sources[i]._version  # noqa: SLF001
         return u
 
     @property

@@ -141,9 +141,13 @@ def test_without_a_c_compiler_native_warns_and_runs_fused(monkeypatch, tmp_path)
     monkeypatch.setattr(native, "_libs", {})
     monkeypatch.setattr(native, "_failed", {})
     assert not native.available(F64)
+    monkeypatch.setattr(native, "_warned", set())
     c = make_controller(2)
-    with pytest.warns(UserWarning, match="no C compiler"):
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
         res = run("native", c)
+        run("native", c)
+    assert len(seen) == 1 and "no C compiler" in str(seen[0].message)  # once per process, not per call
     assert_identical(res, run("fused", c))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -160,10 +164,18 @@ def test_a_compile_error_is_one_line_and_cached(monkeypatch, tmp_path):
     monkeypatch.setenv("NEUROFUZZY_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(native, "_libs", {})
     monkeypatch.setattr(native, "_failed", {})
+    calls = []
+    real_run = native.subprocess.run
+    monkeypatch.setattr(native.subprocess, "run", lambda *a, **k: calls.append(1) or real_run(*a, **k))
     with pytest.raises(native.NativeUnavailable, match="failed to compile broken.c") as err:
         native._library(F64)
     assert "\n" not in str(err.value)
     assert not any((tmp_path / "cache").iterdir())  # no half-written library left behind
+    tries = len(calls)
+    assert tries == 2  # with -march=native, then without
+    with pytest.raises(native.NativeUnavailable, match="failed to compile broken.c"):
+        native._library(F64)
+    assert len(calls) == tries  # the failure is remembered: no second build
 
 
 def test_a_trajectory_written_for_scalar_time_is_called_per_step():

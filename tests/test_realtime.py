@@ -51,6 +51,7 @@ def test_torque_only_leaves_theta_alone_and_matches_forward():
 
 def test_a_singular_gain_gives_nan_for_that_robot_only_and_no_update():
     c = make_controller(2)
+    omega1, bias1 = c.defuzzification.omega[1].clone(), c.defuzzification.bias[1].clone()
     with torch.no_grad():
         c.defuzzification.omega[1] = 0.0
         c.defuzzification.bias[1] = 1.0  # D = all ones: singular
@@ -58,10 +59,51 @@ def test_a_singular_gain_gives_nan_for_that_robot_only_and_no_update():
     step = ControlStep(c)
     q, qd = initial_state(2)
     ref = PaperTrajectory(dtype=F64)(torch.tensor(0.0, dtype=F64))
-    for _ in range(2):  # the NaN row does not stick: every call starts unfrozen
-        u = step(q, qd, ref.q, ref.qd, ref.qdd)
-        assert torch.isnan(u[1]).all() and torch.isfinite(u[0]).all()
+    u = step(q, qd, ref.q, ref.qd, ref.qdd)
+    assert torch.isnan(u[1]).all() and torch.isfinite(u[0]).all()
     assert torch.equal(c.theta[1], before[1]) and not torch.equal(c.theta[0], before[0])
+    # Mend D from outside: the next call re-reads the controller and robot 1 is not stuck.
+    with torch.no_grad():
+        c.defuzzification.omega[1] = omega1
+        c.defuzzification.bias[1] = bias1
+    u = step(q, qd, ref.q, ref.qd, ref.qdd)
+    assert torch.isfinite(u).all() and not torch.equal(c.theta[1], before[1])
+
+
+def test_changes_from_outside_are_seen_and_u_is_a_new_tensor():
+    """A state_dict loaded after the step was built (here: a non-zero α, which the kernel skips
+    while it is zero and R^(a) = ∞) is used by the next call; returned torques are not reused."""
+    c = make_controller(1)
+    step = ControlStep(c, adapt=False)
+    traj = PaperTrajectory(dtype=F64)
+    ref = traj(torch.tensor(0.5, dtype=F64))
+    q, qd = torch.tensor([[0.1, -0.2]], dtype=F64), torch.tensor([[0.3, 0.0]], dtype=F64)
+    u1 = step(q, qd, ref.q, ref.qd, ref.qdd)
+    kept = u1.clone()
+    sd = c.state_dict()
+    sd["implication.alpha"] = torch.full_like(sd["implication.alpha"], 3.0)
+    c.load_state_dict(sd)
+    u2 = step(q, qd, ref.q, ref.qd, ref.qdd)
+    expect = c(torch.tensor(0.5, dtype=F64), q, qd, type(ref)(*(x.expand(1, 2) for x in ref)))
+    torch.testing.assert_close(u2, expect, rtol=1e-12, atol=1e-9)
+    assert torch.equal(u1, kept) and not torch.allclose(u2, u1)
+
+
+def test_a_refused_call_changes_nothing_and_the_next_call_is_clean():
+    c = make_controller(2, d0=0.05, radius=470.0)
+    twin = copy.deepcopy(c)
+    step, fresh = ControlStep(c), ControlStep(twin)
+    q, qd = initial_state(2, spread=0.01)
+    ref = PaperTrajectory(dtype=F64)(torch.tensor(0.1, dtype=F64))
+    bad = q.clone()
+    bad[1, 0] = float("nan")
+    before = c.theta.clone()
+    with pytest.raises(NonFiniteError, match=r"q holds NaN or infinite values \(first at index \(1, 0\)\)"):
+        step(bad, qd, ref.q, ref.qd, ref.qdd)
+    assert torch.equal(c.theta, before)  # robot 0 did not adapt either
+    torch.testing.assert_close(step(q, qd, ref.q, ref.qd, ref.qdd), fresh(q, qd, ref.q, ref.qd, ref.qdd),
+                               rtol=0, atol=0)
+    assert torch.equal(c.theta, twin.theta)
 
 
 def test_bad_calls_and_setups_are_refused_with_what_is_allowed():
@@ -72,6 +114,11 @@ def test_bad_calls_and_setups_are_refused_with_what_is_allowed():
         step(torch.zeros(3, 2, dtype=F64), ok, r, r, r)
     with pytest.raises(ShapeError, match="float32"):
         step(ok.float(), ok, r, r, r)
+    step32 = ControlStep(make_controller(3, dtype=torch.float32))
+    with pytest.raises(ShapeError, match=r"qd must be a torch.float32 tensor of shape \(3, 2\)"):
+        step32(torch.zeros(3, 2), torch.zeros(1, 2), torch.zeros(2), torch.zeros(2), torch.zeros(2))
+    assert step32(torch.zeros(3, 2), torch.zeros(3, 2), torch.zeros(2), torch.zeros(2), torch.zeros(2)).dtype \
+        == torch.float32
     with pytest.raises(NonFiniteError, match="qdd_ref holds NaN or infinite"):
         step(ok, ok, r, r, torch.tensor([0.0, float("inf")], dtype=F64))
     with pytest.raises(NonFiniteError, match="qd holds NaN"):

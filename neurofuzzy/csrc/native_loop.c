@@ -39,7 +39,7 @@ enum {
 enum {
     I_L, I_M, I_K0, I_NSTEPS, I_REC_EVERY, I_NSUB, I_NSTAGE,
     I_NORMALIZE, I_TNORM_MIN, I_ALPHA_LIVE, I_ADAPT, I_SYMMETRIC, I_INTEGRATOR, I_DIST, I_PAPER_PRESET,
-    I_LABELS_BATCHED, I_CTRL_BATCHED, I_PLANT_BATCHED, I_T_REC,
+    I_LABELS_BATCHED, I_CTRL_BATCHED, I_PLANT_BATCHED, I_T_REC, I_CHECK_INPUTS,
     N_INT
 };
 enum {
@@ -154,7 +154,9 @@ static inline void outer(const real *restrict x, int64_t nx, const real *restric
 }
 
 /*
- * Run control steps k0 .. k0 + nsteps - 1 of robots b0 .. b1 - 1.
+ * Run control steps k0 .. k0 + nsteps - 1 of robots b0 .. b1 - 1. Returns 0; with the
+ * check_inputs flag, a NaN or infinite entry of q, q̇ or the reference makes it return
+ * their count instead, before anything is changed.
  *
  * Arrays (C-contiguous, dtype REAL unless noted; "(B?)" = per robot when the matching
  * *_BATCHED flag is set, else shared):
@@ -169,7 +171,7 @@ static inline void outer(const real *restrict x, int64_t nx, const real *restric
  *   bias (B?, 2, 2); P1 (B?, 2, 2): second rows of P_i; r_inv (B?, 2, 4);
  *   plant (B?, N_PLANT); work: 2 m + L² + L³ reals per robot range (ĝ, f̃, staging).
  */
-void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv, int64_t b0, int64_t b1) {
+int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv, int64_t b0, int64_t b1) {
     real *Q = ptr[P_Q], *QD = ptr[P_QD];
     uint8_t *FROZEN = ptr[P_FROZEN];
     int64_t *REASON = ptr[P_REASON], *STEP_OF = ptr[P_STEP_OF];
@@ -204,6 +206,13 @@ void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv,
 
     /* Robot-major: each robot runs the whole segment before the next one starts, so its
        parameters stay in cache and its recorded samples are sequential runs. */
+    if (iv[I_CHECK_INPUTS]) {  /* refuse the whole call, before any change, on a NaN/inf input */
+        int64_t bad = 0;
+        for (int64_t b = b0; b < b1; b++)
+            for (int j = 0; j < 2; j++) bad += !is_finite(Q[2 * b + j]) + !is_finite(QD[2 * b + j]);
+        for (int64_t j = 0; j < 6 * nsteps; j++) bad += !is_finite(REF[j]);
+        if (bad) return bad;
+    }
     for (int64_t b = b0; b < b1; b++) {
         real q[2] = {Q[2 * b], Q[2 * b + 1]}, qd[2] = {QD[2 * b], QD[2 * b + 1]};
         int fz = FROZEN[b] != 0;
@@ -456,4 +465,5 @@ void CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv,
         Q[2 * b] = q[0], Q[2 * b + 1] = q[1], QD[2 * b] = qd[0], QD[2 * b + 1] = qd[1];
         FROZEN[b] = (uint8_t)fz, REASON[b] = reason, STEP_OF[b] = step_of;
     }
+    return 0;
 }
