@@ -122,7 +122,7 @@ static inline void plant_step(const plant_t *p, int integrator, real q[2], real 
 
 static inline real dot(const real *restrict a, const real *restrict b, int64_t m) {
     real acc = 0;
-#pragma omp simd reduction(+ : acc)
+    #pragma omp simd reduction(+ : acc)
     for (int64_t j = 0; j < m; j++) acc += a[j] * b[j];
     return acc;
 }
@@ -244,13 +244,13 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
             }
             if (normalize) {  /* eq. (9): ĝ / Σ ĝ, zero where nothing fires */
                 real sum = 0;
-    #pragma omp simd reduction(+ : sum)
+                #pragma omp simd reduction(+ : sum)
                 for (int64_t j = 0; j < m; j++) sum += g[j];
                 if (!(sum > norm_eps)) {
                     for (int64_t j = 0; j < m; j++) g[j] = 0;
                 } else if (isnormal(sum)) {  /* 1/Σ is finite: multiply (within an ulp of g/Σ) */
                     real inv = 1 / sum;
-    #pragma omp simd
+                    #pragma omp simd
                     for (int64_t j = 0; j < m; j++) g[j] = g[j] * inv;
                 } else {
                     for (int64_t j = 0; j < m; j++) g[j] = g[j] / sum;
@@ -266,7 +266,8 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                 real gc0 = 0, gc1 = 0, g00 = 0, g01 = 0, g10 = 0, g11 = 0;
                 if (adapt) {
                     real s_gg = 0, sc0 = 0, sc1 = 0, s00 = 0, s01 = 0, s10 = 0, s11 = 0, x01 = 0;
-    #pragma omp simd reduction(+ : gc0, gc1, g00, g01, g10, g11, s_gg, sc0, sc1, s00, s01, s10, s11, x01)
+                    #pragma omp simd reduction(+ : gc0, gc1, g00, g01, g10, g11) \
+                        reduction(+ : s_gg, sc0, sc1, s00, s01, s10, s11, x01)
                     for (int64_t j = 0; j < m; j++) {
                         real gj = g[j];
                         gc0 += c0[j] * gj, gc1 += c1[j] * gj;
@@ -278,7 +279,7 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                     gg = s_gg, Sc[0] = sc0, Sc[1] = sc1, X01 = x01;
                     Sw[0][0] = s00, Sw[0][1] = s01, Sw[1][0] = s10, Sw[1][1] = s11;
                 } else {
-    #pragma omp simd reduction(+ : gc0, gc1, g00, g01, g10, g11)
+                    #pragma omp simd reduction(+ : gc0, gc1, g00, g01, g10, g11)
                     for (int64_t j = 0; j < m; j++) {
                         real gj = g[j];
                         gc0 += c0[j] * gj, gc1 += c1[j] * gj;
@@ -396,12 +397,12 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                     for (int i = 0; i < 2; i++) {
                         real A = scale[i] * a[i], bb = scale[i] * bc[i];
                         real *t = thc + i * m;
-    #pragma omp simd
+                        #pragma omp simd
                         for (int64_t j = 0; j < m; j++) t[j] = t[j] * A + bb * g[j];
                         if (alpha_live) {
                             real ab = scale[i] * ba[i];
                             real *ta = al + i * m;
-    #pragma omp simd
+                            #pragma omp simd
                             for (int64_t j = 0; j < m; j++) ta[j] = ta[j] * A + ab * ft[j];
                         }
                     }
@@ -413,7 +414,7 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                     if (sym) {
                         real R00 = scale_w[0] * rr[0][0], R01 = scale_w[0] * rr[0][1];
                         real R10 = scale_w[1] * rr[1][0], R11 = scale_w[1] * rr[1][1];
-    #pragma omp simd
+                        #pragma omp simd
                         for (int64_t j = 0; j < m; j++) {
                             real x00 = w00[j], x01 = w01[j], x10 = w10[j], x11 = w11[j], gj = g[j];
                             w00[j] = x00 * P00 + R00 * x00 + B00 * gj;
@@ -422,7 +423,7 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                             w11[j] = x11 * P11 + R11 * x11 + B11 * gj;
                         }
                     } else {
-    #pragma omp simd
+                        #pragma omp simd
                         for (int64_t j = 0; j < m; j++) {
                             real gj = g[j];
                             w00[j] = w00[j] * P00 + B00 * gj;
