@@ -185,8 +185,8 @@ def run_table(args):
     rows, best = [], {}
     for B in args.batches:
         for engine in args.engines:
-            if engine == "native" and (args.n != 2 or device.type != "cpu"):
-                print(f"B={B:>7} {engine:>8}: skipped (the native kernel is for the two-link arm, n = 2, on the CPU)")
+            if engine == "native" and device.type != "cpu":
+                print(f"B={B:>7} {engine:>8}: skipped (the native kernel runs on the CPU)")
                 continue
             if str(device).startswith("cuda"):
                 torch.cuda.reset_peak_memory_stats()
@@ -250,14 +250,14 @@ def run_scaling(args):
           f"{os.cpu_count()} cores\n")
     print("| n | rules m | engine | B | θ MiB (all robots) | µs / step | ns / robot-step | ns / (robot·rule) |")
     print("|---:|---:|---|---:|---:|---:|---:|---:|")
-    for n, batches in ((2, args.batches), (3, [b for b in args.batches if b <= 256])):
+    n3_max = 4096 if eng == "native" else 256  # θ of 4096 rules is 192 KiB a robot (float32)
+    for n, batches in ((2, args.batches), (3, [b for b in args.batches if b <= n3_max])):
         m = 4 ** (2 * n)
-        eng_n = eng if (eng != "native" or n == 2) else args.engines[0] if args.engines[0] != "native" else "compile"
         for B in batches:
-            runs, _, ctrl, _ = time_config(B, n, dtype, device, eng_n, args.steps, target_s=args.seconds)
+            runs, _, ctrl, _ = time_config(B, n, dtype, device, eng, args.steps, target_s=args.seconds)
             sec = min(runs[1])
             theta_mib = B * n * (1 + n) * m * torch.finfo(dtype).bits / 8 / 2**20
-            print(f"| {n} | {m} | {eng_n} | {B} | {theta_mib:.2f} | {sec * 1e6:.1f} | {sec * 1e9 / B:.0f} | "
+            print(f"| {n} | {m} | {eng} | {B} | {theta_mib:.2f} | {sec * 1e6:.1f} | {sec * 1e9 / B:.0f} | "
                   f"{sec * 1e9 / B / m:.2f} |", flush=True)
 
 
@@ -269,8 +269,7 @@ def main(argv=None):
     p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
     p.add_argument("--compile", action="store_true", help="also (only, with --engines unset) torch.compile")
     p.add_argument("--engines", nargs="+", default=None, choices=("eager", "fused", "compile", "native"),
-                   help="default: native fused compile (--quick: native fused); --scaling times the last one "
-                        "(n = 3 falls back to the one before it, or compile, when the last is native)")
+                   help="default: native fused compile (--quick: native fused); --scaling times the last one")
     p.add_argument("--batches", nargs="+", type=int, default=None)
     p.add_argument("--n", "--rules", dest="n", type=int, default=2, choices=(2, 3),
                    help="joints: n = 2 gives 256 rules, n = 3 gives 4096")

@@ -16,10 +16,12 @@ The C file is compiled on first use with the system C compiler (``$CC``, default
 :mod:`ctypes`. Robots are split over ``torch.get_num_threads()`` threads (the
 calls release the GIL).
 
-Scope: an :class:`~neurofuzzy.AdaptiveFuzzyController` with ``n = 2`` joints and one
-error rule per joint, Sigmoid/Gaussian labels (the paper's), product or min
-t-norm, on a :class:`~neurofuzzy.TwoLinkArm` with the paper's disturbance or none,
-tracking a reference shared by all robots, on the CPU in float32 or float64.
+Scope: an :class:`~neurofuzzy.AdaptiveFuzzyController` with one error rule per
+joint, Sigmoid/Gaussian labels (the paper's), product or min t-norm, on a
+:class:`~neurofuzzy.TwoLinkArm` (the paper's disturbance or none) or a
+:class:`~neurofuzzy.PlanarArm` of 2 to 4 joints (no disturbance), tracking a
+reference shared by all robots, on the CPU in float32 or float64. The kernel is
+compiled once per dtype and number of joints.
 :func:`unsupported_reason` names what is outside it; ``engine="auto"`` then uses the
 fused engine.
 """
@@ -42,7 +44,7 @@ import torch
 from .disturbances import NoDisturbance, PaperDisturbance
 from .errors import ConfigError
 from .fused import FusedLoop, unsupported_reason as fused_unsupported_reason
-from .robots import TwoLinkArm
+from .robots import PlanarArm, TwoLinkArm
 from .simulation import SimulationResult, _fire_due
 from .trajectories import QuinticTrajectory, SinusoidTrajectory
 
@@ -55,20 +57,21 @@ SEGMENT = 1000
 SEGMENT_ROBOT_STEPS = 4_000_000
 
 # Argument layout of nf_native_run (mirrors the enums of native_loop.c).
-RECORD = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")  # (T, B, 2) fields of SimulationResult
+RECORD = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")  # (T, B, n) fields of SimulationResult
 DIAGNOSTICS = ("in_dead_zone", "projecting", "s_norm", "theta_norm")  # (T, B); the first two bool
 PTRS = ("q", "qd", "frozen", "reason", "step_of", "ref", "sint", *(f"rec_{k}" for k in RECORD + DIAGNOSTICS),
         "centre", "slope", "width", "is_sig",
         "x_scale", "gains", "theta_c", "alpha", "omega", "bias", "P1", "r_inv", "plant", "work")
 INTS = ("L", "m", "k0", "nsteps", "rec_every", "nsub", "nstage", "normalize", "tnorm_min", "alpha_live",
         "adapt", "symmetric", "integrator", "dist", "paper_preset", "labels_batched", "ctrl_batched",
-        "plant_batched", "T_rec", "check_inputs")
+        "plant_batched", "T_rec", "check_inputs", "plant_kind", "plant_width")
 DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap", "rcond", "norm_eps", "tiny",
         "K00", "K01", "K10", "K11", "kt0", "kt1")
 PLANT_KEYS = ("a", "a2", "b", "m11c", "J1", "m22", "g2c", "g1c")
 INTEGRATOR_CODES = {"rk4": 0, "euler": 1, "semi_implicit": 2}
 STAGES = {"rk4": 3, "euler": 1, "semi_implicit": 1}
 MAX_LABELS = 64
+MIN_JOINTS, MAX_JOINTS = 2, 4  # one library per n (the kernel's NJ)
 MIN_ROBOTS_PER_THREAD = 32  # below this a second thread costs more than it brings
 
 
@@ -77,8 +80,8 @@ class NativeUnavailable(RuntimeError):
 
 
 _lock = threading.Lock()
-_libs: dict[torch.dtype, ctypes.CDLL] = {}
-_failed: dict[torch.dtype, str] = {}
+_libs: dict[tuple, ctypes.CDLL] = {}  # by (dtype, n)
+_failed: dict[tuple, str] = {}
 _pool: ThreadPoolExecutor | None = None
 
 
@@ -100,8 +103,8 @@ def _cache_dir() -> Path:
     return Path(root)
 
 
-def _compile(dtype: torch.dtype, rebuild: bool = False) -> Path:
-    """Path of the compiled kernel for ``dtype``, building it if it is not cached.
+def _compile(dtype: torch.dtype, n: int = 2, rebuild: bool = False) -> Path:
+    """Path of the compiled kernel for ``dtype`` and ``n`` joints, building it if it is not cached.
 
     ``-ffp-contract=fast`` lets the compiler fuse multiply-adds (rounding differs from
     torch's by an ulp here and there). Where ``-march=native`` is not understood, the
@@ -109,10 +112,10 @@ def _compile(dtype: torch.dtype, rebuild: bool = False) -> Path:
     real, suffix = ("float", "f32") if dtype == torch.float32 else ("double", "f64")
     cc = shlex.split(os.environ.get("CC") or "cc")
     base = ["-O3", "-ffp-contract=fast", "-fopenmp-simd", "-fPIC", "-shared", "-std=c11", f"-DREAL={real}",
-            f"-DSUFFIX={suffix}"]
+            f"-DSUFFIX={suffix}", f"-DNJ={int(n)}"]
     src = SOURCE.read_bytes()
     key = hashlib.sha256(src + " ".join([*cc, *base, _cpu_key()]).encode()).hexdigest()[:16]
-    out = _cache_dir() / f"native_loop_{suffix}_{key}.so"
+    out = _cache_dir() / f"native_loop_{suffix}_n{int(n)}_{key}.so"
     if out.is_file() and not rebuild:
         return out
     if not cc or shutil.which(cc[0]) is None:
@@ -136,33 +139,34 @@ def _compile(dtype: torch.dtype, rebuild: bool = False) -> Path:
     return out
 
 
-def _library(dtype: torch.dtype) -> ctypes.CDLL:
-    """The compiled kernel for ``dtype`` (compiled once per process and cached on disk)."""
+def _library(dtype: torch.dtype, n: int = 2) -> ctypes.CDLL:
+    """The compiled kernel for ``dtype`` and ``n`` joints (built once, cached on disk)."""
+    key = (dtype, int(n))
     with _lock:
-        if dtype in _libs:
-            return _libs[dtype]
-        if dtype in _failed:
-            raise NativeUnavailable(_failed[dtype])
+        if key in _libs:
+            return _libs[key]
+        if key in _failed:
+            raise NativeUnavailable(_failed[key])
         try:
             try:
-                lib = ctypes.CDLL(str(_compile(dtype)))
+                lib = ctypes.CDLL(str(_compile(dtype, n)))
             except OSError:  # a corrupt cached library: build it again, once
-                lib = ctypes.CDLL(str(_compile(dtype, rebuild=True)))
+                lib = ctypes.CDLL(str(_compile(dtype, n, rebuild=True)))
         except (NativeUnavailable, OSError) as err:
-            _failed[dtype] = str(err)
+            _failed[key] = str(err)
             raise NativeUnavailable(str(err)) from None
         fn = getattr(lib, "nf_native_run_" + ("f32" if dtype == torch.float32 else "f64"))
         fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int64]
         fn.restype = ctypes.c_int64
         lib.run = fn
-        _libs[dtype] = lib
+        _libs[key] = lib
         return lib
 
 
-def available(dtype: torch.dtype = torch.float64) -> bool:
+def available(dtype: torch.dtype = torch.float64, n: int = 2) -> bool:
     """Whether the kernel compiles and loads on this machine."""
     try:
-        _library(dtype)
+        _library(dtype, n)
         return True
     except NativeUnavailable:
         return False
@@ -177,10 +181,14 @@ def unsupported_reason(robot, controller, trajectory, *, adapt: bool, B: int, dt
         return f"it runs on the CPU, the state is on {device}"
     if dtype not in (torch.float32, torch.float64):
         return f"dtype must be float32 or float64, got {dtype}"
-    if type(robot) is not TwoLinkArm:
-        return f"robot must be a TwoLinkArm (closed-form dynamics), got {type(robot).__name__}"
-    if type(robot.disturbance) not in (PaperDisturbance, NoDisturbance):
-        return f"disturbance must be the paper's or none, got {type(robot.disturbance).__name__}"
+    if type(robot) not in (TwoLinkArm, PlanarArm):
+        return f"robot must be a TwoLinkArm or a PlanarArm, got {type(robot).__name__}"
+    if not MIN_JOINTS <= robot.n <= MAX_JOINTS:
+        return f"needs {MIN_JOINTS} to {MAX_JOINTS} joints, got n = {robot.n}"
+    allowed = (PaperDisturbance, NoDisturbance) if type(robot) is TwoLinkArm else (NoDisturbance,)
+    if type(robot.disturbance) not in allowed:
+        return (f"disturbance must be {'the paper' + chr(39) + 's or ' if len(allowed) == 2 else ''}none for a "
+                f"{type(robot).__name__}, got {type(robot.disturbance).__name__}")
     c = controller
     rm = c.rule_matching
     from .fused import _direct_labels
@@ -219,9 +227,9 @@ def _threads(n: int) -> ThreadPoolExecutor:
 class NativeLoop(FusedLoop):
     """The fused loop's setup (hoisted constants, θ in place) driving the C kernel.
 
-    Shape: as :class:`~neurofuzzy.fused.FusedLoop`; :meth:`run` advances ``q, qd: (B, 2)``,
+    Shape: as :class:`~neurofuzzy.fused.FusedLoop`; :meth:`run` advances ``q, qd: (B, n)``,
     ``frozen: (B,)`` bool, ``reason, step_of: (B,)`` int64 in place and writes the recorded
-    samples into robot-major buffers: ``record[k]`` of shape ``(B, T, 2)`` for ``RECORD``
+    samples into robot-major buffers: ``record[k]`` of shape ``(B, T, n)`` for ``RECORD``
     and ``(B, T)`` for ``DIAGNOSTICS`` (bool or dtype), so that each robot writes
     sequential runs.
     """
@@ -231,7 +239,7 @@ class NativeLoop(FusedLoop):
         why = unsupported_reason(robot, controller, trajectory, adapt=adapt, B=B, dtype=dtype, device=device)
         if why is not None:
             raise ConfigError(f"engine='native' does not support this setup: {why}")
-        self.lib = _library(dtype)  # NativeUnavailable propagates: the caller decides to fall back
+        self.lib = _library(dtype, controller.n)  # NativeUnavailable propagates: the caller decides
         super().__init__(robot, controller, trajectory, integrator=integrator, dt=dt, control_period=control_period,
                          n_sub=n_sub, adapt=adapt, q_limit=q_limit, qd_limit=qd_limit, B=B, dtype=dtype,
                          device=device)
@@ -243,7 +251,7 @@ class NativeLoop(FusedLoop):
         self.keep = {  # read-only inputs: contiguous copies in the kernel's dtype and layout
             "centre": centre.to(**real).contiguous(), "slope": slope.to(**real).contiguous(),
             "width": width.to(**real).contiguous(), "is_sig": is_sig.to(torch.uint8).contiguous(),
-            "x_scale": torch.as_tensor(self.x_scale).to(**real).expand(4).contiguous(),
+            "x_scale": torch.as_tensor(self.x_scale).to(**real).expand(2 * self.n).contiguous(),
             "gains": self.gains.to(**real).contiguous(), "bias": self.bias.detach().to(**real).contiguous(),
             "P1": self.P1.to(**real).contiguous(), "r_inv": self.r_inv.to(**real).contiguous(),
         }
@@ -264,37 +272,49 @@ class NativeLoop(FusedLoop):
                      "ctrl_batched": int(self.batched), "check_inputs": 0}
         self._native_robot()
 
+    @property
+    def work_size(self) -> int:
+        """Reals of work space one kernel call needs: ĝ, f̃ and two staging rows."""
+        return 4 * self.m
+
     def refresh_robot(self) -> None:
         super().refresh_robot()
         if hasattr(self, "ints"):
             self._native_robot()
 
     def _native_robot(self) -> None:
-        if not self.closed_form or self.dist_kind == "call":
+        r = self.robot
+        if self.dist_kind == "call" or (not self.closed_form and self.dist_kind != "none"):
             raise ConfigError(
                 "engine='native': an event changed the robot to one it does not support (a "
-                f"{type(self.robot).__name__} with a {type(self.robot.disturbance).__name__}); use engine='fused'")
-        k = self.plant
-        consts = torch.broadcast_tensors(*(torch.as_tensor(k[name], dtype=self.dtype) for name in PLANT_KEYS))
-        self.plant_arr = torch.stack(consts, -1).contiguous()  # (B?, 8)
+                f"{type(r).__name__} with a {type(r.disturbance).__name__}); use engine='fused'")
+        if self.closed_form:  # the two-link arm: FusedLoop's hoisted constants (B?, 8)
+            consts = [torch.as_tensor(self.plant[name], dtype=self.dtype) for name in PLANT_KEYS]
+        else:  # the planar chain: masses, lengths, armature (B?, n) and g0 (B?,): (B?, 3n + 1)
+            consts = [*(getattr(r, name).to(self.dtype).unbind(-1) for name in ("masses", "lengths", "armature")),
+                      (r.g0.to(self.dtype),)]
+            consts = [x for group in consts for x in group]
+        self.plant_arr = torch.stack(torch.broadcast_tensors(*consts), -1).contiguous()
+        self.ints["plant_kind"] = 0 if self.closed_form else 1
+        self.ints["plant_width"] = self.plant_arr.shape[-1]
         self.ints["plant_batched"] = int(self.plant_arr.dim() == 2)
         self.ints["dist"] = int(self.dist_kind == "paper")
-        self.ints["paper_preset"] = int(self.robot.preset == "paper")
+        self.ints["paper_preset"] = int(getattr(r, "preset", None) == "paper")
         if self.dist_kind == "paper":
             (self.dbl["K00"], self.dbl["K01"]), (self.dbl["K10"], self.dbl["K11"]) = self.dist_K
             self.dbl["kt0"], self.dbl["kt1"] = self.dist_kt
 
     def tables(self, times: list[float]):
-        """Reference ``(S, 3, 2)`` and sines of the plant's stage times ``(S, n_sub, stages)``
+        """Reference ``(S, 3, n)`` and sines of the plant's stage times ``(S, n_sub, stages)``
         for control steps starting at ``times`` (python floats, float64 accumulation)."""
         dtype, S = self.dtype, len(times)
         t = torch.tensor(times, dtype=torch.float64)
         if self.vector_time:
-            ref = torch.stack([x.to(dtype).expand(S, 2) for x in self.trajectory(t.to(dtype))], 1)
+            ref = torch.stack([x.to(dtype).expand(S, self.n) for x in self.trajectory(t.to(dtype))], 1)
         else:
-            ref = torch.stack([torch.stack([x.to(dtype).reshape(2) for x in self.trajectory(tk)])
+            ref = torch.stack([torch.stack([x.to(dtype).reshape(self.n) for x in self.trajectory(tk)])
                                for tk in t.to(dtype)])
-        ref = ref.contiguous()  # (S, 3, 2)
+        ref = ref.contiguous()  # (S, 3, n)
         if self.dist_kind != "paper":
             return ref, torch.zeros(S, self.n_sub, STAGES[self.integrator], dtype=dtype)
         tj = (t[:, None] + torch.tensor(self.offsets, dtype=torch.float64)).to(dtype)  # (S, n_sub)
@@ -323,7 +343,7 @@ class NativeLoop(FusedLoop):
         B = self.B
         n_threads = max(1, min(torch.get_num_threads(), B // MIN_ROBOTS_PER_THREAD))
         bounds = [B * i // n_threads for i in range(n_threads + 1)]
-        work = torch.empty(n_threads, 2 * self.m + self.L ** 2 + self.L ** 3, dtype=self.dtype)
+        work = torch.empty(n_threads, self.work_size, dtype=self.dtype)
         calls = []
         for i in range(n_threads):
             tensors["work"] = work[i]

@@ -8,8 +8,8 @@ torque before the next one. :class:`ControlStep` does that: each call computes
 the controller is configured), in one call of the native C kernel with no plant
 substeps. The controller's parameters are updated in place.
 
-Shape: ``q, qd: (B, 2)``; ``q_ref, qd_ref, qdd_ref: (2,)`` (one reference for the
-batch; ``B`` is usually 1) → ``u: (B, 2)``.
+Shape: ``q, qd: (B, n)``; ``q_ref, qd_ref, qdd_ref: (n,)`` (one reference for the
+batch; ``B`` is usually 1) → ``u: (B, n)``.
 """
 from __future__ import annotations
 
@@ -22,9 +22,9 @@ from . import native
 from ._checks import check_finite
 from .controller import AdaptiveFuzzyController
 from .errors import ConfigError, ShapeError
-from .robots import TwoLinkArm
+from .robots import PlanarArm, TwoLinkArm
 from .simulation import Divergence
-from .trajectories import PaperTrajectory
+from .trajectories import SinusoidTrajectory
 
 __all__ = ["ControlStep"]
 
@@ -33,7 +33,7 @@ class ControlStep:
     """``u = controller(q, q̇, reference)`` and one adaptation step, in one call.
 
     Args:
-        controller: an ``AdaptiveFuzzyController`` with ``n = 2`` and ``batch_shape (B,)``
+        controller: an ``AdaptiveFuzzyController`` of 2 to 4 joints with ``batch_shape (B,)``
             (one element per robot), within the native kernel's scope
             (:func:`neurofuzzy.native.unsupported_reason`).
         control_period: the law's time step (s).
@@ -45,8 +45,8 @@ class ControlStep:
     checkpoint, say), the next call sees it through the tensors' version counters and
     reads everything again.
 
-    Call: ``step(q, qd, q_ref, qd_ref, qdd_ref) -> u`` with ``q, qd: (B, 2)`` and the
-    reference ``(2,)``, all in the controller's dtype; ``u: (B, 2)``, a new tensor, NaN in
+    Call: ``step(q, qd, q_ref, qd_ref, qdd_ref) -> u`` with ``q, qd: (B, n)`` and the
+    reference ``(n,)``, all in the controller's dtype; ``u: (B, n)``, a new tensor, NaN in
     the rows whose gain ``D`` is singular (as ``on_singular="nan"``; those rows do not
     adapt). A wrong shape or dtype raises ``ShapeError`` and a NaN or infinite input
     raises ``NonFiniteError``; either way nothing was changed. ``step.diagnostics`` holds
@@ -57,25 +57,25 @@ class ControlStep:
     def __init__(self, controller: AdaptiveFuzzyController, *, control_period: float = 1e-3, adapt: bool = True):
         if type(controller) is not AdaptiveFuzzyController:
             raise ConfigError(f"ControlStep needs an AdaptiveFuzzyController, got {type(controller).__name__}")
-        if controller.n != 2 or len(controller.batch_shape) != 1:
-            raise ConfigError(f"ControlStep needs n = 2 and batch_shape (B,), got n = {controller.n} and "
-                              f"batch_shape {tuple(controller.batch_shape)}")
+        if not native.MIN_JOINTS <= controller.n <= native.MAX_JOINTS or len(controller.batch_shape) != 1:
+            raise ConfigError(f"ControlStep needs {native.MIN_JOINTS} to {native.MAX_JOINTS} joints and batch_shape "
+                              f"(B,), got n = {controller.n} and batch_shape {tuple(controller.batch_shape)}")
         if not control_period > 0:
             raise ConfigError(f"control_period must be positive, got {control_period}")
         self.controller, self.control_period, self._adapt = controller, float(control_period), bool(adapt)
-        self.B = controller.batch_shape[0]
+        self.B, self.n = controller.batch_shape[0], controller.n
         self.dtype = controller.implication.theta_c.dtype
         f = dict(dtype=self.dtype)
-        B = self.B
-        self.q, self.qd = torch.zeros(B, 2, **f), torch.zeros(B, 2, **f)
-        self.ref = torch.zeros(1, 3, 2, **f)  # q_d, q̇_d, q̈_d
+        B, n = self.B, self.n
+        self.q, self.qd = torch.zeros(B, n, **f), torch.zeros(B, n, **f)
+        self.ref = torch.zeros(1, 3, n, **f)  # q_d, q̇_d, q̈_d
         self.frozen = torch.zeros(B, dtype=torch.bool)
         self.reason = torch.zeros(B, dtype=torch.int64)
         self.step_of = torch.full((B,), -1, dtype=torch.int64)
-        self.record = {k: torch.zeros(B, 1, 2, **f) for k in native.RECORD}
+        self.record = {k: torch.zeros(B, 1, n, **f) for k in native.RECORD}
         for k in native.DIAGNOSTICS:
             self.record[k] = torch.zeros(B, 1, dtype=torch.bool if k in ("in_dead_zone", "projecting") else self.dtype)
-        self._state_shape, self._ref_shape = torch.Size((B, 2)), torch.Size((2,))
+        self._state_shape, self._ref_shape = torch.Size((B, n)), torch.Size((n,))
         self._reason_np = self.reason.numpy()  # a view: checked without a tensor op
         self._ref_rows = tuple(self.ref[0, i] for i in range(3))  # views made once (indexing costs µs)
         self._u = self.record["u"][:, 0]
@@ -88,15 +88,18 @@ class ControlStep:
         """(Re)read the controller: hoisted constants, the α decision, the kernel's arguments."""
         c, f = self.controller, dict(dtype=self.dtype)
         # The kernel needs a plant and a reference to set up; with no substeps neither is used.
-        placeholder = TwoLinkArm("paper", dtype=self.dtype, disturbance=None)
-        self.loop = native.NativeLoop(placeholder, c, PaperTrajectory(dtype=self.dtype), integrator="euler",
+        n = self.n
+        placeholder = (TwoLinkArm("paper", dtype=self.dtype, disturbance=None) if n == 2 else
+                       PlanarArm(n, masses=[1.0] * n, lengths=[1.0] * n, armature=[1.0] * n, dtype=self.dtype))
+        reference = SinusoidTrajectory([[0.0]] * n, [[1.0]] * n, dtype=self.dtype)
+        self.loop = native.NativeLoop(placeholder, c, reference, integrator="euler",
                                       dt=self.control_period, control_period=self.control_period, n_sub=1,
                                       adapt=self._adapt, q_limit=math.inf, qd_limit=math.inf, B=self.B,
                                       dtype=self.dtype, device="cpu")
         tensors = dict(self.loop.keep, q=self.q, qd=self.qd, frozen=self.frozen.view(torch.uint8), reason=self.reason,
                        step_of=self.step_of, ref=self.ref, sint=torch.zeros(1, **f), theta_c=self.loop.theta_c,
                        alpha=self.loop.alpha, omega=self.loop.omega, plant=self.loop.plant_arr,
-                       work=torch.empty(2 * self.loop.m + self.loop.L ** 2 + self.loop.L ** 3, **f))
+                       work=torch.empty(self.loop.work_size, **f))
         for k, x in self.record.items():
             tensors[f"rec_{k}"] = x.view(torch.uint8) if x.dtype == torch.bool else x
         self._tensors = tensors  # keeps every buffer alive as long as the pointers
@@ -116,7 +119,7 @@ class ControlStep:
             if not isinstance(x, torch.Tensor) or x.shape != shape or x.dtype != self.dtype:
                 got = f"{tuple(x.shape)} {x.dtype}" if isinstance(x, torch.Tensor) else type(x).__name__
                 raise ShapeError(f"{name} must be a {self.dtype} tensor of shape {tuple(shape)} "
-                                 f"({'(B, 2)' if shape == self._state_shape else 'one reference for the batch'}), "
+                                 f"({'(B, n)' if shape == self._state_shape else 'one reference for the batch'}), "
                                  f"got {got}")
         if self._signature() != self._versions:  # changed from outside since the last call
             self._setup()

@@ -201,7 +201,8 @@ def test_fused_variants_match_eager(kw, engine):
         assert a[0].diagnostics == {} == b[0].diagnostics
 
 
-def test_three_link_4096_rules_fused_matches_eager():
+@pytest.mark.parametrize("engine", FAST)
+def test_three_link_4096_rules_fused_matches_eager(engine):
     inf = float("inf")
     w = [[0.005, inf, 3000.0, 2000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0, 2000.0],
          [0.0025, inf, 2000.0, 2000.0, 3000.0]]
@@ -211,7 +212,7 @@ def test_three_link_4096_rules_fused_matches_eager():
     traj = SinusoidTrajectory([[0.3], [0.3], [0.2]], [[1.5], [1.5], [1.5]], dtype=F64)
     q0 = torch.tensor([[-0.5, 0.4, 0.3]] * 3, dtype=F64)
     runs = []
-    for eng in ("eager", "fused"):
+    for eng in ("eager", engine):
         ce = copy.deepcopy(c)
         res = simulate(make_robot("planar3", dtype=F64), ce, traj, q0, torch.zeros_like(q0), t_end=0.004,
                        engine=eng)

@@ -10,8 +10,9 @@ import warnings
 import pytest
 import torch
 
-from neurofuzzy import (AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot,
-                        native, simulate)
+from neurofuzzy import (AdaptiveFuzzyController, PaperTrajectory, PlanarArm, SinusoidTrajectory, TwoLinkArm,
+                        make_robot, native, simulate)
+from neurofuzzy.membership import Sigmoid
 from neurofuzzy.disturbances import NoDisturbance
 from neurofuzzy.errors import ConfigError
 from neurofuzzy.membership import paper_labels
@@ -119,15 +120,11 @@ def test_unsupported_setups_name_the_reason_and_auto_falls_back():
         run("native", c, traj=traj)
     auto, fused = run("auto", c, traj=traj), run("fused", c, traj=traj)
     assert_identical(auto, fused)
-    inf = float("inf")
-    w = [[0.005, inf, 3000.0, 2000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0, 2000.0],
-         [0.0025, inf, 2000.0, 2000.0, 3000.0]]
-    c3 = AdaptiveFuzzyController(3, batch_shape=(2,), dtype=F64, validate=False, adaptation_weights=w)
-    q0 = torch.zeros(2, 3, dtype=F64)
-    with pytest.raises(ConfigError, match="TwoLinkArm"):
-        simulate(make_robot("planar3", dtype=F64), c3, SinusoidTrajectory([[0.3], [0.3], [0.2]], [[1.5]] * 3,
-                                                                        dtype=F64), q0, q0, t_end=0.01,
-                 engine="native")
+    chain = PlanarArm(2, masses=(1.0, 2.0), lengths=(1.0, 0.8), armature=(0.5, 0.5), dtype=F64,
+                      disturbance="paper")  # the chain kernel has no disturbance
+    with pytest.raises(ConfigError, match="disturbance must be none for a PlanarArm"):
+        run("native", c, robot=chain)
+    assert_identical(run("auto", c, robot=chain), run("fused", c, robot=chain))
 
 
 def test_auto_prefers_native_on_the_paper_setup():
@@ -235,3 +232,34 @@ def test_one_label_per_input_is_outside_the_kernel_and_auto_runs_fused():
     with pytest.raises(ConfigError, match="2 to 64 labels"):
         run("native", c, t_end=0.01)
     assert_identical(run("auto", c, t_end=0.01), run("fused", c, t_end=0.01))
+
+
+def _sampled_chain(n, B):
+    robot = (make_robot("planar3", dtype=F64) if n == 3 else
+             PlanarArm(n, masses=[1.0 + 0.5 * i for i in range(n)], lengths=[1.0 - 0.1 * i for i in range(n)],
+                       armature=[2.0] * n, dtype=F64))
+    return robot.sample_uncertain(B, generator=torch.Generator().manual_seed(2))
+
+
+@pytest.mark.parametrize("n, symmetric", [(2, True), (3, True), (3, False), (4, True)])
+def test_planar_chains_match_eager_with_projection(n, symmetric):
+    """The chain dynamics and the n-joint law (n × n solve with σ_min/σ_max, the symmetric
+    ω update) against the eager loop, on sampled robots, with the projection active.
+    n = 3 uses the paper's four labels (4096 rules); n = 2 and 4 two sigmoid labels."""
+    B = 3
+    membership = None if n == 3 else Sigmoid(2 * n, centres=[-1.0, 1.0], slopes=[-3.0, 3.0], dtype=F64)
+    w = [[0.005, float("inf")] + [3000.0 if k == i else 2000.0 for k in range(n)] for i in range(n)]
+    c = AdaptiveFuzzyController(n, batch_shape=(B,), dtype=F64, d0=1e-4, adaptation_weights=w, validate=False,
+                                symmetric=symmetric, membership=membership)
+    c.randomize_consequents_(generator=torch.Generator().manual_seed(0))
+    c.radius = 0.999 * float(c.theta.flatten(-2).norm(dim=-1).min())  # every joint at the ball's edge
+    traj = SinusoidTrajectory([[0.3]] * n, [[1.5]] * n, dtype=F64)
+    q0 = torch.tensor([[0.3 * (-1) ** i for i in range(n)]] * B, dtype=F64) + 0.01 * torch.arange(B, dtype=F64)[:, None]
+    robot = _sampled_chain(n, B)
+    runs = []
+    for eng in ("eager", "native"):
+        ce = copy.deepcopy(c)
+        runs.append((simulate(copy.deepcopy(robot), ce, traj, q0, torch.zeros_like(q0), t_end=0.02, engine=eng), ce))
+    d = runs[0][0].diagnostics
+    assert d["projecting"].any() and not d["in_dead_zone"].all()
+    assert_runs_close(*runs)

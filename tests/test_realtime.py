@@ -4,7 +4,7 @@ import copy
 import pytest
 import torch
 
-from neurofuzzy import PaperTrajectory, TwoLinkArm, native, simulate
+from neurofuzzy import AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot, native, simulate
 from neurofuzzy.errors import ConfigError, NonFiniteError, ShapeError
 from neurofuzzy.realtime import ControlStep
 from tests.test_fused import initial_state, make_controller
@@ -110,7 +110,7 @@ def test_bad_calls_and_setups_are_refused_with_what_is_allowed():
     step = ControlStep(make_controller(1))
     ok = torch.zeros(1, 2, dtype=F64)
     r = torch.zeros(2, dtype=F64)
-    with pytest.raises(ShapeError, match=r"q must be a torch.float64 tensor of shape \(1, 2\) \(\(B, 2\)\), got \(3, 2\)"):
+    with pytest.raises(ShapeError, match=r"q must be a torch.float64 tensor of shape \(1, 2\) \(\(B, n\)\), got \(3, 2\)"):
         step(torch.zeros(3, 2, dtype=F64), ok, r, r, r)
     with pytest.raises(ShapeError, match="float32"):
         step(ok.float(), ok, r, r, r)
@@ -129,3 +129,23 @@ def test_bad_calls_and_setups_are_refused_with_what_is_allowed():
         ControlStep(make_controller(1).__class__(2, dtype=F64, validate=False))
     with pytest.raises(ConfigError, match="control_period"):
         ControlStep(make_controller(1), control_period=0.0)
+
+
+def test_three_joints_replay_an_eager_closed_loop():
+    """n = 3 (4096 rules, the planar chain in the eager run, the 3 × 3 solve in the step)."""
+    B, inf = 2, float("inf")
+    w = [[0.005, inf, 3000.0, 2000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0, 2000.0],
+         [0.0025, inf, 2000.0, 2000.0, 3000.0]]
+    c = AdaptiveFuzzyController(3, batch_shape=(B,), dtype=F64, d0=1e-4, adaptation_weights=w, validate=False)
+    c.randomize_consequents_(generator=torch.Generator().manual_seed(0))
+    step_c = copy.deepcopy(c)
+    traj = SinusoidTrajectory([[0.3], [0.3], [0.2]], [[1.5], [1.5], [1.5]], dtype=F64)
+    q0 = torch.tensor([[-0.5, 0.4, 0.3]] * B, dtype=F64)
+    res = simulate(make_robot("planar3", dtype=F64), c, traj, q0, torch.zeros_like(q0), t_end=0.05, engine="eager")
+    assert not res.diagnostics["in_dead_zone"].all()
+    step = ControlStep(step_c)
+    for k in range(res.n_steps):
+        ref = traj(res.t[k])
+        u = step(res.q[k], res.qd[k], ref.q, ref.qd, ref.qdd)
+        torch.testing.assert_close(u, res.u[k], rtol=0, atol=1e-9 * (1 + float(res.u[k].abs().max())))
+    torch.testing.assert_close(step_c.theta, c.theta, rtol=0, atol=1e-9 * float(c.theta.abs().max()))

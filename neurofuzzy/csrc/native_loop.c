@@ -10,15 +10,17 @@
  * rounding (summation order, fused multiply-adds, multiplying by 1/Σĝ). Each robot
  * writes its recorded samples into robot-major (B, T, ...) buffers, as sequential runs.
  *
- * Scope (checked in neurofuzzy/native.py before this is called): n = 2 joints, the
- * two-link arm's closed-form dynamics, the paper's disturbance or none, Sigmoid and
- * Gaussian labels (2 to 64 per input), one error rule per joint, a reference shared
- * by all robots. A change to the law in fused.py must be made here too; the tests
+ * Scope (checked in neurofuzzy/native.py before this is called): NJ = n joints (2 to 4,
+ * a compile-time constant: one library per n), the two-link arm's closed-form dynamics
+ * (n = 2) or the planar point-mass chain of robots.py, the paper's disturbance (n = 2)
+ * or none, Sigmoid and Gaussian labels (2 to 64 per input), one error rule per joint,
+ * a reference shared by all robots. A change to the law in fused.py must be made here too; the tests
  * shared by the engines (tests/test_fused.py) catch a mismatch.
  *
- * Compiled twice by neurofuzzy/native.py, with -DREAL=float and -DREAL=double.
+ * Compiled by neurofuzzy/native.py per dtype and n: -DREAL=float|double -DNJ=n.
  * No allocation and no library calls in the loop except libm's exp/sin/cos/sqrt.
  */
+#include <float.h>
 #include <stdint.h>
 #include <tgmath.h>
 
@@ -26,6 +28,11 @@
 #define REAL double
 #endif
 typedef REAL real;
+#ifndef NJ
+#define NJ 2
+#endif
+#define ND (2 * NJ)  /* rule inputs x = (q, q̇) */
+#define NK (2 + NJ)  /* parameter blocks per joint: θ_c, α, ω_i1..ω_in */
 
 /* Indices of the pointer, integer and double argument arrays (native.py mirrors them). */
 enum {
@@ -39,7 +46,7 @@ enum {
 enum {
     I_L, I_M, I_K0, I_NSTEPS, I_REC_EVERY, I_NSUB, I_NSTAGE,
     I_NORMALIZE, I_TNORM_MIN, I_ALPHA_LIVE, I_ADAPT, I_SYMMETRIC, I_INTEGRATOR, I_DIST, I_PAPER_PRESET,
-    I_LABELS_BATCHED, I_CTRL_BATCHED, I_PLANT_BATCHED, I_T_REC, I_CHECK_INPUTS,
+    I_LABELS_BATCHED, I_CTRL_BATCHED, I_PLANT_BATCHED, I_T_REC, I_CHECK_INPUTS, I_PLANT_KIND, I_PLANT_WIDTH,
     N_INT
 };
 enum {
@@ -49,8 +56,10 @@ enum {
 };
 enum { INT_RK4 = 0, INT_EULER = 1, INT_SEMI_IMPLICIT = 2 };
 enum { DIV_NONE = 0, DIV_NONFINITE_STATE = 1, DIV_STATE_LIMIT = 2, DIV_NONFINITE_TORQUE = 3 };
-/* Plant constants per robot, in this order (FusedLoop.refresh_robot). */
+/* Plant constants per robot. Two-link arm (closed form, FusedLoop.refresh_robot): */
 enum { K_A, K_A2, K_B, K_M11C, K_J1, K_M22, K_G2C, K_G1C, N_PLANT };
+/* planar chain: masses[NJ], lengths[NJ], armature[NJ], g0 (PlanarArm). */
+enum { PLANT_TWO_LINK = 0, PLANT_CHAIN = 1 };
 
 #define CAT2(a, b) a##_##b
 #define CAT(a, b) CAT2(a, b)
@@ -61,12 +70,77 @@ enum { K_A, K_A2, K_B, K_M11C, K_J1, K_M22, K_G2C, K_G1C, N_PLANT };
 typedef struct {
     const real *k;  /* plant constants of this robot */
     real K00, K01, K10, K11, kt0, kt1;
-    int dist, paper;
+    int dist, paper, kind;
 } plant_t;
 
-/* q̈ of eq. (1) for the two-link arm (FusedLoop._dynamics, same operation order). */
-static inline void dynamics(const plant_t *p, const real q[2], const real qd[2], const real u[2], real st,
-                            real qdd[2]) {
+/* Solve A x = b in place (Gaussian elimination, partial pivoting; A, b overwritten). */
+static inline void solve_nj(real A[NJ][NJ], real b[NJ], real x[NJ]) {
+    for (int c = 0; c < NJ; c++) {
+        int piv = c;
+        for (int r = c + 1; r < NJ; r++)
+            if (fabs(A[r][c]) > fabs(A[piv][c])) piv = r;
+        if (piv != c) {
+            for (int j = 0; j < NJ; j++) { real t = A[c][j]; A[c][j] = A[piv][j]; A[piv][j] = t; }
+            real t = b[c]; b[c] = b[piv]; b[piv] = t;
+        }
+        for (int r = c + 1; r < NJ; r++) {
+            real f = A[r][c] / A[c][c];
+            for (int j = c; j < NJ; j++) A[r][j] = A[r][j] - f * A[c][j];
+            b[r] = b[r] - f * b[c];
+        }
+    }
+    for (int r = NJ - 1; r >= 0; r--) {
+        real acc = b[r];
+        for (int j = r + 1; j < NJ; j++) acc = acc - A[r][j] * x[j];
+        x[r] = acc / A[r][r];
+    }
+}
+
+/* q̈ of eq. (1) for the planar point-mass chain (robots.py: planar_inertia, planar_coriolis,
+   planar_gravity, with absolute angles φ_a = q_1 + … + q_a and tail masses μ_a). */
+static inline void chain_dynamics(const plant_t *p, const real q[NJ], const real qd[NJ], const real u[NJ],
+                                  real qdd[NJ]) {
+    const real *ms = p->k, *rs = p->k + NJ, *Js = p->k + 2 * NJ, g0 = p->k[3 * NJ];
+    real phi[NJ], phid[NJ], mu[NJ], W[NJ][NJ], zc[NJ], seg[NJ], M[NJ][NJ], rhs[NJ];
+    real acc = 0, accd = 0, tail = 0;
+    for (int a = 0; a < NJ; a++) { acc += q[a]; accd += qd[a]; phi[a] = acc; phid[a] = accd; }
+    for (int a = NJ - 1; a >= 0; a--) { tail += ms[a]; mu[a] = tail; }
+    for (int a = 0; a < NJ; a++) {
+        zc[a] = 0;
+        for (int b = 0; b < NJ; b++) {
+            real w = rs[a] * rs[b] * mu[a > b ? a : b];
+            W[a][b] = w * cos(phi[a] - phi[b]);
+            zc[a] += w * sin(phi[a] - phi[b]) * (phid[b] * phid[b]);
+        }
+        seg[a] = g0 * mu[a] * rs[a] * cos(phi[a]);
+    }
+    /* M_ij = Σ_{a≥i} Σ_{b≥j} W_ab + J_i δ_ij; c_i = Σ_{a≥i} zc_a; g_i = Σ_{a≥i} seg_a */
+    for (int i = 0; i < NJ; i++) {
+        real c = 0, gr = 0;
+        for (int a = i; a < NJ; a++) c += zc[a], gr += seg[a];
+        rhs[i] = u[i] - c - gr;
+        for (int j = 0; j < NJ; j++) {
+            real sum = 0;
+            for (int a = i; a < NJ; a++)
+                for (int b = j; b < NJ; b++) sum += W[a][b];
+            M[i][j] = sum + (i == j ? Js[i] : 0);
+        }
+    }
+    solve_nj(M, rhs, qdd);
+}
+
+/* q̈ of eq. (1): the two-link arm in closed form (FusedLoop._dynamics, same operation order)
+   or the planar chain. st: sin of the stage time (paper disturbance, n = 2 only). */
+static inline void dynamics(const plant_t *p, const real *q, const real *qd, const real *u, real st,
+                            real *qdd) {
+#if NJ == 2
+    if (p->kind == PLANT_CHAIN) {
+#endif
+        chain_dynamics(p, q, qd, u, qdd);
+        (void)st;
+        return;
+#if NJ == 2
+    }
     const real *k = p->k;
     real c2 = cos(q[1]), s2 = sin(q[1]);
     real m12 = k[K_B] + k[K_A] * c2;
@@ -86,33 +160,34 @@ static inline void dynamics(const plant_t *p, const real q[2], const real qd[2],
     real det = m11 * m22 - m12 * m12;
     qdd[0] = (m22 * rhs1 - m12 * rhs2) / det;
     qdd[1] = (m11 * rhs2 - m12 * rhs1) / det;
+#endif
 }
 
 /* One plant step of length dt with u held (integrators.py). st: sin of the stage times. */
-static inline void plant_step(const plant_t *p, int integrator, real q[2], real qd[2], const real u[2],
+static inline void plant_step(const plant_t *p, int integrator, real q[NJ], real qd[NJ], const real u[NJ],
                               const real *st, real dt) {
-    real a1[2], a2[2], a3[2], a4[2], x[2], v2[2], v3[2], v4[2];
+    real a1[NJ], a2[NJ], a3[NJ], a4[NJ], x[NJ], v2[NJ], v3[NJ], v4[NJ];
     int j;
     if (integrator == INT_EULER) {
         dynamics(p, q, qd, u, st[0], a1);
-        for (j = 0; j < 2; j++) { q[j] = q[j] + dt * qd[j]; qd[j] = qd[j] + dt * a1[j]; }
+        for (j = 0; j < NJ; j++) { q[j] = q[j] + dt * qd[j]; qd[j] = qd[j] + dt * a1[j]; }
         return;
     }
     if (integrator == INT_SEMI_IMPLICIT) {
         dynamics(p, q, qd, u, st[0], a1);
-        for (j = 0; j < 2; j++) { qd[j] = qd[j] + dt * a1[j]; q[j] = q[j] + dt * qd[j]; }
+        for (j = 0; j < NJ; j++) { qd[j] = qd[j] + dt * a1[j]; q[j] = q[j] + dt * qd[j]; }
         return;
     }
     real h = (real)(0.5 * (double)dt);
     dynamics(p, q, qd, u, st[0], a1);
-    for (j = 0; j < 2; j++) { v2[j] = qd[j] + h * a1[j]; x[j] = q[j] + h * qd[j]; }
+    for (j = 0; j < NJ; j++) { v2[j] = qd[j] + h * a1[j]; x[j] = q[j] + h * qd[j]; }
     dynamics(p, x, v2, u, st[1], a2);
-    for (j = 0; j < 2; j++) { v3[j] = qd[j] + h * a2[j]; x[j] = q[j] + h * v2[j]; }
+    for (j = 0; j < NJ; j++) { v3[j] = qd[j] + h * a2[j]; x[j] = q[j] + h * v2[j]; }
     dynamics(p, x, v3, u, st[1], a3);
-    for (j = 0; j < 2; j++) { v4[j] = qd[j] + dt * a3[j]; x[j] = q[j] + dt * v3[j]; }
+    for (j = 0; j < NJ; j++) { v4[j] = qd[j] + dt * a3[j]; x[j] = q[j] + dt * v3[j]; }
     dynamics(p, x, v4, u, st[2], a4);
     real w = (real)((double)dt / 6);
-    for (j = 0; j < 2; j++) {
+    for (j = 0; j < NJ; j++) {
         real qn = q[j] + w * (qd[j] + 2 * v2[j] + 2 * v3[j] + v4[j]);
         real vn = qd[j] + w * (a1[j] + 2 * a2[j] + 2 * a3[j] + a4[j]);
         q[j] = qn;
@@ -153,23 +228,61 @@ static inline void outer(const real *restrict x, int64_t nx, const real *restric
     }
 }
 
+#if NJ != 2
+/* σ_min/σ_max of D (functional._reciprocal_condition: torch.linalg.svdvals), by one-sided
+   Jacobi rotations of its columns (accurate for small singular values, unlike eig(DᵀD)). */
+static inline real recip_cond(const real D[NJ][NJ], real tiny) {
+    const real eps = sizeof(real) == sizeof(float) ? FLT_EPSILON : DBL_EPSILON;
+    real A[NJ][NJ], smin = 0, smax = 0;
+    for (int i = 0; i < NJ; i++)
+        for (int j = 0; j < NJ; j++) A[i][j] = D[i][j];
+    for (int sweep = 0; sweep < 60; sweep++) {
+        int rotated = 0;
+        for (int i = 0; i < NJ - 1; i++)
+            for (int j = i + 1; j < NJ; j++) {
+                real al = 0, be = 0, ga = 0;
+                for (int r = 0; r < NJ; r++) al += A[r][i] * A[r][i], be += A[r][j] * A[r][j], ga += A[r][i] * A[r][j];
+                if (!(fabs(ga) > eps * sqrt(al * be))) continue;
+                rotated = 1;
+                real zeta = (be - al) / (2 * ga);
+                real t = (zeta >= 0 ? 1 : -1) / (fabs(zeta) + sqrt(1 + zeta * zeta));
+                real c = 1 / sqrt(1 + t * t), sn = c * t;
+                for (int r = 0; r < NJ; r++) {
+                    real ai = A[r][i], aj = A[r][j];
+                    A[r][i] = c * ai - sn * aj, A[r][j] = sn * ai + c * aj;
+                }
+            }
+        if (!rotated) break;
+    }
+    for (int j = 0; j < NJ; j++) {
+        real n2 = 0;
+        for (int r = 0; r < NJ; r++) n2 += A[r][j] * A[r][j];
+        real sv = sqrt(n2);
+        smin = j == 0 ? sv : (sv < smin ? sv : smin);
+        smax = j == 0 ? sv : (sv > smax ? sv : smax);
+    }
+    return smin / clamp_lo(smax, tiny);
+}
+#endif
+
 /*
  * Run control steps k0 .. k0 + nsteps - 1 of robots b0 .. b1 - 1. Returns 0; with the
  * check_inputs flag, a NaN or infinite entry of q, q̇ or the reference makes it return
  * their count instead, before anything is changed.
  *
  * Arrays (C-contiguous, dtype REAL unless noted; "(B?)" = per robot when the matching
- * *_BATCHED flag is set, else shared):
- *   q, qd (B, 2) in/out; frozen (B,) uint8 in/out; reason, step_of (B,) int64 in/out;
- *   ref (nsteps, 3, 2): q_d, q̇_d, q̈_d of each step; sint (nsteps, nsub, nstage): sin of
+ * *_BATCHED flag is set, else shared; n = NJ, d = 2n, K = 2 + n):
+ *   q, qd (B, n) in/out; frozen (B,) uint8 in/out; reason, step_of (B,) int64 in/out;
+ *   ref (nsteps, 3, n): q_d, q̇_d, q̈_d of each step; sint (nsteps, nsub, nstage): sin of
  *   the plant's stage times; rec_* the SimulationResult fields, robot-major so that each
  *   robot writes its own sequential runs, for steps with k % rec_every == 0: q, q̇, q_d, q̇_d,
- *   u, e, ė (B, T, 2), in_dead_zone and projecting (B, T) uint8 (bool), s_norm and
+ *   u, e, ė (B, T, n), in_dead_zone and projecting (B, T) uint8 (bool), s_norm and
  *   theta_norm (B, T) (written only when adapting);
- *   centre, slope, width (B?, 4, L); is_sig (4, L) uint8; x_scale (4,);
- *   gains (B?, 2, 2); theta_c, alpha (B?, 2, m) and omega (B?, 2, 2, m) in/out;
- *   bias (B?, 2, 2); P1 (B?, 2, 2): second rows of P_i; r_inv (B?, 2, 4);
- *   plant (B?, N_PLANT); work: 2 m + L² + L³ reals per robot range (ĝ, f̃, staging).
+ *   centre, slope, width (B?, d, L); is_sig (d, L) uint8; x_scale (d,);
+ *   gains (B?, n, 2); theta_c, alpha (B?, n, m) and omega (B?, n, n, m) in/out;
+ *   bias (B?, n, n); P1 (B?, n, 2): second rows of P_i; r_inv (B?, n, K);
+ *   plant (B?, plant_width): see PLANT_TWO_LINK / PLANT_CHAIN; work: 4 m reals per robot
+ *   range (ĝ, f̃, two staging rows).
  */
 int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *dv, int64_t b0, int64_t b1) {
     real *Q = ptr[P_Q], *QD = ptr[P_QD];
@@ -190,7 +303,7 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
 
     const int64_t L = iv[I_L], m = iv[I_M], k0 = iv[I_K0], nsteps = iv[I_NSTEPS];
     const int64_t rec_every = iv[I_REC_EVERY], nsub = iv[I_NSUB], nstage = iv[I_NSTAGE];
-    const int64_t T_rec = iv[I_T_REC];
+    const int64_t T_rec = iv[I_T_REC], plant_width = iv[I_PLANT_WIDTH];
     const int normalize = (int)iv[I_NORMALIZE], tmin = (int)iv[I_TNORM_MIN];
     const int alpha_live = (int)iv[I_ALPHA_LIVE], adapt = (int)iv[I_ADAPT], sym = (int)iv[I_SYMMETRIC];
     const int integrator = (int)iv[I_INTEGRATOR];
@@ -201,46 +314,54 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
     const real cap0 = (real)dv[D_CAP];
     const real rcond = (real)dv[D_RCOND], norm_eps = (real)dv[D_NORM_EPS], tiny = (real)dv[D_TINY];
     const real nan = (real)NAN;
-    real *ft = g + m;
-    real mu[4][64];
+    real *ft = g + m, *stage0 = g + 2 * m, *stage1 = g + 3 * m;  /* work row: ĝ, f̃, two staging rows */
+    real mu[ND][64];
 
-    /* Robot-major: each robot runs the whole segment before the next one starts, so its
-       parameters stay in cache and its recorded samples are sequential runs. */
     if (iv[I_CHECK_INPUTS]) {  /* refuse the whole call, before any change, on a NaN/inf input */
         int64_t bad = 0;
         for (int64_t b = b0; b < b1; b++)
-            for (int j = 0; j < 2; j++) bad += !is_finite(Q[2 * b + j]) + !is_finite(QD[2 * b + j]);
-        for (int64_t j = 0; j < 6 * nsteps; j++) bad += !is_finite(REF[j]);
+            for (int j = 0; j < NJ; j++) bad += !is_finite(Q[NJ * b + j]) + !is_finite(QD[NJ * b + j]);
+        for (int64_t j = 0; j < 3 * NJ * nsteps; j++) bad += !is_finite(REF[j]);
         if (bad) return bad;
     }
+    /* Robot-major: each robot runs the whole segment before the next one starts, so its
+       parameters stay in cache and its recorded samples are sequential runs. */
     for (int64_t b = b0; b < b1; b++) {
-        real q[2] = {Q[2 * b], Q[2 * b + 1]}, qd[2] = {QD[2 * b], QD[2 * b + 1]};
+        real q[NJ], qd[NJ];
+        for (int i = 0; i < NJ; i++) q[i] = Q[NJ * b + i], qd[i] = QD[NJ * b + i];
         int fz = FROZEN[b] != 0;
         int64_t reason = REASON[b], step_of = STEP_OF[b];
         const int64_t lb = iv[I_LABELS_BATCHED] ? b : 0, cb = iv[I_CTRL_BATCHED] ? b : 0;
-        const real *cen = CENTRE + lb * 4 * L, *slo = SLOPE + lb * 4 * L, *wid = WIDTH + lb * 4 * L;
-        const real *G = GAINS + cb * 4, *bias = BIAS + cb * 4, *P1b = P1 + cb * 4, *ri = RINV + cb * 8;
-        real *thc = THC + cb * 2 * m, *al = ALPHA + cb * 2 * m, *om = OMEGA + cb * 4 * m;
-        plant_t pl = {PLANT + (iv[I_PLANT_BATCHED] ? b : 0) * N_PLANT,
+        const real *cen = CENTRE + lb * ND * L, *slo = SLOPE + lb * ND * L, *wid = WIDTH + lb * ND * L;
+        const real *G = GAINS + cb * NJ * 2, *bias = BIAS + cb * NJ * NJ, *P1b = P1 + cb * NJ * 2;
+        const real *ri = RINV + cb * NJ * NK;
+        real *thc = THC + cb * NJ * m, *al = ALPHA + cb * NJ * m, *om = OMEGA + cb * NJ * NJ * m;
+        plant_t pl = {PLANT + (iv[I_PLANT_BATCHED] ? b : 0) * plant_width,
                       (real)dv[D_K00], (real)dv[D_K01], (real)dv[D_K10], (real)dv[D_K11],
-                      (real)dv[D_KT0], (real)dv[D_KT1], (int)iv[I_DIST], (int)iv[I_PAPER_PRESET]};
+                      (real)dv[D_KT0], (real)dv[D_KT1], (int)iv[I_DIST], (int)iv[I_PAPER_PRESET],
+                      (int)iv[I_PLANT_KIND]};
         for (int64_t s = 0; s < nsteps; s++) {
             const int64_t k = k0 + s;
-            const real *rf = REF + 6 * s;  /* q_d(2), q̇_d(2), q̈_d(2) */
+            const real *rf = REF + 3 * NJ * s;  /* q_d(NJ), q̇_d(NJ), q̈_d(NJ) */
             /* ---- layers 1-2: memberships and rule firing (eqs. 8-9) */
-            real x[4] = {q[0] * XS[0], q[1] * XS[1], qd[0] * XS[2], qd[1] * XS[3]};
-            for (int dd = 0; dd < 4; dd++)
+            real x[ND];
+            for (int i = 0; i < NJ; i++) x[i] = q[i] * XS[i], x[NJ + i] = qd[i] * XS[NJ + i];
+            for (int dd = 0; dd < ND; dd++)
                 for (int64_t l = 0; l < L; l++) {
                     real z = x[dd] - cen[dd * L + l];
                     real gz = z / wid[dd * L + l];
                     mu[dd][l] = IS_SIG[dd * L + l] ? 1 / (1 + exp(-(slo[dd * L + l] * z))) : exp(-gz * gz);
                 }
-            {   /* ĝ_j = ((μ0 μ1) μ2) μ3 over j = ((i0 L + i1) L + i2) L + i3, the fused order;
-                   the partial products are staged after ĝ and f̃ in the work row. */
-                real *p01 = g + 2 * m, *p012 = p01 + L * L;
-                outer(mu[0], L, mu[1], L, p01, tmin);
-                outer(p01, L * L, mu[2], L, p012, tmin);
-                outer(p012, L * L * L, mu[3], L, g, tmin);
+            {   /* ĝ_j = ((μ0 μ1) μ2) … over j = ((i0 L + i1) L + i2) …, the fused order; the
+                   partial products alternate between the two staging rows. */
+                const real *prev = mu[0];
+                int64_t len = L;
+                for (int dd = 1; dd < ND; dd++) {
+                    real *out = dd == ND - 1 ? g : (dd % 2 ? stage0 : stage1);
+                    outer(prev, len, mu[dd], L, out, tmin);
+                    prev = out;
+                    len *= L;
+                }
             }
             if (normalize) {  /* eq. (9): ĝ / Σ ĝ, zero where nothing fires */
                 real sum = 0;
@@ -257,10 +378,15 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                 }
             }
             /* ---- layers 3-4: dot products over the rules, eq. (12) */
-            real e[2][2] = {{q[0] - rf[0], qd[0] - rf[2]}, {q[1] - rf[1], qd[1] - rf[3]}};
-            real h[2], Gc[2], Gw[2][2], Aa[2] = {0, 0}, F[2];
-            real Sc[2] = {0, 0}, Sw[2][2] = {{0, 0}, {0, 0}}, Sa[2] = {0, 0}, X01 = 0, gg = 0, ff = 0;
-            for (int i = 0; i < 2; i++) h[i] = rf[4 + i] - (G[2 * i] * e[i][0] + G[2 * i + 1] * e[i][1]);
+            real e[NJ][2], h[NJ], Gc[NJ], Gw[NJ][NJ], Aa[NJ], F[NJ];
+            real Sc[NJ], Sw[NJ][NJ], X[NJ][NJ], Sa[NJ], gg = 0, ff = 0;
+            for (int i = 0; i < NJ; i++) {
+                e[i][0] = q[i] - rf[i], e[i][1] = qd[i] - rf[NJ + i];
+                h[i] = rf[2 * NJ + i] - (G[2 * i] * e[i][0] + G[2 * i + 1] * e[i][1]);
+                Aa[i] = 0, Sc[i] = 0, Sa[i] = 0;
+                for (int kk = 0; kk < NJ; kk++) Sw[i][kk] = 0, X[i][kk] = 0;
+            }
+#if NJ == 2
             {   /* one pass over θ for every dot product of the step (FusedLoop._step, step 2) */
                 const real *c0 = thc, *c1 = thc + m, *w00 = om, *w01 = om + m, *w10 = om + 2 * m, *w11 = om + 3 * m;
                 real gc0 = 0, gc1 = 0, g00 = 0, g01 = 0, g10 = 0, g11 = 0;
@@ -276,8 +402,9 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                         s00 += w00[j] * w00[j], s01 += w01[j] * w01[j], s10 += w10[j] * w10[j];
                         s11 += w11[j] * w11[j], x01 += w01[j] * w10[j];
                     }
-                    gg = s_gg, Sc[0] = sc0, Sc[1] = sc1, X01 = x01;
+                    gg = s_gg, Sc[0] = sc0, Sc[1] = sc1;
                     Sw[0][0] = s00, Sw[0][1] = s01, Sw[1][0] = s10, Sw[1][1] = s11;
+                    X[0][0] = s00, X[1][1] = s11, X[0][1] = X[1][0] = x01;
                 } else {
                     #pragma omp simd reduction(+ : gc0, gc1, g00, g01, g10, g11)
                     for (int64_t j = 0; j < m; j++) {
@@ -288,113 +415,149 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                 }
                 Gc[0] = gc0, Gc[1] = gc1, Gw[0][0] = g00, Gw[0][1] = g01, Gw[1][0] = g10, Gw[1][1] = g11;
             }
+#else
+            for (int i = 0; i < NJ; i++) {  /* one dot product per row of θ */
+                Gc[i] = dot(thc + i * m, g, m);
+                for (int kk = 0; kk < NJ; kk++) Gw[i][kk] = dot(om + (NJ * i + kk) * m, g, m);
+            }
+            if (adapt) {
+                gg = dot(g, g, m);
+                for (int i = 0; i < NJ; i++) {
+                    Sc[i] = dot(thc + i * m, thc + i * m, m);
+                    for (int kk = 0; kk < NJ; kk++) {
+                        const real *w = om + (NJ * i + kk) * m;
+                        Sw[i][kk] = dot(w, w, m);
+                    }
+                }
+                for (int i = 0; i < NJ; i++)
+                    for (int kk = 0; kk < NJ; kk++)
+                        X[i][kk] = i == kk ? Sw[i][i]
+                                 : kk > i ? dot(om + (NJ * i + kk) * m, om + (NJ * kk + i) * m, m) : X[kk][i];
+            }
+#endif
             if (alpha_live) {
                 for (int64_t j = 0; j < m; j++) {
                     real v = g[j] * (1 - g[j]);
                     ft[j] = sqrt(clamp_lo(v, 0));
                 }
-                for (int i = 0; i < 2; i++) Aa[i] = dot(al + i * m, ft, m);
+                for (int i = 0; i < NJ; i++) Aa[i] = dot(al + i * m, ft, m);
             }
-            for (int i = 0; i < 2; i++) F[i] = alpha_live ? Gc[i] - Aa[i] : Gc[i];
-            /* u = D⁻¹ (F + h), NaN where D is singular (FusedLoop._solve) */
-            real u[2];
+            for (int i = 0; i < NJ; i++) F[i] = alpha_live ? Gc[i] - Aa[i] : Gc[i];
+            /* u = D⁻¹ (F + h), NaN where D is singular (FusedLoop._solve, functional.solve_gain) */
+            real u[NJ];
             {
-                real Da = Gw[0][0] + bias[0], Db = Gw[0][1] + bias[1], Dc = Gw[1][0] + bias[2],
-                     Dd = Gw[1][1] + bias[3];
-                int fin = is_finite(Da) && is_finite(Db) && is_finite(Dc) && is_finite(Dd);
+                real D[NJ][NJ], r[NJ];
+                int fin = 1;
+                for (int i = 0; i < NJ; i++) {
+                    r[i] = F[i] + h[i];
+                    for (int kk = 0; kk < NJ; kk++) D[i][kk] = Gw[i][kk] + bias[NJ * i + kk], fin &= is_finite(D[i][kk]);
+                }
+#if NJ == 2
+                real Da = D[0][0], Db = D[0][1], Dc = D[1][0], Dd = D[1][1];
                 real fro2 = Da * Da + Db * Db + Dc * Dc + Dd * Dd;
                 real det = Da * Dd - Db * Dc, adet = fabs(det);
                 real disc = fro2 * fro2 - 4 * adet * adet;
                 real smax2 = (real)0.5 * (fro2 + sqrt(clamp_lo(disc, 0)));
                 int bad = !fin || !(adet / clamp_lo(smax2, tiny) >= rcond);
-                real r0 = F[0] + h[0], r1 = F[1] + h[1];
-                u[0] = bad ? nan : (Dd * r0 - Db * r1) / det;
-                u[1] = bad ? nan : (Da * r1 - Dc * r0) / det;
+                u[0] = bad ? nan : (Dd * r[0] - Db * r[1]) / det;
+                u[1] = bad ? nan : (Da * r[1] - Dc * r[0]) / det;
+#else
+                int bad = !fin || !(recip_cond(D, tiny) >= rcond);
+                if (bad) {
+                    for (int i = 0; i < NJ; i++) u[i] = nan;
+                } else {
+                    solve_nj(D, r, u);
+                }
+#endif
             }
-            int bad_u = !(is_finite(u[0]) && is_finite(u[1])) && !fz;
+            int u_fin = 1;
+            for (int i = 0; i < NJ; i++) u_fin &= is_finite(u[i]);
+            int bad_u = !u_fin && !fz;
             int active = !(fz || bad_u);
-            if (!active) u[0] = u[1] = 0;
-            /* record sample r = k / rec_every: element (b, r) of each robot-major (B, T[, 2]) field */
+            if (!active)
+                for (int i = 0; i < NJ; i++) u[i] = 0;
+            /* record sample r = k / rec_every: element (b, r) of each robot-major (B, T[, n]) field */
             const int rec = k % rec_every == 0;
             const int64_t at = b * T_rec + k / rec_every;
-            if (rec) {
-                real *x;
-                x = RQ + 2 * at, x[0] = q[0], x[1] = q[1];
-                x = RQD + 2 * at, x[0] = qd[0], x[1] = qd[1];
-                x = RQR + 2 * at, x[0] = rf[0], x[1] = rf[1];
-                x = RQDR + 2 * at, x[0] = rf[2], x[1] = rf[3];
-                x = RU + 2 * at, x[0] = u[0], x[1] = u[1];
-                x = RE + 2 * at, x[0] = e[0][0], x[1] = e[1][0];
-                x = RED + 2 * at, x[0] = e[0][1], x[1] = e[1][1];
-            }
+            if (rec)
+                for (int i = 0; i < NJ; i++) {
+                    RQ[NJ * at + i] = q[i], RQD[NJ * at + i] = qd[i];
+                    RQR[NJ * at + i] = rf[i], RQDR[NJ * at + i] = rf[NJ + i];
+                    RU[NJ * at + i] = u[i], RE[NJ * at + i] = e[i][0], RED[NJ * at + i] = e[i][1];
+                }
             /* ---- adaptation, eqs. (21)-(25) + discrete projection (FusedLoop._adapt) */
             if (adapt) {
-                real sv[2], c[2][4];
-                for (int i = 0; i < 2; i++) sv[i] = P1b[2 * i] * e[i][0] + P1b[2 * i + 1] * e[i][1];
-                int inside = sv[0] * sv[0] + sv[1] * sv[1] <= d0_sq;
-                for (int i = 0; i < 2; i++)
-                    for (int kk = 0; kk < 4; kk++) c[i][kk] = (ri[4 * i + kk] * sv[i]) * (real)(!inside);
+                real sv[NJ], c[NJ][NK], ss = 0;
+                for (int i = 0; i < NJ; i++) sv[i] = P1b[2 * i] * e[i][0] + P1b[2 * i + 1] * e[i][1], ss += sv[i] * sv[i];
+                int inside = ss <= d0_sq;
+                for (int i = 0; i < NJ; i++)
+                    for (int kk = 0; kk < NK; kk++) c[i][kk] = (ri[NK * i + kk] * sv[i]) * (real)(!inside);
                 if (alpha_live) {
                     ff = dot(ft, ft, m);
-                    for (int i = 0; i < 2; i++) Sa[i] = dot(al + i * m, al + i * m, m);
+                    for (int i = 0; i < NJ; i++) Sa[i] = dot(al + i * m, al + i * m, m);
                 }
-                real cu[2][2], inner[2], sq[2], norm[2], d_m[2], coef[2], a[2], bc[2], ba[2] = {0, 0}, nsq[2];
-                for (int i = 0; i < 2; i++) {
-                    for (int kk = 0; kk < 2; kk++) cu[i][kk] = c[i][2 + kk] * u[kk];
-                    inner[i] = -c[i][0] * Gc[i] + (cu[i][0] * Gw[i][0] + cu[i][1] * Gw[i][1]);
-                    sq[i] = Sc[i] + (Sw[i][0] + Sw[i][1]);
+                real cu[NJ][NJ], inner[NJ], sq[NJ], norm[NJ], d_m[NJ], coef[NJ], a[NJ], bc[NJ], ba[NJ], nsq[NJ];
+                for (int i = 0; i < NJ; i++) {
+                    real in_w = 0, sw = 0;
+                    for (int kk = 0; kk < NJ; kk++) {
+                        cu[i][kk] = c[i][2 + kk] * u[kk];
+                        in_w += cu[i][kk] * Gw[i][kk];
+                        sw += Sw[i][kk];
+                    }
+                    inner[i] = -c[i][0] * Gc[i] + in_w;
+                    sq[i] = Sc[i] + sw;
                     if (alpha_live) {
                         inner[i] = inner[i] + c[i][1] * Aa[i];
                         sq[i] = sq[i] + Sa[i];
                     }
                     norm[i] = sqrt(sq[i]);
-                    real dist = norm[i] - radius;
-                    dist = clamp_lo(dist, 0);
-                    real r = dist / eps_star;
-                    d_m[i] = inner[i] > 0 ? clamp_hi(r, 1) : 0;
+                    real dist = clamp_lo(norm[i] - radius, 0);
+                    real rr = dist / eps_star;
+                    d_m[i] = inner[i] > 0 ? clamp_hi(rr, 1) : 0;
                     coef[i] = d_m[i] * inner[i] / clamp_lo(sq[i], tiny);
                     a[i] = 1 - cp * coef[i];
                     bc[i] = -cp * c[i][0];
+                    ba[i] = 0;
                     nsq[i] = a[i] * a[i] * Sc[i] + 2 * a[i] * bc[i] * Gc[i] + bc[i] * bc[i] * gg;
                     if (alpha_live) {
                         ba[i] = cp * c[i][1];
                         nsq[i] = nsq[i] + a[i] * a[i] * Sa[i] + 2 * a[i] * ba[i] * Aa[i] + ba[i] * ba[i] * ff;
                     }
                 }
-                real p[2][2], rr[2][2] = {{0, 0}, {0, 0}}, bw[2][2], nw[2][2];
-                for (int i = 0; i < 2; i++)
-                    for (int kk = 0; kk < 2; kk++) {
+                real p[NJ][NJ], rr[NJ][NJ], bw[NJ][NJ], nw[NJ][NJ];
+                for (int i = 0; i < NJ; i++)
+                    for (int kk = 0; kk < NJ; kk++) {
                         if (sym) {  /* (25): ω̇_ik ← ½(ω̇_ik + ω̇_ki) */
-                            real X = (i == kk) ? Sw[i][i] : X01;
                             p[i][kk] = 1 - (real)0.5 * cp * coef[i];
                             rr[i][kk] = -(real)0.5 * cp * coef[kk];
                             bw[i][kk] = (real)0.5 * cp * (cu[i][kk] + cu[kk][i]);
                             nw[i][kk] = p[i][kk] * p[i][kk] * Sw[i][kk] + rr[i][kk] * rr[i][kk] * Sw[kk][i]
-                                        + bw[i][kk] * bw[i][kk] * gg + 2 * p[i][kk] * rr[i][kk] * X
+                                        + bw[i][kk] * bw[i][kk] * gg + 2 * p[i][kk] * rr[i][kk] * X[i][kk]
                                         + 2 * p[i][kk] * bw[i][kk] * Gw[i][kk]
                                         + 2 * rr[i][kk] * bw[i][kk] * Gw[kk][i];
                         } else {
                             p[i][kk] = a[i];
+                            rr[i][kk] = 0;
                             bw[i][kk] = cp * cu[i][kk];
                             nw[i][kk] = p[i][kk] * p[i][kk] * Sw[i][kk] + 2 * p[i][kk] * bw[i][kk] * Gw[i][kk]
                                         + bw[i][kk] * bw[i][kk] * gg;
                         }
                     }
-                real sq_w[2], scale[2], scale_w[2], tsq[2];
+                real sq_w[NJ], scale[NJ], scale_w[NJ], tsq[NJ], smin = 0;
                 int keep = active;
-                for (int i = 0; i < 2; i++) {
-                    sq_w[i] = nw[i][0] + nw[i][1];
-                    real ns = nsq[i] + sq_w[i];
-                    ns = clamp_lo(ns, 0);
+                for (int i = 0; i < NJ; i++) {
+                    sq_w[i] = 0;
+                    for (int kk = 0; kk < NJ; kk++) sq_w[i] += nw[i][kk];
+                    real ns = clamp_lo(nsq[i] + sq_w[i], 0);
                     if (!is_finite(ns)) keep = 0;
                     real nn = sqrt(ns);
                     real cap = clamp_lo(norm[i], cap0);
                     scale[i] = nn > cap ? cap / clamp_lo(nn, tiny) : 1;
+                    smin = i == 0 ? scale[0] : min_nan(smin, scale[i]);
                 }
-                for (int i = 0; i < 2; i++)
-                    scale_w[i] = sym ? min_nan(scale[0], scale[1]) : scale[i];
+                for (int i = 0; i < NJ; i++) scale_w[i] = sym ? smin : scale[i];
                 if (keep) {
-                    for (int i = 0; i < 2; i++) {
+                    for (int i = 0; i < NJ; i++) {
                         real A = scale[i] * a[i], bb = scale[i] * bc[i];
                         real *t = thc + i * m;
                         #pragma omp simd
@@ -406,52 +569,78 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                             for (int64_t j = 0; j < m; j++) ta[j] = ta[j] * A + ab * ft[j];
                         }
                     }
-                    real P00 = scale_w[0] * p[0][0], P01 = scale_w[0] * p[0][1];
-                    real P10 = scale_w[1] * p[1][0], P11 = scale_w[1] * p[1][1];
-                    real B00 = scale_w[0] * bw[0][0], B01 = scale_w[0] * bw[0][1];
-                    real B10 = scale_w[1] * bw[1][0], B11 = scale_w[1] * bw[1][1];
+                    real P[NJ][NJ], R[NJ][NJ], Bw[NJ][NJ];
+                    for (int i = 0; i < NJ; i++)
+                        for (int kk = 0; kk < NJ; kk++)
+                            P[i][kk] = scale_w[i] * p[i][kk], R[i][kk] = scale_w[i] * rr[i][kk],
+                            Bw[i][kk] = scale_w[i] * bw[i][kk];
+#if NJ == 2
                     real *w00 = om, *w01 = om + m, *w10 = om + 2 * m, *w11 = om + 3 * m;
                     if (sym) {
-                        real R00 = scale_w[0] * rr[0][0], R01 = scale_w[0] * rr[0][1];
-                        real R10 = scale_w[1] * rr[1][0], R11 = scale_w[1] * rr[1][1];
                         #pragma omp simd
                         for (int64_t j = 0; j < m; j++) {
                             real x00 = w00[j], x01 = w01[j], x10 = w10[j], x11 = w11[j], gj = g[j];
-                            w00[j] = x00 * P00 + R00 * x00 + B00 * gj;
-                            w01[j] = x01 * P01 + R01 * x10 + B01 * gj;
-                            w10[j] = x10 * P10 + R10 * x01 + B10 * gj;
-                            w11[j] = x11 * P11 + R11 * x11 + B11 * gj;
+                            w00[j] = x00 * P[0][0] + R[0][0] * x00 + Bw[0][0] * gj;
+                            w01[j] = x01 * P[0][1] + R[0][1] * x10 + Bw[0][1] * gj;
+                            w10[j] = x10 * P[1][0] + R[1][0] * x01 + Bw[1][0] * gj;
+                            w11[j] = x11 * P[1][1] + R[1][1] * x11 + Bw[1][1] * gj;
                         }
                     } else {
                         #pragma omp simd
                         for (int64_t j = 0; j < m; j++) {
                             real gj = g[j];
-                            w00[j] = w00[j] * P00 + B00 * gj;
-                            w01[j] = w01[j] * P01 + B01 * gj;
-                            w10[j] = w10[j] * P10 + B10 * gj;
-                            w11[j] = w11[j] * P11 + B11 * gj;
+                            w00[j] = w00[j] * P[0][0] + Bw[0][0] * gj;
+                            w01[j] = w01[j] * P[0][1] + Bw[0][1] * gj;
+                            w10[j] = w10[j] * P[1][0] + Bw[1][0] * gj;
+                            w11[j] = w11[j] * P[1][1] + Bw[1][1] * gj;
                         }
                     }
+#else
+                    if (sym) {  /* ω_ik ← P ω_ik + R ω_ki + B ĝ: every ω_·· of rule j read before any write */
+                        for (int64_t j = 0; j < m; j++) {
+                            real w[NJ][NJ], gj = g[j];
+                            for (int i = 0; i < NJ; i++)
+                                for (int kk = 0; kk < NJ; kk++) w[i][kk] = om[(NJ * i + kk) * m + j];
+                            for (int i = 0; i < NJ; i++)
+                                for (int kk = 0; kk < NJ; kk++)
+                                    om[(NJ * i + kk) * m + j] = w[i][kk] * P[i][kk] + R[i][kk] * w[kk][i]
+                                                                + Bw[i][kk] * gj;
+                        }
+                    } else {
+                        for (int i = 0; i < NJ; i++)
+                            for (int kk = 0; kk < NJ; kk++) {
+                                real *w = om + (NJ * i + kk) * m, Pk = P[i][kk], Bk = Bw[i][kk];
+                                #pragma omp simd
+                                for (int64_t j = 0; j < m; j++) w[j] = w[j] * Pk + Bk * g[j];
+                            }
+                    }
+#endif
                 }
-                for (int i = 0; i < 2; i++) {
+                real tmax = 0;
+                for (int i = 0; i < NJ; i++) {
                     real v = scale[i] * scale[i] * nsq[i] + scale_w[i] * scale_w[i] * sq_w[i];
                     tsq[i] = keep ? clamp_lo(v, 0) : sq[i];
+                    tmax = i == 0 ? sqrt(tsq[0]) : max_nan(tmax, sqrt(tsq[i]));
                 }
                 if (rec) {
                     RDZ[at] = (uint8_t)inside;
-                    RPJ[at] = (uint8_t)(d_m[0] > 0 || d_m[1] > 0);
-                    RSN[at] = sqrt(sv[0] * sv[0] + sv[1] * sv[1]);
-                    real t0 = sqrt(tsq[0]), t1 = sqrt(tsq[1]);
-                    RTN[at] = max_nan(t0, t1);
+                    int proj = 0;
+                    for (int i = 0; i < NJ; i++) proj |= d_m[i] > 0;
+                    RPJ[at] = (uint8_t)proj;
+                    RSN[at] = sqrt(ss);
+                    RTN[at] = tmax;
                 }
             }
             /* ---- plant: zero-order hold over the substeps, then the divergence check */
-            real q1[2] = {q[0], q[1]}, qd1[2] = {qd[0], qd[1]};
+            real q1[NJ], qd1[NJ];
+            for (int i = 0; i < NJ; i++) q1[i] = q[i], qd1[i] = qd[i];
             for (int64_t j = 0; j < nsub; j++)
                 plant_step(&pl, integrator, q1, qd1, u, SINT + (s * nsub + j) * nstage, dt);
-            int bad_x = !(is_finite(q1[0]) && is_finite(q1[1]) && is_finite(qd1[0]) && is_finite(qd1[1]));
-            int over = fabs(q1[0]) > q_limit || fabs(q1[1]) > q_limit || fabs(qd1[0]) > qd_limit
-                       || fabs(qd1[1]) > qd_limit;
+            int bad_x = 0, over = 0;
+            for (int i = 0; i < NJ; i++) {
+                bad_x |= !(is_finite(q1[i]) && is_finite(qd1[i]));
+                over |= fabs(q1[i]) > q_limit || fabs(qd1[i]) > qd_limit;
+            }
             int64_t nw_reason = bad_x ? DIV_NONFINITE_STATE : over ? DIV_STATE_LIMIT : DIV_NONE;
             if (bad_u) nw_reason = DIV_NONFINITE_TORQUE;
             if (fz) nw_reason = DIV_NONE;
@@ -460,10 +649,10 @@ int64_t CAT(nf_native_run, SUFFIX)(void **ptr, const int64_t *iv, const double *
                 reason = nw_reason;
                 step_of = k;
             } else if (!fz) {
-                q[0] = q1[0], q[1] = q1[1], qd[0] = qd1[0], qd[1] = qd1[1];
+                for (int i = 0; i < NJ; i++) q[i] = q1[i], qd[i] = qd1[i];
             }
         }
-        Q[2 * b] = q[0], Q[2 * b + 1] = q[1], QD[2 * b] = qd[0], QD[2 * b + 1] = qd[1];
+        for (int i = 0; i < NJ; i++) Q[NJ * b + i] = q[i], QD[NJ * b + i] = qd[i];
         FROZEN[b] = (uint8_t)fz, REASON[b] = reason, STEP_OF[b] = step_of;
     }
     return 0;
