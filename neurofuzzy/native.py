@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import itertools
 import os
 import shlex
 import shutil
@@ -387,13 +388,13 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
     while k < n_steps:
         if _fire_due(pending, t_py, cp, loop.robot):
             loop.refresh_robot()
-        seg = []  # start times of this segment's steps: up to seg_len, and none past a due event
-        while (k + len(seg) < n_steps and len(seg) < seg_len
-               and not (seg and pending and pending[0][0] <= t_py + cp / 2)):
-            seg.append(t_py)
-            if (k + len(seg) - 1) % record_every == 0:
-                times.append(t_py)
-            t_py += cp
+        # Start times of this segment's steps: up to seg_len, none at or past a due event. The
+        # times accumulate cp one step at a time (in C, by accumulate), as the other engines do.
+        seg = list(itertools.accumulate(itertools.repeat(cp, min(seg_len, n_steps - k)), initial=t_py))
+        if pending:  # stop before the first later step an event is due at (it starts the next segment)
+            seg = seg[:next((i for i in range(1, len(seg)) if pending[0][0] <= seg[i] + cp / 2), len(seg) - 1) + 1]
+        t_py = seg.pop()  # the start of the next segment
+        times.extend(seg[(-k) % record_every::record_every])  # steps with (k + i) % record_every == 0
         loop.run(q, qd, frozen, reason, step_of, {**record, **(diagnostics or scratch)}, k, seg, record_every)
         k += len(seg)
         if progress is not None and k < n_steps:  # snapshots: the kernel updates q and frozen in place
