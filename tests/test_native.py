@@ -16,6 +16,7 @@ from neurofuzzy.membership import Sigmoid
 from neurofuzzy.disturbances import NoDisturbance
 from neurofuzzy.errors import ConfigError
 from neurofuzzy.membership import paper_labels
+from neurofuzzy.simulation import Divergence
 from tests.test_fused import FIELDS, assert_runs_close, both, initial_state, make_controller
 
 F64 = torch.float64
@@ -263,3 +264,25 @@ def test_planar_chains_match_eager_with_projection(n, symmetric):
     d = runs[0][0].diagnostics
     assert d["projecting"].any() and not d["in_dead_zone"].all()
     assert_runs_close(*runs)
+
+
+def test_the_conditioning_test_of_a_large_nearly_singular_gain_matches_svdvals():
+    """σ_min/σ_max of D = bias (ω = 0) with entries near 1e100: a nearly rank-1 upper block, so
+    σ_min/σ_max ≈ 2.5e-11 < rcond. The one-sided Jacobi must not overflow (al·be) and call
+    it conditioned: like the eager loop, the robot is frozen with a non-finite torque."""
+    n = 3
+    c = AdaptiveFuzzyController(n, batch_shape=(1,), dtype=F64, validate=False,
+                                membership=Sigmoid(2 * n, centres=[-1.0, 1.0], slopes=[-3.0, 3.0], dtype=F64),
+                                adaptation_weights=[[0.005, float("inf")] + [1.0] * n for _ in range(n)])
+    with torch.no_grad():
+        c.defuzzification.omega.zero_()
+        c.defuzzification.bias.copy_(1e100 * torch.tensor([[1.0, 1.0, 0.0], [1.0, 1.0 + 1e-10, 0.0],
+                                                            [0.0, 0.0, 1.0]], dtype=F64))
+    sv = torch.linalg.svdvals(c.defuzzification.bias[0])
+    assert float(sv[-1] / sv[0]) < c.rcond
+    traj = SinusoidTrajectory([[0.3]] * n, [[1.5]] * n, dtype=F64)
+    q0 = torch.zeros(1, n, dtype=F64)
+    out = [simulate(_sampled_chain(n, 1), copy.deepcopy(c), traj, q0, q0, t_end=0.003, engine=eng)
+           for eng in ("eager", "native")]
+    assert out[0].diverged_reason.tolist() == [int(Divergence.NONFINITE_TORQUE)]
+    assert torch.equal(out[1].diverged_reason, out[0].diverged_reason)

@@ -242,7 +242,7 @@ static inline real recip_cond(const real D[NJ][NJ], real tiny) {
             for (int j = i + 1; j < NJ; j++) {
                 real al = 0, be = 0, ga = 0;
                 for (int r = 0; r < NJ; r++) al += A[r][i] * A[r][i], be += A[r][j] * A[r][j], ga += A[r][i] * A[r][j];
-                if (!(fabs(ga) > eps * sqrt(al * be))) continue;
+                if (!(fabs(ga) > eps * sqrt(al) * sqrt(be))) continue;  /* no overflow of al·be */
                 rotated = 1;
                 real zeta = (be - al) / (2 * ga);
                 real t = (zeta >= 0 ? 1 : -1) / (fabs(zeta) + sqrt(1 + zeta * zeta));
