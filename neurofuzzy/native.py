@@ -49,7 +49,8 @@ from .robots import PlanarArm, TwoLinkArm
 from .simulation import SimulationResult, _fire_due
 from .trajectories import QuinticTrajectory, SinusoidTrajectory
 
-__all__ = ["NativeLoop", "NativeUnavailable", "unsupported_reason", "available", "simulate_native"]
+__all__ = ["NativeLoop", "NativeUnavailable", "unsupported_reason", "available", "simulate_native",
+           "record_buffers", "pointers"]
 
 SOURCE = Path(__file__).with_name("csrc") / "native_loop.c"
 # Control periods per kernel call: at most SEGMENT, and about SEGMENT_ROBOT_STEPS robot-steps
@@ -323,13 +324,9 @@ class NativeLoop(FusedLoop):
         stages = [tj] if STAGES[self.integrator] == 1 else [tj, tj + h, tj + self.dt]
         return ref, torch.sin(torch.stack(stages, -1)).contiguous()
 
-    def run(self, q, qd, frozen, reason, step_of, record: dict, k0: int, times: list[float],
-            record_every: int) -> None:
-        """Control steps ``k0 .. k0 + len(times) − 1`` of every robot, in place."""
-        S = len(times)
-        if S == 0:
-            return
-        ref, sint = self.tables(times)
+    def kernel_arguments(self, q, qd, frozen, reason, step_of, ref, sint, record: dict, **ints):
+        """The kernel's tensors by ``PTRS`` name (all but ``"work"``) and its int and double
+        arrays; ``ints`` sets the per-call entries of ``INTS`` (``k0``, ``nsteps``, ...)."""
         tensors = dict(self.keep, q=q, qd=qd, frozen=frozen.view(torch.uint8), reason=reason, step_of=step_of,
                        ref=ref, sint=sint, theta_c=self.theta_c, alpha=self.alpha, omega=self.omega,
                        plant=self.plant_arr)
@@ -337,10 +334,21 @@ class NativeLoop(FusedLoop):
             tensors[f"rec_{key}"] = x.view(torch.uint8) if x.dtype == torch.bool else x
         for name in ("q", "qd", "reason", "step_of", *(f"rec_{k}" for k in record)):
             assert tensors[name].is_contiguous(), name
-        T_rec = next(iter(record.values())).shape[1]
-        ints = dict(self.ints, k0=k0, nsteps=S, rec_every=record_every, T_rec=T_rec)
+        ints = dict(self.ints, **ints)
         iv = (ctypes.c_int64 * len(INTS))(*(int(ints[name]) for name in INTS))
         dv = (ctypes.c_double * len(DBLS))(*(float(self.dbl[name]) for name in DBLS))
+        return tensors, iv, dv
+
+    def run(self, q, qd, frozen, reason, step_of, record: dict, k0: int, times: list[float],
+            record_every: int) -> None:
+        """Control steps ``k0 .. k0 + len(times) − 1`` of every robot, in place."""
+        S = len(times)
+        if S == 0:
+            return
+        ref, sint = self.tables(times)
+        T_rec = next(iter(record.values())).shape[1]
+        tensors, iv, dv = self.kernel_arguments(q, qd, frozen, reason, step_of, ref, sint, record, k0=k0, nsteps=S,
+                                                rec_every=record_every, T_rec=T_rec)
         B = self.B
         n_threads = max(1, min(torch.get_num_threads(), B // MIN_ROBOTS_PER_THREAD))
         bounds = [B * i // n_threads for i in range(n_threads + 1)]
@@ -348,8 +356,7 @@ class NativeLoop(FusedLoop):
         calls = []
         for i in range(n_threads):
             tensors["work"] = work[i]
-            ptrs = (ctypes.c_void_p * len(PTRS))(*(tensors[name].data_ptr() for name in PTRS))
-            calls.append((ptrs, bounds[i], bounds[i + 1]))
+            calls.append((pointers(tensors), bounds[i], bounds[i + 1]))
         if n_threads == 1:
             ptrs, b0, b1 = calls[0]
             self.lib.run(ptrs, iv, dv, b0, b1)
@@ -364,6 +371,21 @@ class NativeLoop(FusedLoop):
                 torch.autograd.graph.increment_version(x)
 
 
+def pointers(tensors: dict) -> ctypes.Array:
+    """The kernel's pointer array, in ``PTRS`` order."""
+    return (ctypes.c_void_p * len(PTRS))(*(tensors[name].data_ptr() for name in PTRS))
+
+
+def record_buffers(B: int, T: int, n: int, dtype, diagnostics_T: int | None = None) -> dict[str, torch.Tensor]:
+    """Robot-major buffers the kernel records into: ``(B, T, n)`` for ``RECORD``,
+    ``(B, diagnostics_T)`` (default ``T``) for ``DIAGNOSTICS``, the first two bool."""
+    out = {k: torch.empty(B, T, n, dtype=dtype) for k in RECORD}
+    for k in DIAGNOSTICS:
+        out[k] = torch.empty(B, T if diagnostics_T is None else diagnostics_T,
+                             dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
+    return out
+
+
 def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, frozen, reason, step_of, pending,
                     progress) -> SimulationResult:
     """The ``simulate`` loop on :class:`NativeLoop`: segments of up to ``SEGMENT`` control
@@ -373,14 +395,10 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
     B, n = q0.shape
     cp, dtype = loop.cp, loop.dtype
     # Robot-major storage; the result holds (T, B, ...) views of it (``.contiguous()`` for a copy).
-    record = {k: torch.empty(B, T, n, dtype=dtype) for k in RECORD}
-    diagnostics = {}
-    if loop.adapt:
-        diagnostics = {k: torch.empty(B, T, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
-                       for k in DIAGNOSTICS}
-    else:  # the kernel writes no diagnostics; give it valid (unused) buffers
-        scratch = {k: torch.empty(B, 1, dtype=torch.bool if k in ("in_dead_zone", "projecting") else dtype)
-                   for k in DIAGNOSTICS}
+    # Without adaptation the kernel writes no diagnostics: they get valid (unused) (B, 1) buffers.
+    buffers = record_buffers(B, T, n, dtype, diagnostics_T=T if loop.adapt else 1)
+    record = {k: buffers[k] for k in RECORD}
+    diagnostics = {k: buffers[k] for k in DIAGNOSTICS} if loop.adapt else {}
     q, qd = q0.clone().contiguous(), qd0.clone().contiguous()
     frozen, reason, step_of = frozen.clone().contiguous(), reason.clone().contiguous(), step_of.clone().contiguous()
     t_py, k, times = t0, 0, []
@@ -395,7 +413,7 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
             seg = seg[:next((i for i in range(1, len(seg)) if pending[0][0] <= seg[i] + cp / 2), len(seg) - 1) + 1]
         t_py = seg.pop()  # the start of the next segment
         times.extend(seg[(-k) % record_every::record_every])  # steps with (k + i) % record_every == 0
-        loop.run(q, qd, frozen, reason, step_of, {**record, **(diagnostics or scratch)}, k, seg, record_every)
+        loop.run(q, qd, frozen, reason, step_of, buffers, k, seg, record_every)
         k += len(seg)
         if progress is not None and k < n_steps:  # snapshots: the kernel updates q and frozen in place
             progress(k, n_steps, {"t": t_py, "q": q.clone(), "diverged": frozen.clone()})

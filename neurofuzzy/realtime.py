@@ -13,7 +13,6 @@ batch; ``B`` is usually 1) → ``u: (B, n)``.
 """
 from __future__ import annotations
 
-import ctypes
 import math
 
 import torch
@@ -72,9 +71,9 @@ class ControlStep:
         self.frozen = torch.zeros(B, dtype=torch.bool)
         self.reason = torch.zeros(B, dtype=torch.int64)
         self.step_of = torch.full((B,), -1, dtype=torch.int64)
-        self.record = {k: torch.zeros(B, 1, n, **f) for k in native.RECORD}
-        for k in native.DIAGNOSTICS:
-            self.record[k] = torch.zeros(B, 1, dtype=torch.bool if k in ("in_dead_zone", "projecting") else self.dtype)
+        self.record = native.record_buffers(B, 1, n, self.dtype)
+        for x in self.record.values():
+            x.zero_()
         self._state_shape, self._ref_shape = torch.Size((B, n)), torch.Size((n,))
         self._reason_np = self.reason.numpy()  # a view: checked without a tensor op
         self._ref_rows = tuple(self.ref[0, i] for i in range(3))  # views made once (indexing costs µs)
@@ -96,17 +95,12 @@ class ControlStep:
                                       dt=self.control_period, control_period=self.control_period, n_sub=1,
                                       adapt=self._adapt, q_limit=math.inf, qd_limit=math.inf, B=self.B,
                                       dtype=self.dtype, device="cpu")
-        tensors = dict(self.loop.keep, q=self.q, qd=self.qd, frozen=self.frozen.view(torch.uint8), reason=self.reason,
-                       step_of=self.step_of, ref=self.ref, sint=torch.zeros(1, **f), theta_c=self.loop.theta_c,
-                       alpha=self.loop.alpha, omega=self.loop.omega, plant=self.loop.plant_arr,
-                       work=torch.empty(self.loop.work_size, **f))
-        for k, x in self.record.items():
-            tensors[f"rec_{k}"] = x.view(torch.uint8) if x.dtype == torch.bool else x
+        tensors, self._iv, self._dv = self.loop.kernel_arguments(
+            self.q, self.qd, self.frozen, self.reason, self.step_of, self.ref, torch.zeros(1, **f), self.record,
+            k0=0, nsteps=1, rec_every=1, T_rec=1, nsub=0, check_inputs=1)  # nsub = 0: no plant
+        tensors["work"] = torch.empty(self.loop.work_size, **f)
         self._tensors = tensors  # keeps every buffer alive as long as the pointers
-        self._ptrs = (ctypes.c_void_p * len(native.PTRS))(*(tensors[k].data_ptr() for k in native.PTRS))
-        ints = dict(self.loop.ints, k0=0, nsteps=1, rec_every=1, T_rec=1, nsub=0, check_inputs=1)  # no plant
-        self._iv = (ctypes.c_int64 * len(native.INTS))(*(int(ints[k]) for k in native.INTS))
-        self._dv = (ctypes.c_double * len(native.DBLS))(*(float(self.loop.dbl[k]) for k in native.DBLS))
+        self._ptrs = native.pointers(tensors)
         self._versions = self._signature()
 
     def _signature(self) -> list[int]:
