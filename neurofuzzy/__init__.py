@@ -4,9 +4,9 @@ The public API is re-exported here; the README fixes the shape symbols
 (``B`` batch, ``n`` joints, ``d = 2n`` rule inputs, ``L`` labels, ``m = L**d`` rules).
 """
 from . import functional
-from .baselines import BASELINES, ComputedTorqueController, PDController, SlotineLiController
+from .baselines import BASELINES, ComputedTorqueController, ControllerBank, PDController, PIDController, SlotineLiController
 from .controller import AdaptiveFuzzyController, paper_adaptation_weights, resolve_rho
-from .disturbances import DISTURBANCES, FunctionDisturbance, NoDisturbance, PaperDisturbance
+from .disturbances import DISTURBANCES, FrictionDisturbance, FunctionDisturbance, NoDisturbance, PaperDisturbance
 from .errors import ConfigError, NonFiniteError, ShapeError, SingularGainError
 from .integrators import INTEGRATORS
 from .layers import DefuzzificationLayer, Implication, ImplicationLayer, InputLayer, LayerInput, RuleMatchingLayer
@@ -19,10 +19,10 @@ from .trajectories import TRAJECTORIES, PaperTrajectory, QuinticTrajectory, Refe
 __version__ = "0.1.0"
 
 __all__ = [
-    "AdaptiveFuzzyController", "BASELINES", "ComputedTorqueController", "ConfigError", "DISTURBANCES",
-    "DefuzzificationLayer", "Divergence", "FunctionDisturbance", "Gaussian", "GeneralizedBell", "INTEGRATORS",
+    "AdaptiveFuzzyController", "BASELINES", "ComputedTorqueController", "ConfigError", "ControllerBank", "DISTURBANCES",
+    "DefuzzificationLayer", "Divergence", "FrictionDisturbance", "FunctionDisturbance", "Gaussian", "GeneralizedBell", "INTEGRATORS",
     "Implication", "ImplicationLayer", "InfeasibleAttenuationError", "InputLayer", "LabelSet", "LayerInput",
-    "MEMBERSHIPS", "NoDisturbance", "NonFiniteError", "PDController", "PaperDisturbance", "PaperTrajectory",
+    "MEMBERSHIPS", "NoDisturbance", "NonFiniteError", "PDController", "PIDController", "PaperDisturbance", "PaperTrajectory",
     "PartitionBell", "PlanarArm", "QuinticTrajectory", "ROBOTS", "Reference", "RuleMatchingLayer", "ShapeError",
     "Sigmoid", "SimulationResult", "SingularGainError", "SinusoidTrajectory", "SlotineLiController",
     "TRAJECTORIES", "TwoLinkArm", "__version__", "attenuation_bound", "functional", "make_robot",

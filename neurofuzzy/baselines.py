@@ -4,9 +4,16 @@ All follow the controller protocol of :mod:`neurofuzzy.simulation`:
 ``forward(t, q, qd, ref) -> u`` and, for the adaptive ones, ``adapt_``.
 
 * :class:`PDController` — joint PD, no model: ``u = −K_p e − K_v ė``.
-* :class:`ComputedTorqueController` — ``u = M̂(q)(q̈_d − k_p e − k_v ė) + ĉ + ĝ``
+* :class:`PIDController` — joint PID, no model: ``u = −K_p e − K_v ė − K_i z``,
+  ``z = ∫ e dt``.
+* :class:`ComputedTorqueController` — ``u = M̂(q)(q̈_d − k_p e − k_v ė − k_i z) + ĉ + ĝ``
   with a model robot (the nominal one, or a copy of the true one; the
-  disturbance ``d`` is never known to it).
+  disturbance ``d`` is never known to it); ``k_i = 0`` (default) is the plain one.
+
+The integral ``z`` of the PID and computed-torque controllers is a buffer
+``integral: (*batch_shape, n)`` advanced at the control rate by ``adapt_`` (the
+protocol's once-per-period state update, ``z ← z + dt e``), so ``state_dict``,
+checkpoints and resume see it; ``simulate(adapt=False)`` holds it.
 * :class:`SlotineLiController` — the Slotine–Li adaptive controller with the
   two-link regressor ``Y a = M q̈_r + C q̇_r + g`` (both gravity presets).
 * The no-learning ablation is :class:`~neurofuzzy.AdaptiveFuzzyController`
@@ -22,41 +29,100 @@ from typing import Sequence
 import torch
 from torch import nn
 
-__all__ = ["PDController", "ComputedTorqueController", "SlotineLiController", "ControllerBank", "BASELINES"]
+__all__ = ["PDController", "PIDController", "ComputedTorqueController", "SlotineLiController", "ControllerBank",
+           "BASELINES"]
 
 
-def _as_buffer(value, n, factory):
-    return torch.as_tensor(value, **factory).expand(n).clone()
+def _gain(value, shape, factory) -> torch.Tensor:
+    """A gain broadcast to ``shape`` (``(n,)`` shared or ``(*batch_shape, n)`` per element)."""
+    x = torch.as_tensor(value, **factory)
+    try:
+        return torch.broadcast_to(x, shape).clone()
+    except RuntimeError:
+        raise ValueError(f"a gain must broadcast to {tuple(shape)}, got shape {tuple(x.shape)}") from None
+
+
+class _IntegralAction(nn.Module):
+    """The integral ``z = ∫ e dt`` of the PID-type controllers: ``integral: (*batch_shape, n)``."""
+
+    def _setup_integral(self, n, batch_shape, ki, factory) -> None:
+        self.batch_shape = torch.Size(batch_shape)
+        shape = (*self.batch_shape, n)
+        self.register_buffer("ki", _gain(ki, shape, factory))
+        self.register_buffer("integral", torch.zeros(shape, **factory))
+
+    @torch.no_grad()
+    def adapt_(self, t, q, qd, ref, u, dt, active=None):
+        """``z ← z + dt (q − q_d)`` for the ``active`` elements (all where ``active`` is None).
+
+        An unbatched controller driving a batch has one shared ``z``: with ``k_i = 0`` (plain PD
+        or computed torque) there is nothing to integrate and this does nothing; with ``k_i ≠ 0``
+        it is refused (one integral per robot needs ``batch_shape (B,)``)."""
+        if self.integral.dim() < q.dim():
+            if bool((self.ki != 0).any()):
+                raise ValueError(f"{type(self).__name__} with k_i != 0 needs batch_shape (B,) = ({q.shape[0]},) "
+                                 f"to integrate each robot's error; it has batch_shape {tuple(self.batch_shape)}")
+            return None
+        new = self.integral + dt * (q - ref.q)
+        keep = torch.isfinite(new).all(-1)
+        if active is not None:
+            keep = keep & active
+        self.integral.copy_(torch.where(keep[..., None], new, self.integral))
+        return None
 
 
 class PDController(nn.Module):
-    """``u = −K_p (q − q_d) − K_v (q̇ − q̇_d)`` with per-joint torque gains (no model)."""
+    """``u = −K_p (q − q_d) − K_v (q̇ − q̇_d)`` with per-joint torque gains (no model).
 
-    def __init__(self, n: int, kp=2000.0, kv=500.0, device=None, dtype=None):
+    ``kp``, ``kv`` broadcast to ``(*batch_shape, n)``: one gain per joint, or per element
+    and joint (a batch of differently tuned controllers)."""
+
+    def __init__(self, n: int, kp=2000.0, kv=500.0, batch_shape: Sequence[int] = (), device=None, dtype=None):
         super().__init__()
         factory = {"device": device, "dtype": dtype}
-        self.register_buffer("kp", _as_buffer(kp, n, factory))
-        self.register_buffer("kv", _as_buffer(kv, n, factory))
+        shape = (*batch_shape, n)
+        self.register_buffer("kp", _gain(kp, shape, factory))
+        self.register_buffer("kv", _gain(kv, shape, factory))
 
     def forward(self, t, q, qd, ref):
         return -self.kp * (q - ref.q) - self.kv * (qd - ref.qd)
 
 
-class ComputedTorqueController(nn.Module):
-    """``u = M̂(q)(q̈_d − k_p e − k_v ė) + ĉ(q, q̇) + ĝ(q)`` with the ``model`` robot's ``M̂, ĉ, ĝ``."""
+class PIDController(_IntegralAction):
+    """``u = −K_p e − K_v ė − K_i z``, ``z = ∫ e dt`` (no model); gains as :class:`PDController`."""
 
-    def __init__(self, model: nn.Module, kp: float = 100.0, kv: float = 65.0):
+    def __init__(self, n: int, kp=2000.0, kv=500.0, ki=0.0, batch_shape: Sequence[int] = (), device=None,
+                 dtype=None):
         super().__init__()
-        self.model = model
-        self.kp, self.kv = float(kp), float(kv)
+        factory = {"device": device, "dtype": dtype}
+        shape = (*batch_shape, n)
+        self.register_buffer("kp", _gain(kp, shape, factory))
+        self.register_buffer("kv", _gain(kv, shape, factory))
+        self._setup_integral(n, batch_shape, ki, factory)
 
     def forward(self, t, q, qd, ref):
-        v = ref.qdd - self.kp * (q - ref.q) - self.kv * (qd - ref.qd)
+        return -self.kp * (q - ref.q) - self.kv * (qd - ref.qd) - self.ki * self.integral
+
+
+class ComputedTorqueController(_IntegralAction):
+    """``u = M̂(q)(q̈_d − k_p e − k_v ė − k_i z) + ĉ(q, q̇) + ĝ(q)`` with the ``model`` robot's
+    ``M̂, ĉ, ĝ``; ``k_i = 0`` (default) is plain computed torque. The gains broadcast to
+    ``(*batch_shape, n)``."""
+
+    def __init__(self, model: nn.Module, kp=100.0, kv=65.0, ki=0.0, batch_shape: Sequence[int] = ()):
+        super().__init__()
+        self.model = model
+        buf = next(iter(model.buffers()), None)
+        factory = {"device": buf.device, "dtype": buf.dtype} if buf is not None else {}
+        shape = (*batch_shape, model.n)
+        self.register_buffer("kp", _gain(kp, shape, factory))
+        self.register_buffer("kv", _gain(kv, shape, factory))
+        self._setup_integral(model.n, batch_shape, ki, factory)
+
+    def forward(self, t, q, qd, ref):
+        v = ref.qdd - self.kp * (q - ref.q) - self.kv * (qd - ref.qd) - self.ki * self.integral
         M = self.model.inertia(q)
         return (M @ v[..., None])[..., 0] + self.model.coriolis(q, qd) + self.model.gravity(q)
-
-    def extra_repr(self) -> str:
-        return f"kp={self.kp:g}, kv={self.kv:g}"
 
 
 def two_link_parameters(robot) -> torch.Tensor:
@@ -138,7 +204,7 @@ class SlotineLiController(nn.Module):
         return f"lam={self.lam:g}, kd={self.kd:g}, gamma={self.gamma:g}"
 
 
-BASELINES = {"pd": PDController, "computed_torque": ComputedTorqueController, "slotine_li": SlotineLiController}
+BASELINES = {"pd": PDController, "pid": PIDController, "computed_torque": ComputedTorqueController, "slotine_li": SlotineLiController}
 
 
 class ControllerBank(nn.Module):

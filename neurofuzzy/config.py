@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
+from .engines import ENGINE_NAMES
 from .errors import ConfigError
 
 __all__ = ["ExperimentConfig", "CONFIG_DIR", "load_config", "apply_overrides"]
@@ -95,7 +96,8 @@ class ExperimentConfig:
     record_every: int = 10
     #: Write a checkpoint every this many periods (and on SIGINT/SIGTERM and at the end).
     checkpoint_every: float = 1.0
-    #: Simulation engine: ``"auto"`` (native where supported, else fused), ``"native"``, ``"fused"``,
+    #: Simulation engine: a name of ``neurofuzzy.engines.ENGINE_NAMES``: ``"auto"`` (the first of
+    #: native, numba, fused, eager that supports the setup), ``"native"``, ``"numba"``, ``"fused"``,
     #: ``"compile"`` or ``"eager"`` (see ``simulate``).
     engine: str = "auto"
     #: Tolerance band (rad) for "periods until |e| stays inside".
@@ -132,7 +134,7 @@ class ExperimentConfig:
             "bias": ("mean", "paper"),
             "dtype": ("float64", "float32"),
             "device": ("cpu", "cuda", "auto"),
-            "engine": ("auto", "native", "fused", "compile", "eager"),
+            "engine": ENGINE_NAMES,
         }
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:

@@ -35,7 +35,41 @@ class NoDisturbance(nn.Module):
         return torch.zeros_like(qd)
 
 
-class PaperDisturbance(nn.Module):
+class FrictionDisturbance(nn.Module):
+    """Velocity friction and a sinusoidal external torque, added to ``u`` in eq. (1):
+    ``d = K sin(q̇) + k_t sin t`` for any number of joints.
+
+    Args:
+        velocity_gain: ``K``, ``(n, n)``.
+        time_gain: ``k_t``, ``(n,)``.
+
+    Shape: ``q, qd: (*, n)``, ``t`` broadcasting against ``*`` -> ``(*, n)``.
+    """
+
+    def __init__(self, velocity_gain, time_gain, device=None, dtype=None):
+        super().__init__()
+        factory = dict(device=device, dtype=dtype if dtype is not None else torch.get_default_dtype())
+        K = torch.as_tensor(velocity_gain, **factory)
+        kt = torch.as_tensor(time_gain, **factory)
+        if K.dim() != 2 or K.shape[0] != K.shape[1] or kt.shape != K.shape[:1]:
+            raise ShapeError(f"velocity_gain must be (n, n) and time_gain (n,), got {tuple(K.shape)} and "
+                             f"{tuple(kt.shape)}")
+        self.register_buffer("velocity_gain", K.clone())  # (n, n)
+        self.register_buffer("time_gain", kt.clone())  # (n,)
+
+    def forward(self, q: torch.Tensor, qd: torch.Tensor, t) -> torch.Tensor:
+        n = self.time_gain.shape[0]
+        if qd.shape[-1] != n:
+            raise ShapeError(
+                f"{type(self).__name__} is defined for n = {n} joints; got qd of shape {tuple(qd.shape)}. "
+                f"Use NoDisturbance, FrictionDisturbance of n = {qd.shape[-1]} or FunctionDisturbance."
+            )
+        t = _time_like(t, qd)
+        friction = torch.matmul(torch.sin(qd), self.velocity_gain.transpose(-1, -2))  # (*, n)
+        return friction + torch.sin(t)[..., None] * self.time_gain
+
+
+class PaperDisturbance(FrictionDisturbance):
     """Friction and external torque of Sec. 6, added to ``u`` in eq. (1).
 
     ``d1 = 2.0 sin q̇1 + 2.5 sin q̇2 + 0.5 sin t``,
@@ -48,20 +82,7 @@ class PaperDisturbance(nn.Module):
     """
 
     def __init__(self, device=None, dtype=None):
-        super().__init__()
-        factory = dict(device=device, dtype=dtype if dtype is not None else torch.get_default_dtype())
-        self.register_buffer("velocity_gain", torch.tensor([[2.0, 2.5], [5.0, 4.0]], **factory))  # (n, n)
-        self.register_buffer("time_gain", torch.tensor([0.5, 0.4], **factory))  # (n,)
-
-    def forward(self, q: torch.Tensor, qd: torch.Tensor, t) -> torch.Tensor:
-        if qd.shape[-1] != 2:
-            raise ShapeError(
-                f"PaperDisturbance is the two-link disturbance of Sec. 6 (n = 2); got qd of shape "
-                f"{tuple(qd.shape)}. Use NoDisturbance or FunctionDisturbance for n = {qd.shape[-1]}."
-            )
-        t = _time_like(t, qd)
-        friction = torch.matmul(torch.sin(qd), self.velocity_gain.transpose(-1, -2))  # (*, n)
-        return friction + torch.sin(t)[..., None] * self.time_gain
+        super().__init__([[2.0, 2.5], [5.0, 4.0]], [0.5, 0.4], device=device, dtype=dtype)
 
 
 class FunctionDisturbance(nn.Module):

@@ -1,12 +1,14 @@
-"""One control period of the adaptive controller per call, for a real control loop.
+"""One control period per call, for a real control loop.
 
 ``simulate`` drives a simulated plant. A controller on hardware (or inside another
 simulator) instead gets a measured state every control period and must answer with a
-torque before the next one. :class:`ControlStep` does that: each call computes
-``u`` of eq. (12) from the state and the reference and applies one step of the law
-(21)–(25) (dead-zone, projection, symmetric variant, discrete projection rescale, as
-the controller is configured), in one call of the native C kernel with no plant
-substeps. The controller's parameters are updated in place.
+torque before the next one. :class:`ControlStep` does that: each call computes the
+controller's torque from the state and the reference and advances the controller's own
+state over one period (for the adaptive controller one step of the law (21)–(25) with the
+dead-zone, projection, symmetric variant and discrete projection rescale, as configured;
+the integral of the PID-type baselines; the Slotine–Li estimates), in one call of the
+engine's numba kernel (:mod:`neurofuzzy.engines.kernels`) with no plant. The controller's
+parameters and buffers are updated in place.
 
 Shape: ``q, qd: (B, n)``; ``q_ref, qd_ref, qdd_ref: (n,)`` (one reference for the
 batch; ``B`` is usually 1) → ``u: (B, n)``.
@@ -15,92 +17,89 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
-from . import native
 from ._checks import check_finite
-from .controller import AdaptiveFuzzyController
+from .engines.base import RECORD, Divergence
+from .engines.numba_engine import DIAGNOSTICS, KernelCall, controller_unsupported_reason
 from .errors import ConfigError, ShapeError
-from .robots import PlanarArm, TwoLinkArm
-from .simulation import Divergence
-from .trajectories import SinusoidTrajectory
 
 __all__ = ["ControlStep"]
 
 
 class ControlStep:
-    """``u = controller(q, q̇, reference)`` and one adaptation step, in one call.
+    """``u = controller(q, q̇, reference)`` and one step of the controller's state, in one call.
 
     Args:
-        controller: an ``AdaptiveFuzzyController`` of 2 to 4 joints with ``batch_shape (B,)``
-            (one element per robot), within the native kernel's scope
-            (:func:`neurofuzzy.native.unsupported_reason`).
+        controller: an ``AdaptiveFuzzyController`` (one error rule per joint, the paper's
+            kind of labels, ``on_singular="nan"``), a PD/PID, computed-torque or Slotine–Li
+            controller, with ``batch_shape (B,)`` (one element per robot; a PD controller
+            may be unbatched); any number of joints.
         control_period: the law's time step (s).
-        adapt: apply the law; ``False`` computes the torque only.
+        adapt: advance the controller's state; ``False`` computes the torque only.
 
-    θ is the controller's own storage (updated in place, ``state_dict`` sees it). The
-    kernel reads the other constants (``P``, ``R⁻¹``, gains, bias, labels) from copies;
-    when any parameter or buffer of the controller is changed from outside (a loaded
-    checkpoint, say), the next call sees it through the tensors' version counters and
-    reads everything again.
+    θ (and the baselines' integral and estimates) is the controller's own storage, updated in
+    place (``state_dict`` sees it). The kernel reads the other constants (``P``, ``R⁻¹``,
+    gains, bias, labels) from copies; when any parameter or buffer of the controller is
+    changed from outside (a loaded checkpoint, say), the next call sees it through the
+    tensors' version counters and reads everything again.
 
     Call: ``step(q, qd, q_ref, qd_ref, qdd_ref) -> u`` with ``q, qd: (B, n)`` and the
-    reference ``(n,)``, all in the controller's dtype; ``u: (B, n)``, a new tensor, NaN in
-    the rows whose gain ``D`` is singular (as ``on_singular="nan"``; those rows do not
+    reference ``(n,)``, all in the controller's dtype on the CPU; ``u: (B, n)``, a new tensor,
+    NaN in the rows whose gain ``D`` is singular (as ``on_singular="nan"``; those rows do not
     adapt). A wrong shape or dtype raises ``ShapeError`` and a NaN or infinite input
     raises ``NonFiniteError``; either way nothing was changed. ``step.diagnostics`` holds
-    the last call's ``in_dead_zone``, ``projecting``, ``s_norm`` and ``theta_norm``
-    (``(B,)`` each).
+    the adaptive controller's last ``in_dead_zone``, ``projecting``, ``s_norm`` and
+    ``theta_norm`` (``(B,)`` each).
     """
 
-    def __init__(self, controller: AdaptiveFuzzyController, *, control_period: float = 1e-3, adapt: bool = True):
-        if type(controller) is not AdaptiveFuzzyController:
-            raise ConfigError(f"ControlStep needs an AdaptiveFuzzyController, got {type(controller).__name__}")
-        if not native.MIN_JOINTS <= controller.n <= native.MAX_JOINTS or len(controller.batch_shape) != 1:
-            raise ConfigError(f"ControlStep needs {native.MIN_JOINTS} to {native.MAX_JOINTS} joints and batch_shape "
-                              f"(B,), got n = {controller.n} and batch_shape {tuple(controller.batch_shape)}")
-        if not control_period > 0:
-            raise ConfigError(f"control_period must be positive, got {control_period}")
+    def __init__(self, controller, *, control_period: float = 1e-3, adapt: bool = True):
+        buf = next(iter(controller.buffers()), None)
+        if buf is None:
+            raise ConfigError(f"ControlStep needs a controller of this package, got {type(controller).__name__}")
+        n = getattr(controller, "n", None) or getattr(getattr(controller, "model", None), "n", None)
+        bs = tuple(getattr(controller, "batch_shape", ()))
+        B = bs[0] if len(bs) == 1 else 1
+        if n is None and hasattr(controller, "kp"):
+            n = controller.kp.shape[-1]
+        if hasattr(controller, "a_hat"):
+            n, B = 2, (controller.a_hat.shape[0] if controller.a_hat.dim() == 2 else 1)
+        why = controller_unsupported_reason(controller, B, adapt, n, buf.dtype) if n else "unknown joint count"
+        if why is None and len(bs) > 1:
+            why = f"batch_shape must be (B,), got {bs}"
+        if why is not None:
+            raise ConfigError(f"ControlStep does not support this controller: {why}")
+        if not control_period > 0 or not math.isfinite(control_period):
+            raise ConfigError(f"control_period must be positive and finite, got {control_period}")
         self.controller, self.control_period, self._adapt = controller, float(control_period), bool(adapt)
-        self.B, self.n = controller.batch_shape[0], controller.n
-        self.dtype = controller.implication.theta_c.dtype
+        self.B, self.n, self.dtype = B, n, buf.dtype
         f = dict(dtype=self.dtype)
-        B, n = self.B, self.n
         self.q, self.qd = torch.zeros(B, n, **f), torch.zeros(B, n, **f)
         self.ref = torch.zeros(1, 3, n, **f)  # q_d, q̇_d, q̈_d
         self.frozen = torch.zeros(B, dtype=torch.bool)
         self.reason = torch.zeros(B, dtype=torch.int64)
         self.step_of = torch.full((B,), -1, dtype=torch.int64)
-        self.record = native.record_buffers(B, 1, n, self.dtype)
-        for x in self.record.values():
-            x.zero_()
-        self._state_shape, self._ref_shape = torch.Size((B, n)), torch.Size((n,))
-        self._reason_np = self.reason.numpy()  # a view: checked without a tensor op
+        self.rec = torch.zeros(B, len(RECORD), 1, n, **f)
+        self.diag = torch.zeros(B, len(DIAGNOSTICS), 1, **f)
+        self._views = tuple(x.numpy() for x in (self.q, self.qd, self.frozen.view(torch.uint8), self.reason,
+                                                  self.step_of))
+        self._ref_np, self._sint = self.ref.numpy(), np.zeros((1, 1, 1), self._views[0].dtype)
+        self._rec_np, self._diag_np = self.rec.numpy(), self.diag.numpy()
+        self._reason_np = self._views[3]
         self._ref_rows = tuple(self.ref[0, i] for i in range(3))  # views made once (indexing costs µs)
-        self._u = self.record["u"][:, 0]
+        self._u = self.rec[:, RECORD.index("u"), 0]
+        self._state_shape, self._ref_shape = torch.Size((B, n)), torch.Size((n,))
         self._sources = list(controller.parameters()) + list(controller.buffers())
-        theta = (controller.implication.theta_c, controller.implication.alpha, controller.defuzzification.omega)
-        self._theta_at = [i for i, x in enumerate(self._sources) if any(x is t for t in theta)]
         self._setup()
 
     def _setup(self) -> None:
-        """(Re)read the controller: hoisted constants, the α decision, the kernel's arguments."""
-        c, f = self.controller, dict(dtype=self.dtype)
-        # The kernel needs a plant and a reference to set up; with no substeps neither is used.
-        n = self.n
-        placeholder = (TwoLinkArm("paper", dtype=self.dtype, disturbance=None) if n == 2 else
-                       PlanarArm(n, masses=[1.0] * n, lengths=[1.0] * n, armature=[1.0] * n, dtype=self.dtype))
-        reference = SinusoidTrajectory([[0.0]] * n, [[1.0]] * n, dtype=self.dtype)
-        self.loop = native.NativeLoop(placeholder, c, reference, integrator="euler",
-                                      dt=self.control_period, control_period=self.control_period, n_sub=1,
-                                      adapt=self._adapt, q_limit=math.inf, qd_limit=math.inf, B=self.B,
-                                      dtype=self.dtype, device="cpu")
-        tensors, self._iv, self._dv = self.loop.kernel_arguments(
-            self.q, self.qd, self.frozen, self.reason, self.step_of, self.ref, torch.zeros(1, **f), self.record,
-            k0=0, nsteps=1, rec_every=1, T_rec=1, nsub=0, check_inputs=1)  # nsub = 0: no plant
-        tensors["work"] = torch.empty(self.loop.work_size, **f)
-        self._tensors = tensors  # keeps every buffer alive as long as the pointers
-        self._ptrs = native.pointers(tensors)
+        """(Re)read the controller: its constants and the kernel's arguments."""
+        self.call = KernelCall(self.controller, None, n=self.n, dtype=self.dtype, integrator="euler",
+                               dt=self.control_period, control_period=self.control_period, n_sub=0,
+                               adapt=self._adapt, q_limit=math.inf, qd_limit=math.inf, check_inputs=True)
+        self._iv, self._dv = self.call.iv_dv(k0=0, nsteps=1, rec_every=1, T_rec=1)
+        self._written = self.call.written()
         self._versions = self._signature()
 
     def _signature(self) -> list[int]:
@@ -123,8 +122,8 @@ class ControlStep:
         r0.copy_(q_ref)
         r1.copy_(qd_ref)
         r2.copy_(qdd_ref)
-        if self.loop.lib.run(self._ptrs, self._iv, self._dv, 0, self.B):  # refused: nothing changed
-            for name, x, _ in args:
+        if self.call.run(self._iv, self._dv, self._views, self._ref_np, self._sint, self._rec_np, self._diag_np):
+            for name, x, _ in args:  # refused: nothing changed
                 check_finite(name, x)
         u = self._u.clone()
         if self._reason_np.any():  # only NONFINITE_TORQUE can occur (no plant): a singular D
@@ -132,16 +131,17 @@ class ControlStep:
             self.frozen.zero_()
             self.reason.zero_()
         if self._adapt:
-            for x in (self.loop.theta_c, self.loop.alpha, self.loop.omega):
+            for x in self._written:
                 torch.autograd.graph.increment_version(x)
-            for i in self._theta_at:  # our own update is not a change from outside
-                self._versions[i] = self._sources[i]._version  # noqa: SLF001
+            for i, x in enumerate(self._sources):  # our own update is not a change from outside
+                self._versions[i] = x._version  # noqa: SLF001
         return u
 
     @property
     def diagnostics(self) -> dict[str, torch.Tensor]:
-        """The last call's ``in_dead_zone``, ``projecting``, ``s_norm``, ``theta_norm``: ``(B,)`` each
-        (empty without adaptation)."""
-        if not self._adapt:
+        """The adaptive controller's last ``in_dead_zone``, ``projecting``, ``s_norm``,
+        ``theta_norm``: ``(B,)`` each (empty without adaptation or for a baseline)."""
+        if not self._adapt or self.call.ints["kind"] != 0:
             return {}
-        return {k: self.record[k][:, 0].clone() for k in native.DIAGNOSTICS}
+        d = self.diag[:, :, 0]
+        return {k: (d[:, j] != 0) if j < 2 else d[:, j].clone() for j, k in enumerate(DIAGNOSTICS)}

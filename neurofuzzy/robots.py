@@ -375,6 +375,28 @@ class TwoLinkArm(PlanarArm):
     def parameters_dict(self) -> dict[str, torch.Tensor]:
         return {k: getattr(self, n)[..., i].clone() for k, (n, i) in self._SCALARS.items()}
 
+    def closed_form_constants(self) -> dict[str, torch.Tensor]:
+        """Per-robot constants of the closed form (hoisted out of a hot loop): ``a = m2 r1 r2``,
+        ``a2 = 2a``, ``b = m2 r2²``, ``m11c = (m1+m2) r1² + b``, ``J1``, ``m22 = b + J2`` and the
+        gravity coefficients ``g1c``, ``g2c`` of the preset, so that ``M11 = m11c + a2 cos q2 + J1``,
+        ``M12 = b + a cos q2``, ``g2 = g2c cos(q1+q2)``, ``g1 = g1c γ + g2``.
+
+        Shape: each ``(*batch_shape,)``.
+        """
+        m1, m2 = self.masses[..., 0], self.masses[..., 1]
+        r1, r2 = self.lengths[..., 0], self.lengths[..., 1]
+        a = m2 * r1 * r2
+        b = m2 * r2 * r2
+        k = {"a": a, "a2": 2 * a, "b": b, "m11c": (m1 + m2) * r1 * r1 + b, "J1": self.armature[..., 0],
+             "m22": b + self.armature[..., 1]}
+        if self.preset == "paper":
+            k["g2c"] = m2 * self.link_lengths[..., 1]
+            k["g1c"] = (m1 + m2) * self.link_lengths[..., 0]
+        else:
+            k["g2c"] = self.g0 * m2 * r2
+            k["g1c"] = self.g0 * (m1 + m2) * r1
+        return k
+
     def inertia(self, q):
         m1, m2 = self.masses[..., 0], self.masses[..., 1]
         r1, r2 = self.lengths[..., 0], self.lengths[..., 1]

@@ -33,117 +33,18 @@ Shape symbols: ``B`` batch of independent robots, ``n`` joints, ``T`` recorded s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from enum import IntEnum
 from typing import Callable, Iterable
 
 import torch
 
 from ._checks import check_input
+from .engines import ENGINE_NAMES, Problem, select
+from .engines.base import Divergence, SimulationResult
+from .engines.eager import StepOutput, control_step
 from .errors import ConfigError, ShapeError
 from .integrators import INTEGRATORS
-from .trajectories import Reference
 
-
-class Divergence(IntEnum):
-    """Codes of ``SimulationResult.diverged_reason``."""
-
-    NONE = 0
-    NONFINITE_STATE = 1
-    STATE_LIMIT = 2
-    NONFINITE_TORQUE = 3
-    FROZEN_ON_ENTRY = 4
-
-
-@dataclass
-class SimulationResult:
-    """Recorded run. Row ``r`` is control step ``r * record_every``: the state at the
-    start of that control period, its reference and the torque held over it.
-
-    Shape:
-        t: ``(T,)`` float64; q, qd, q_ref, qd_ref, u, e, ed: ``(T, B, n)``
-        (``e = q − q_ref``, ``ed = q̇ − q̇_ref``); diagnostics: ``{name: (T, B)}``;
-        diverged: ``(B,)`` bool; diverged_step: ``(B,)`` int64, the control step of this
-        call at which the element froze (0 for ``FROZEN_ON_ENTRY``, −1 if never);
-        diverged_reason: ``(B,)`` int64 ``Divergence`` codes;
-        q_final, qd_final: ``(B, n)`` state at ``t_final``.
-
-    The native engine stores its records robot-major and returns ``(T, B, ...)`` views of
-    them (not contiguous); ``.contiguous()`` gives a time-major copy.
-    """
-
-    t: torch.Tensor
-    q: torch.Tensor
-    qd: torch.Tensor
-    q_ref: torch.Tensor
-    qd_ref: torch.Tensor
-    u: torch.Tensor
-    e: torch.Tensor
-    ed: torch.Tensor
-    diverged: torch.Tensor
-    diverged_step: torch.Tensor
-    diverged_reason: torch.Tensor
-    q_final: torch.Tensor
-    qd_final: torch.Tensor
-    t_final: float
-    n_steps: int
-    control_period: float
-    dt: float
-    diagnostics: dict[str, torch.Tensor] = field(default_factory=dict)
-
-    def resume_kwargs(self) -> dict:
-        """Keyword arguments that continue this run: ``simulate(..., **res.resume_kwargs())``."""
-        return dict(q0=self.q_final, qd0=self.qd_final, t0=self.t_final, frozen=self.diverged)
-
-
-@dataclass
-class StepOutput:
-    """One control period's result (``control_step``). Shape: ``q, qd, u: (B, n)``,
-    ``ref`` of ``(B, n)``, ``reason: (B,)`` int64 (new divergences only)."""
-
-    q: torch.Tensor
-    qd: torch.Tensor
-    u: torch.Tensor
-    ref: Reference
-    diagnostics: dict | None
-    reason: torch.Tensor
-
-
-def _reference(trajectory, t: torch.Tensor, q: torch.Tensor) -> Reference:
-    """The trajectory at ``t`` as views of shape ``q.shape`` in ``q``'s dtype."""
-    ref = trajectory(t)
-    return Reference(*(x.to(q.dtype).expand_as(q) for x in ref))
-
-
-def control_step(robot, controller, trajectory, step_fn: Callable, t: torch.Tensor,
-                 q: torch.Tensor, qd: torch.Tensor, frozen: torch.Tensor, offsets: torch.Tensor, *,
-                 dt: float, control_period: float, adapt: bool, q_limit: float,
-                 qd_limit: float) -> StepOutput:
-    """Reference, torque, adaptation and ``len(offsets)`` plant substeps (torque held),
-    then the divergence check. No host syncs, no Python branching on tensor values.
-
-    Shape: ``t: ()`` float64; ``q, qd: (B, n)``; ``frozen: (B,)`` bool;
-    ``offsets: (S,)`` float64 substep time offsets ``j · dt``.
-    """
-    tt = t.to(q.dtype)
-    ref = _reference(trajectory, tt, q)
-    u = controller(tt, q, qd, ref)
-    bad_u = ~torch.isfinite(u).all(-1) & ~frozen  # (B,)
-    active = ~(frozen | bad_u)
-    u = torch.where(active[:, None], u, 0.0)
-    adapt_fn = getattr(controller, "adapt_", None) if adapt else None
-    diagnostics = adapt_fn(tt, q, qd, ref, u, control_period, active) if adapt_fn is not None else None
-    q1, qd1 = q, qd
-    for j in range(offsets.shape[0]):
-        q1, qd1 = step_fn(robot.forward_dynamics, (t + offsets[j]).to(q.dtype), q1, qd1, u, dt)
-    bad_x = ~(torch.isfinite(q1).all(-1) & torch.isfinite(qd1).all(-1))
-    over = (q1.abs() > q_limit).any(-1) | (qd1.abs() > qd_limit).any(-1)
-    reason = torch.where(bad_x, int(Divergence.NONFINITE_STATE),
-                         torch.where(over, int(Divergence.STATE_LIMIT), int(Divergence.NONE)))
-    reason = torch.where(bad_u, int(Divergence.NONFINITE_TORQUE), reason)
-    reason = torch.where(frozen, int(Divergence.NONE), reason)
-    hold = (frozen | (reason > 0))[:, None]  # (B, 1)
-    return StepOutput(torch.where(hold, q, q1), torch.where(hold, qd, qd1), u, ref, diagnostics, reason)
+__all__ = ["simulate", "SimulationResult", "Divergence", "StepOutput", "control_step", "ENGINE_NAMES"]
 
 
 def _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, record_every):
@@ -210,30 +111,23 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
             end; ``info = {"t": float, "q": (B, n), "diverged": (B,)}`` (tensors, no sync).
         frozen: ``(B,)`` bool, elements frozen on entry (``resume_kwargs`` passes the
             previous ``diverged``).
-        engine: ``"eager"`` — the generic ``control_step`` (any controller and robot);
-            ``"fused"`` — :mod:`neurofuzzy.fused`, one fused pass per control period for an
-            ``AdaptiveFuzzyController`` on a ``PlanarArm``/``TwoLinkArm`` (``ConfigError``
-            naming what is unsupported otherwise); ``"compile"`` — the fused step under
-            ``torch.compile``; ``"native"`` — :mod:`neurofuzzy.native`, a C kernel that runs
-            each robot through a segment of control periods with its parameters in cache
-            (CPU, two-link arm; falls back to fused with a warning when no C compiler is
-            found); ``"auto"`` (default) — native when supported, else fused, else eager.
+        engine: a name of :data:`neurofuzzy.engines.ENGINES` — ``"eager"`` (the generic
+            loop: any controller and robot), ``"fused"`` / ``"compile"`` (the adaptive
+            controller as one torch pass per period, uncompiled or under ``torch.compile``:
+            the GPU engines), ``"numba"`` (robot-major CPU kernels for every controller and
+            plant of the package; ``"native"`` is its old name) — or ``"auto"`` (default):
+            the first of ``numba``, ``fused``, ``eager`` that supports the setup. An engine
+            named explicitly that cannot run the setup raises ``ConfigError`` naming why.
             Results, divergence freezing, events, diagnostics and resume are the same
-            (native calls ``progress`` once per segment of up to 1000 control periods,
+            (numba calls ``progress`` once per segment of up to 1000 control periods,
             fewer for large batches).
 
     Shape: ``q0, qd0: (B, n)`` -> ``SimulationResult`` with ``T = ceil(n_steps / record_every)``.
     """
     t0, t_end = float(t0), float(t_end)
     n_sub, n_steps = _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, record_every)
-    step_fn = INTEGRATORS[integrator]
-    B, n = q0.shape
-    dev, dtype = q0.device, q0.dtype
-    T = -(-n_steps // record_every)
-    rec = {k: torch.empty(T, B, n, dtype=dtype, device=dev) for k in ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")}
-    rec_t = torch.empty(T, dtype=torch.float64, device=dev)
-    diagnostics: dict[str, torch.Tensor] = {}
-
+    B = q0.shape[0]
+    dev = q0.device
     frozen = torch.zeros(B, dtype=torch.bool, device=dev) if frozen is None else frozen.to(dev, torch.bool).clone()
     if frozen.shape != (B,):
         raise ShapeError(f"frozen must have shape (B,) = ({B},), got {tuple(frozen.shape)}")
@@ -241,131 +135,9 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
     step_of = torch.where(frozen, 0, -1)  # (B,) int64
     pending = sorted(((float(tm), fn) for tm, fn in events), key=lambda e: e[0])
     pending = [e for e in pending if e[0] >= t0 - control_period / 2]
-
-    if engine not in ENGINES:
-        raise ConfigError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}")
-    if engine in ("native", "auto"):
-        from . import native
-
-        why = native.unsupported_reason(robot, controller, trajectory, adapt=adapt, B=B, dtype=dtype, device=dev)
-        if why is not None and engine == "native":
-            raise ConfigError(f"engine='native' does not support this setup: {why}")
-        if why is None:
-            try:
-                loop = native.NativeLoop(robot, controller, trajectory, integrator=integrator, dt=dt,
-                                         control_period=control_period, n_sub=n_sub, adapt=adapt, q_limit=q_limit,
-                                         qd_limit=qd_limit, B=B, dtype=dtype, device=dev)
-            except native.NativeUnavailable as err:
-                native.warn_fallback(err)
-            else:
-                return native.simulate_native(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason,
-                                              step_of, pending, progress)
-    if engine != "eager":
-        from . import fused
-
-        why = fused.unsupported_reason(robot, controller, adapt=adapt, B=B)
-        if why is not None and engine != "auto":
-            raise ConfigError(f"engine={engine!r} does not support this setup: {why}")
-        if why is None:
-            loop = fused.FusedLoop(robot, controller, trajectory, integrator=integrator, dt=dt,
-                                   control_period=control_period, n_sub=n_sub, adapt=adapt, q_limit=q_limit,
-                                   qd_limit=qd_limit, B=B, dtype=dtype, device=dev, compile=engine == "compile")
-            return _simulate_fused(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason, step_of,
-                                   pending, progress)
-
-    offsets = torch.arange(n_sub, dtype=torch.float64, device=dev) * dt  # (S,)
-    t = torch.tensor(t0, dtype=torch.float64, device=dev)
-    t_py = t0
-    q, qd = q0.clone(), qd0.clone()
-    for k in range(n_steps):
-        _fire_due(pending, t_py, control_period, robot)
-        out = control_step(robot, controller, trajectory, step_fn, t, q, qd, frozen, offsets, dt=dt,
-                           control_period=control_period, adapt=adapt, q_limit=q_limit, qd_limit=qd_limit)
-        if k % record_every == 0:
-            r = k // record_every
-            rec_t[r] = t
-            for key, x in (("q", q), ("qd", qd), ("q_ref", out.ref.q), ("qd_ref", out.ref.qd), ("u", out.u)):
-                rec[key][r] = x
-            torch.sub(q, out.ref.q, out=rec["e"][r])
-            torch.sub(qd, out.ref.qd, out=rec["ed"][r])
-            for key, v in (out.diagnostics or {}).items():
-                if key not in diagnostics:
-                    diagnostics[key] = torch.zeros(T, B, dtype=v.dtype, device=dev)
-                diagnostics[key][r] = v
-            if progress is not None:
-                progress(k, n_steps, {"t": t_py, "q": q, "diverged": frozen})
-        newly = out.reason > 0
-        reason = torch.where(newly, out.reason, reason)
-        step_of = torch.where(newly, k, step_of)
-        frozen = frozen | newly
-        q, qd = out.q, out.qd
-        t.add_(control_period)
-        t_py += control_period
-    if progress is not None:
-        progress(n_steps, n_steps, {"t": t_py, "q": q, "diverged": frozen})
-    return SimulationResult(
-        t=rec_t, **rec, diverged=frozen, diverged_step=step_of, diverged_reason=reason,
-        q_final=q, qd_final=qd, t_final=t_py, n_steps=n_steps, control_period=control_period,
-        dt=dt, diagnostics=diagnostics,
-    )
-
-
-ENGINES = ("auto", "eager", "fused", "compile", "native")
-
-
-def _fire_due(pending: list, t_py: float, control_period: float, robot) -> bool:
-    """Call (and drop) the events due at the control step starting at ``t_py``, i.e. those
-    with ``time ≤ t_py + control_period / 2``; ``True`` if any fired."""
-    fired = False
-    while pending and pending[0][0] <= t_py + control_period / 2:
-        pending.pop(0)[1](robot)
-        fired = True
-    return fired
-
-
-def _simulate_fused(loop, q0, qd0, t0, n_steps, record_every, T, frozen, reason, step_of, pending, progress):
-    """The ``simulate`` loop on :class:`neurofuzzy.fused.FusedLoop`: same timing, events,
-    freezing, diagnostics and resume as the eager loop. A recorded step costs one row
-    copy into a preallocated ``(T, B, 5n [+ 4])`` buffer; the fields are split at the end."""
-    B, n = q0.shape
-    dev, dtype = q0.device, q0.dtype
-    cp = loop.cp
-    packed = torch.empty(T, B, loop.row_width, dtype=dtype, device=dev)
-    times = []
-    t = torch.tensor(t0, dtype=torch.float64, device=dev)
-    k_t = torch.zeros((), dtype=torch.int64, device=dev)
-    t_py = t0
-    q, qd = q0.clone(), qd0.clone()
-    for k in range(n_steps):
-        if _fire_due(pending, t_py, cp, loop.robot):
-            loop.refresh_robot()
-        t_next, k_t, q1, qd1, frozen1, reason, step_of, row = loop.step(t, k_t, q, qd, frozen, reason, step_of)
-        if k % record_every == 0:
-            packed[k // record_every].copy_(row)
-            times.append(t_py)  # float64 accumulation, identical to ``t.add_``
-            if progress is not None:
-                progress(k, n_steps, {"t": t_py, "q": q, "diverged": frozen})
-        t, q, qd, frozen = t_next, q1, qd1, frozen1
-        t_py += cp
-    if progress is not None:
-        progress(n_steps, n_steps, {"t": t_py, "q": q, "diverged": frozen})
-    return _result_from_packed(loop, packed, times, q, qd, frozen, reason, step_of, t_py, n_steps, T)
-
-
-def _result_from_packed(loop, packed, times, q, qd, frozen, reason, step_of, t_py, n_steps, T) -> SimulationResult:
-    """Split the packed ``(T, B, 5n [+ 4])`` record rows of the fused/native engines into fields."""
-    n, dev = q.shape[1], q.device
-    fields = packed.split(n, -1)[:5]
-    rec = {key: x.contiguous() for key, x in zip(("q", "qd", "q_ref", "qd_ref", "u"), fields)}
-    rec["e"] = torch.sub(rec["q"], rec["q_ref"])
-    rec["ed"] = torch.sub(rec["qd"], rec["qd_ref"])
-    diagnostics = {}
-    if loop.adapt and T > 0:
-        d = packed[..., 5 * n:]
-        diagnostics = {"in_dead_zone": d[..., 0] != 0, "projecting": d[..., 1] != 0,
-                       "s_norm": d[..., 2].contiguous(), "theta_norm": d[..., 3].contiguous()}
-    return SimulationResult(
-        t=torch.tensor(times, dtype=torch.float64, device=dev).reshape(T), **rec, diverged=frozen,
-        diverged_step=step_of, diverged_reason=reason, q_final=q, qd_final=qd, t_final=t_py, n_steps=n_steps,
-        control_period=loop.cp, dt=loop.dt, diagnostics=diagnostics,
-    )
+    problem = Problem(robot=robot, controller=controller, trajectory=trajectory, q0=q0, qd0=qd0, t0=t0,
+                      n_steps=n_steps, n_sub=n_sub, dt=float(dt), control_period=float(control_period),
+                      integrator=integrator, adapt=bool(adapt), record_every=record_every, q_limit=float(q_limit),
+                      qd_limit=float(qd_limit), frozen=frozen, reason=reason, step_of=step_of, pending=pending,
+                      progress=progress)
+    return select(engine, problem).run(problem)

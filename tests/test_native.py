@@ -2,7 +2,7 @@
 
 The tests it shares with the fused engine (eager agreement with dead-zone and
 projection, the NumPy references, divergence freezing, events, decimated recording)
-are parametrised in ``tests/test_fused.py``. No timed tests.
+are in ``tests/test_engines.py``. No timed tests.
 """
 import copy
 import warnings
@@ -11,13 +11,14 @@ import pytest
 import torch
 
 from neurofuzzy import (AdaptiveFuzzyController, PaperTrajectory, PlanarArm, SinusoidTrajectory, TwoLinkArm,
-                        make_robot, native, simulate)
+                        make_robot, simulate)
+from neurofuzzy.engines import EngineFallbackWarning, native
 from neurofuzzy.membership import Sigmoid
 from neurofuzzy.disturbances import NoDisturbance
 from neurofuzzy.errors import ConfigError
 from neurofuzzy.membership import paper_labels
 from neurofuzzy.simulation import Divergence
-from tests.test_fused import FIELDS, assert_runs_close, both, initial_state, make_controller
+from tests.test_engines import FIELDS, assert_runs_close, both, initial_state, make_controller
 
 F64 = torch.float64
 
@@ -125,7 +126,7 @@ def test_unsupported_setups_name_the_reason_and_auto_falls_back():
                       disturbance="paper")  # the chain kernel has no disturbance
     with pytest.raises(ConfigError, match="disturbance must be none for a PlanarArm"):
         run("native", c, robot=chain)
-    assert_identical(run("auto", c, robot=chain), run("fused", c, robot=chain))
+    assert_identical(run("auto", c, robot=chain), run("numba", c, robot=chain))  # numba covers it
 
 
 def test_auto_prefers_native_on_the_paper_setup():
@@ -133,7 +134,7 @@ def test_auto_prefers_native_on_the_paper_setup():
     assert_identical(run("auto", c), run("native", c))
 
 
-def test_without_a_c_compiler_native_warns_and_runs_fused(monkeypatch, tmp_path):
+def test_without_a_c_compiler_native_warns_and_runs_numba(monkeypatch, tmp_path):
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     monkeypatch.setenv("NEUROFUZZY_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(native, "_libs", {})
@@ -146,7 +147,8 @@ def test_without_a_c_compiler_native_warns_and_runs_fused(monkeypatch, tmp_path)
         res = run("native", c)
         run("native", c)
     assert len(seen) == 1 and "no C compiler" in str(seen[0].message)  # once per process, not per call
-    assert_identical(res, run("fused", c))
+    assert seen[0].category is EngineFallbackWarning
+    assert_identical(res, run("numba", c))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with pytest.raises(native.NativeUnavailable, match="no C compiler"):
@@ -225,14 +227,14 @@ def test_nan_propagates_as_in_the_fused_clamps():
     torch.testing.assert_close(n.diagnostics["theta_norm"], f.diagnostics["theta_norm"])
 
 
-def test_one_label_per_input_is_outside_the_kernel_and_auto_runs_fused():
+def test_one_label_per_input_is_outside_the_kernel_and_auto_runs_numba():
     from neurofuzzy.membership import Gaussian
 
     c = AdaptiveFuzzyController(2, batch_shape=(2,), dtype=F64, validate=False,
                                 membership=Gaussian(4, centres=[0.0], widths=[1.0], dtype=F64))
     with pytest.raises(ConfigError, match="2 to 64 labels"):
         run("native", c, t_end=0.01)
-    assert_identical(run("auto", c, t_end=0.01), run("fused", c, t_end=0.01))
+    assert_identical(run("auto", c, t_end=0.01), run("numba", c, t_end=0.01))
 
 
 def _sampled_chain(n, B):

@@ -4,14 +4,13 @@ import copy
 import pytest
 import torch
 
-from neurofuzzy import AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot, native, simulate
+from neurofuzzy import AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot, simulate
 from neurofuzzy.errors import ConfigError, NonFiniteError, ShapeError
 from neurofuzzy.realtime import ControlStep
-from tests.test_fused import initial_state, make_controller
+from tests.test_engines import initial_state, make_controller
 
 F64 = torch.float64
 
-pytestmark = pytest.mark.skipif(not native.available(F64), reason="no C compiler for the native engine")
 
 
 def test_control_step_replays_an_eager_closed_loop():

@@ -1,7 +1,7 @@
 """Fused fast path for one control period of the adaptive controller and its plant.
 
 :func:`neurofuzzy.simulate` with ``engine="fused"`` (or ``"compile"``) runs this
-instead of the generic ``control_step``. It is the same math as
+instead of the generic ``control_step`` (:mod:`.eager`). It is the same math as
 :meth:`AdaptiveFuzzyController.forward` + :meth:`~AdaptiveFuzzyController.adapt_`
 + the integrator + the divergence check, written as one pure tensor function:
 
@@ -24,8 +24,9 @@ instead of the generic ``control_step``. It is the same math as
 
 Agreement: float64 results match the eager path to ~1e-12 and the NumPy
 reference to 1e-9 (``tests/test_fused.py``); only the summation order differs.
-:mod:`neurofuzzy.native` runs this same math, robot by robot, in C; a change to
-the law here must be made in ``csrc/native_loop.c`` too (the shared tests catch it).
+The CPU kernels run this same math robot by robot: :mod:`.native` (C) and :mod:`.kernels`
+(numba); a change to the law must be made in each language's one definition (``adaptation.py``
+for torch, ``csrc/native_loop.c``, ``engines/kernels.py``); the shared tests catch a mismatch.
 
 Blocks that are held fixed and zero (the paper's α: ``R^{(a)} = ∞``, α = 0)
 contribute exact zeros to every sum and are skipped.
@@ -43,15 +44,17 @@ from typing import Callable
 
 import torch
 
-from .controller import AdaptiveFuzzyController
-from .disturbances import NoDisturbance, PaperDisturbance
-from .errors import ConfigError
-from .integrators import INTEGRATORS
-from .membership import Gaussian, LabelSet, Sigmoid
-from .robots import PlanarArm, TwoLinkArm
-from .simulation import Divergence, _reference as reference_like
+from ..controller import AdaptiveFuzzyController
+from ..disturbances import FrictionDisturbance, NoDisturbance
+from ..errors import ConfigError
+from ..functional import solve_gain
+from ..integrators import INTEGRATORS
+from ..membership import Gaussian, LabelSet, Sigmoid
+from ..robots import PlanarArm, TwoLinkArm
+from .base import RECORD, Divergence, Engine, EngineFallbackWarning, Problem, SimulationResult, finish, fire_due
+from .base import reference_like
 
-__all__ = ["FusedLoop", "unsupported_reason"]
+__all__ = ["FusedLoop", "FusedEngine", "CompiledEngine", "unsupported_reason", "direct_labels"]
 
 
 def unsupported_reason(robot, controller, *, adapt: bool, B: int) -> str | None:
@@ -77,7 +80,7 @@ def unsupported_reason(robot, controller, *, adapt: bool, B: int) -> str | None:
     return None
 
 
-def _direct_labels(membership):
+def direct_labels(membership):
     """``(centre, slope, width, is_sigmoid)`` over the output labels when the
     membership is a ``LabelSet`` of ``Sigmoid``/``Gaussian`` families (the paper's
     four labels), else ``None``. Shapes ``(*batch, d, L)``; ``is_sigmoid: (d, L)``."""
@@ -143,7 +146,7 @@ class FusedLoop:
         c = self.controller
         rm = c.rule_matching
         self.membership = rm.membership
-        self.labels = _direct_labels(rm.membership)
+        self.labels = direct_labels(rm.membership)
         self.tnorm, self.normalize = rm.tnorm, rm.normalize
         self.norm_eps = rm.eps if rm.eps is not None else torch.finfo(self.dtype).tiny
         self.x_scale = c.input_layer.x_scale
@@ -167,25 +170,14 @@ class FusedLoop:
         r = self.robot
         self.closed_form = type(r) is TwoLinkArm
         dist = r.disturbance
-        self.dist_kind = "paper" if type(dist) is PaperDisturbance else "none" if type(dist) is NoDisturbance else "call"
+        self.dist_kind = ("paper" if isinstance(dist, FrictionDisturbance) and r.n == 2
+                          else "none" if type(dist) is NoDisturbance else "call")
         if self.dist_kind == "paper":
             # Shared (unbatched) gains as python floats: no indexing ops in the hot loop.
             self.dist_K, self.dist_kt = dist.velocity_gain.tolist(), dist.time_gain.tolist()
         if not self.closed_form:
             return
-        m1, m2 = r.masses[..., 0], r.masses[..., 1]
-        r1, r2 = r.lengths[..., 0], r.lengths[..., 1]
-        a = m2 * r1 * r2
-        b = m2 * r2 * r2
-        k = {"a": a, "a2": 2 * a, "b": b, "m11c": (m1 + m2) * r1 * r1 + b, "J1": r.armature[..., 0],
-             "m22": b + r.armature[..., 1]}
-        if r.preset == "paper":
-            k["g2c"] = m2 * r.link_lengths[..., 1]
-            k["g1c"] = (m1 + m2) * r.link_lengths[..., 0]
-        else:
-            k["g2c"] = r.g0 * m2 * r2
-            k["g1c"] = r.g0 * (m1 + m2) * r1
-        self.plant = k
+        self.plant = r.closed_form_constants()
 
     # ------------------------------------------------------------------ plant
     def _dynamics(self, q, qd, u, t):
@@ -255,8 +247,6 @@ class FusedLoop:
     def _solve(self, D, rhs):
         """``u = D⁻¹ rhs`` with NaN where D is singular (``solve_gain``, ``"nan"``)."""
         if self.n != 2:
-            from .functional import solve_gain
-
             return solve_gain(D, rhs, rcond=self.rcond, on_singular="nan")
         Dv = D.flatten(-2)  # (B, 4)
         a, b, c, d = Dv.unbind(-1)
@@ -419,22 +409,59 @@ class FusedLoop:
             return self._fn(*args)
         except Exception as err:  # noqa: BLE001 - any compiler/backend failure
             warnings.warn(f"torch.compile of the fused step failed ({type(err).__name__}: "
-                          f"{str(err).splitlines()[0] if str(err) else ''}); running uncompiled", stacklevel=2)
+                          f"{str(err).splitlines()[0] if str(err) else ''}); running uncompiled",
+                          EngineFallbackWarning, stacklevel=2)
             self._fn = self._step
             return self._step(*args)
 
-    def state_bytes(self) -> int:
-        """Bytes of the per-robot state this loop touches: θ, buffers and work buffers."""
-        ts = [self.theta_c, self.alpha, self.omega, self.bias, self.gains]
-        if getattr(self, "_omega_work", None) is not None:
-            ts.append(self._omega_work)
-        if self.closed_form:
-            ts += [v for v in self.plant.values() if isinstance(v, torch.Tensor)]
-        seen, total = set(), 0
-        for x in ts:
-            key = (x.data_ptr(), x.numel())
-            if key not in seen:
-                seen.add(key)
-                total += x.numel() * x.element_size()
-        return total
 
+class FusedEngine(Engine):
+    name = "fused"
+    summary = ("one fused torch pass per control period for the adaptive controller (any device); "
+               "the engine for GPUs")
+    compile = False
+
+    def unsupported_reason(self, p: Problem) -> str | None:
+        return unsupported_reason(p.robot, p.controller, adapt=p.adapt, B=p.B)
+
+    def run(self, p: Problem) -> SimulationResult:
+        loop = FusedLoop(p.robot, p.controller, p.trajectory, integrator=p.integrator, dt=p.dt,
+                         control_period=p.control_period, n_sub=p.n_sub, adapt=p.adapt, q_limit=p.q_limit,
+                         qd_limit=p.qd_limit, B=p.B, dtype=p.dtype, device=p.device, compile=self.compile)
+        B, dev, dtype, cp = p.B, p.device, p.dtype, p.control_period
+        packed = torch.empty(p.T, B, loop.row_width, dtype=dtype, device=dev)  # one row copy per record
+        times = []
+        t = torch.tensor(p.t0, dtype=torch.float64, device=dev)
+        k_t = torch.zeros((), dtype=torch.int64, device=dev)
+        t_py = p.t0
+        q, qd, frozen, reason, step_of = p.q0.clone(), p.qd0.clone(), p.frozen, p.reason, p.step_of
+        for k in range(p.n_steps):
+            if fire_due(p.pending, t_py, cp, loop.robot):
+                loop.refresh_robot()
+            t_next, k_t, q1, qd1, frozen1, reason, step_of, row = loop.step(t, k_t, q, qd, frozen, reason, step_of)
+            if k % p.record_every == 0:
+                packed[k // p.record_every].copy_(row)
+                times.append(t_py)  # float64 accumulation, identical to ``t.add_``
+                if p.progress is not None:
+                    p.progress(k, p.n_steps, {"t": t_py, "q": q, "diverged": frozen})
+            t, q, qd, frozen = t_next, q1, qd1, frozen1
+            t_py += cp
+        if p.progress is not None:
+            p.progress(p.n_steps, p.n_steps, {"t": t_py, "q": q, "diverged": frozen})
+        n = p.n
+        fields = {key: x.contiguous() for key, x in zip(RECORD[:5], packed.split(n, -1)[:5])}
+        fields["e"] = torch.sub(fields["q"], fields["q_ref"])
+        fields["ed"] = torch.sub(fields["qd"], fields["qd_ref"])
+        diagnostics = {}
+        if loop.adapt and p.T > 0:
+            d = packed[..., 5 * n:]
+            diagnostics = {"in_dead_zone": d[..., 0] != 0, "projecting": d[..., 1] != 0,
+                           "s_norm": d[..., 2].contiguous(), "theta_norm": d[..., 3].contiguous()}
+        return finish(p, fields, times, q, qd, frozen, reason, step_of, t_py, diagnostics)
+
+
+class CompiledEngine(FusedEngine):
+    name = "compile"
+    summary = ("the fused step under torch.compile (inductor): the fast engine on a GPU; the first run "
+               "compiles for 15-25 s")
+    compile = True

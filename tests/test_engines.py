@@ -1,10 +1,12 @@
-"""The fast engines (``simulate(engine="fused" | "compile" | "native")``) against the eager path and the NumPy references.
+"""Every engine of the registry against the eager reference and the NumPy references.
 
-Tests parametrised over ``FAST`` run for the fused engine and the native C kernel
-alike; ``tests/test_native.py`` has the native engine's own tests.
+Tests that take the ``fast_engine`` fixture (``tests/conftest.py``) run for every registered
+engine but ``eager``; ``tests/test_numba.py`` has the numba engine's own tests (baselines,
+chains, invariances).
 
-No timed tests. The compile tests are slow (tens of seconds of compilation) and run
-only with ``NEUROFUZZY_TEST_COMPILE=1``.
+No timed tests. The compile engine is slow to compile (tens of seconds) and runs in the
+shared tests only with ``NEUROFUZZY_TEST_COMPILE=1``; ``test_compiled_step_matches_fused``
+checks it once in float64 always.
 """
 import copy
 import os
@@ -23,7 +25,6 @@ F64 = torch.float64
 Q0 = (-1.5, -1.2)
 FIELDS = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")
 COMPILE = os.environ.get("NEUROFUZZY_TEST_COMPILE") == "1"
-FAST = ("fused", "native")
 
 
 @pytest.fixture(autouse=True)
@@ -81,20 +82,18 @@ def assert_runs_close(a, b, atol=1e-12, u_rtol=1e-11):
     assert ra.t_final == rb.t_final and torch.equal(ra.t, rb.t)
 
 
-@pytest.mark.parametrize("engine", FAST)
 @pytest.mark.parametrize("B, symmetric, t_end", [(2, True, 1.0), (4, False, 0.4)])  # B = n, B = K (= 2 + n)
-def test_fused_matches_eager_over_1000_steps_with_dead_zone_and_projection(B, symmetric, t_end, engine):
+def test_engine_matches_eager_over_1000_steps_with_dead_zone_and_projection(B, symmetric, t_end, fast_engine):
     eager, fused = both(B, t_end, spread=0.01, d0=0.05, radius=470.0 if symmetric else 466.0, symmetric=symmetric,
-                        engines=("eager", engine))
+                        engines=("eager", fast_engine))
     assert eager[0].n_steps == round(1000 * t_end)
     d = eager[0].diagnostics
     assert d["projecting"].any() and d["in_dead_zone"].any() and not d["in_dead_zone"].all()
     assert_runs_close(eager, fused)
 
 
-@pytest.mark.parametrize("engine", FAST)
-def test_fused_matches_numpy_reference_controller_and_plant(engine):
-    (res, c), = both(2, 1.0, engines=(engine,), d0=0.05, radius=470.0, symmetric=True)
+def test_engine_matches_numpy_reference_controller_and_plant(fast_engine):
+    (res, c), = both(2, 1.0, engines=(fast_engine,), d0=0.05, radius=470.0, symmetric=True)
     c0 = make_controller(2, d0=0.05, radius=470.0, symmetric=True)
     theta0 = c0.theta
     assert res.diagnostics["projecting"].any() and res.diagnostics["in_dead_zone"].any()
@@ -121,15 +120,14 @@ def test_fused_matches_numpy_reference_controller_and_plant(engine):
         np.testing.assert_allclose(c.theta[b, :, 2:].numpy(), ref.omega, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("engine", FAST)
-def test_singular_gain_and_state_limit_freeze_identically_across_engines(engine):
+def test_singular_gain_and_state_limit_freeze_identically_across_engines(fast_engine):
     """Element 1 gets the singular D = C (NaN torque → NONFINITE_TORQUE); a tight q_limit freezes others later."""
     def poison(c):
         with torch.no_grad():
             c.defuzzification.omega[1] = 0.0
             c.defuzzification.bias[1] = 1.0  # D = C = all ones: exactly singular
     runs = []
-    for eng in ("eager", engine):
+    for eng in ("eager", fast_engine):
         c = make_controller(3, d0=0.05, radius=470.0)
         poison(c)
         q0, qd0 = initial_state(3, spread=-0.1)
@@ -143,7 +141,7 @@ def test_singular_gain_and_state_limit_freeze_identically_across_engines(engine)
     assert_runs_close(*runs)
     # resume: frozen on entry, state held, parameters of frozen elements untouched
     more = []
-    for (r, c), eng in zip(runs, ("eager", engine)):
+    for (r, c), eng in zip(runs, ("eager", fast_engine)):
         before = c.theta.clone()
         m = simulate(TwoLinkArm.paper_true("paper", dtype=F64), c, PaperTrajectory(dtype=F64), t_end=0.35,
                      engine=eng, **r.resume_kwargs())
@@ -153,8 +151,7 @@ def test_singular_gain_and_state_limit_freeze_identically_across_engines(engine)
     assert_runs_close(*more)
 
 
-@pytest.mark.parametrize("engine", FAST)
-def test_chunked_fused_run_with_event_equals_one_eager_run(engine):
+def test_chunked_run_with_event_equals_one_eager_run(fast_engine):
     event = [(0.05, lambda r: r.set_parameters(m2=2 * r.masses[..., 1]))]
     (one, c1), = both(2, 0.1, engines=("eager",), sim_kw={"events": event})
     c2 = make_controller(2)
@@ -162,7 +159,7 @@ def test_chunked_fused_run_with_event_equals_one_eager_run(engine):
     q0, qd0 = initial_state(2)
     parts, kw = [], dict(q0=q0, qd0=qd0, t0=0.0)
     for t_end in (0.03, 0.07, 0.1):
-        parts.append(simulate(robot, c2, PaperTrajectory(dtype=F64), t_end=t_end, events=event, engine=engine,
+        parts.append(simulate(robot, c2, PaperTrajectory(dtype=F64), t_end=t_end, events=event, engine=fast_engine,
                               **kw))
         kw = parts[-1].resume_kwargs()
     for f in FIELDS:
@@ -173,10 +170,9 @@ def test_chunked_fused_run_with_event_equals_one_eager_run(engine):
     torch.testing.assert_close(c2.theta, c1.theta, rtol=1e-12, atol=1e-9)
 
 
-@pytest.mark.parametrize("engine", FAST)
-def test_decimated_recording_and_state_dict_see_the_update(engine):
-    (full, _), = both(2, 0.04, engines=(engine,))
-    (dec, c), = both(2, 0.04, engines=(engine,), sim_kw={"record_every": 3})
+def test_decimated_recording_and_state_dict_see_the_update(fast_engine):
+    (full, _), = both(2, 0.04, engines=(fast_engine,))
+    (dec, c), = both(2, 0.04, engines=(fast_engine,), sim_kw={"record_every": 3})
     assert dec.q.shape[0] == 14
     for f in FIELDS:
         assert torch.equal(getattr(dec, f), getattr(full, f)[::3]), f
@@ -188,21 +184,19 @@ def test_decimated_recording_and_state_dict_see_the_update(engine):
     assert torch.equal(sd["implication.theta_c"], c.implication.theta_c)
 
 
-@pytest.mark.parametrize("engine", FAST)
 @pytest.mark.parametrize("kw", [dict(normalize=False), dict(adapt=False), dict(integrator="euler"),
                                 dict(integrator="semi_implicit", preset="physical")])
-def test_fused_variants_match_eager(kw, engine):
+def test_engine_variants_match_eager(kw, fast_engine):
     kw = dict(kw)
     sim_kw = {k: kw.pop(k) for k in ("adapt", "integrator") if k in kw}
     robot = TwoLinkArm.paper_true(kw.pop("preset", "paper"), dtype=F64)
-    a, b = both(2, 0.05, robot=robot, sim_kw=sim_kw, engines=("eager", engine), **kw)
+    a, b = both(2, 0.05, robot=robot, sim_kw=sim_kw, engines=("eager", fast_engine), **kw)
     assert_runs_close(a, b)
     if sim_kw.get("adapt") is False:
         assert a[0].diagnostics == {} == b[0].diagnostics
 
 
-@pytest.mark.parametrize("engine", FAST)
-def test_three_link_4096_rules_fused_matches_eager(engine):
+def test_three_link_4096_rules_matches_eager(fast_engine):
     inf = float("inf")
     w = [[0.005, inf, 3000.0, 2000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0, 2000.0],
          [0.0025, inf, 2000.0, 2000.0, 3000.0]]
@@ -212,7 +206,7 @@ def test_three_link_4096_rules_fused_matches_eager(engine):
     traj = SinusoidTrajectory([[0.3], [0.3], [0.2]], [[1.5], [1.5], [1.5]], dtype=F64)
     q0 = torch.tensor([[-0.5, 0.4, 0.3]] * 3, dtype=F64)
     runs = []
-    for eng in ("eager", engine):
+    for eng in ("eager", fast_engine):
         ce = copy.deepcopy(c)
         res = simulate(make_robot("planar3", dtype=F64), ce, traj, q0, torch.zeros_like(q0), t_end=0.004,
                        engine=eng)
@@ -232,6 +226,8 @@ def test_engine_selection_and_unsupported_setups():
         simulate(robot, PD(2, 2), traj, q0, qd0, t_end=0.01, engine="jit")
     auto = simulate(robot, PD(2, 2), traj, q0, qd0, t_end=0.01)  # auto falls back to eager
     assert auto.n_steps == 10
+    with pytest.raises(ConfigError, match="controller must be"):
+        simulate(robot, PD(2, 2), traj, q0, qd0, t_end=0.01, engine="numba")
     c = make_controller(2, on_singular="raise")
     with pytest.raises(ConfigError, match="on_singular"):
         simulate(robot, c, traj, q0, qd0, t_end=0.01, engine="fused")

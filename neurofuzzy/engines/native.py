@@ -1,4 +1,8 @@
-"""Robot-major CPU engine (``simulate(..., engine="native")``).
+"""Robot-major C kernel of the adaptive controller (``simulate(..., engine="native")``).
+
+For the paper's controller on the two-link arm this hand-written kernel is still faster than
+the numba engine (:mod:`.numba_engine`), which covers every controller and plant; see the
+README's Performance section. ``engine="auto"`` takes it where it applies.
 
 The fused step (:mod:`neurofuzzy.fused`) advances all ``B`` robots one control
 period at a time, so every period streams each robot's adapted parameters (1536
@@ -42,17 +46,17 @@ from pathlib import Path
 
 import torch
 
-from .disturbances import NoDisturbance, PaperDisturbance
-from .errors import ConfigError
-from .fused import FusedLoop, unsupported_reason as fused_unsupported_reason
-from .robots import PlanarArm, TwoLinkArm
-from .simulation import SimulationResult, _fire_due
-from .trajectories import QuinticTrajectory, SinusoidTrajectory
+from ..disturbances import NoDisturbance, PaperDisturbance
+from ..errors import ConfigError
+from ..robots import PlanarArm, TwoLinkArm
+from ..trajectories import QuinticTrajectory, SinusoidTrajectory
+from .base import Engine, EngineFallbackWarning, Problem, SimulationResult, fire_due
+from .torch_fused import FusedLoop, direct_labels, unsupported_reason as fused_unsupported_reason
 
-__all__ = ["NativeLoop", "NativeUnavailable", "unsupported_reason", "available", "simulate_native",
+__all__ = ["NativeEngine", "NativeLoop", "NativeUnavailable", "unsupported_reason", "available", "simulate_native",
            "record_buffers", "pointers"]
 
-SOURCE = Path(__file__).with_name("csrc") / "native_loop.c"
+SOURCE = Path(__file__).parent.parent / "csrc" / "native_loop.c"
 # Control periods per kernel call: at most SEGMENT, and about SEGMENT_ROBOT_STEPS robot-steps
 # (a second or two here), since Ctrl-C and progress are seen only between calls.
 SEGMENT = 1000
@@ -193,9 +197,7 @@ def unsupported_reason(robot, controller, trajectory, *, adapt: bool, B: int, dt
                 f"{type(robot).__name__}, got {type(robot.disturbance).__name__}")
     c = controller
     rm = c.rule_matching
-    from .fused import _direct_labels
-
-    labels = _direct_labels(rm.membership)
+    labels = direct_labels(rm.membership)
     if labels is None:
         return "memberships must be Sigmoid/Gaussian label sets (the paper's)"
     if not 2 <= labels[0].shape[-1] <= MAX_LABELS:
@@ -404,7 +406,7 @@ def simulate_native(loop: NativeLoop, q0, qd0, t0, n_steps, record_every, T, fro
     t_py, k, times = t0, 0, []
     seg_len = min(SEGMENT, max(16, SEGMENT_ROBOT_STEPS // B))
     while k < n_steps:
-        if _fire_due(pending, t_py, cp, loop.robot):
+        if fire_due(pending, t_py, cp, loop.robot):
             loop.refresh_robot()
         # Start times of this segment's steps: up to seg_len, none at or past a due event. The
         # times accumulate cp one step at a time (in C, by accumulate), as the other engines do.
@@ -431,8 +433,32 @@ _warned: set[str] = set()
 
 
 def warn_fallback(err: Exception) -> None:
-    """Warn, once per process and reason, that the native engine falls back to fused."""
-    msg = f"engine 'native' is unavailable ({err}); running the fused engine"
+    """Warn, once per process and reason, that the native engine falls back to numba."""
+    msg = f"engine 'native' is unavailable ({err}); running the numba engine"
     if msg not in _warned:
         _warned.add(msg)
-        warnings.warn(msg, stacklevel=3)
+        warnings.warn(msg, EngineFallbackWarning, stacklevel=3)
+
+
+class NativeEngine(Engine):
+    name = "native"
+    summary = ("the C kernel of the adaptive controller on the two-link arm and the undisturbed planar chain "
+               "of 2-4 joints (CPU; needs a C compiler at run time)")
+
+    def unsupported_reason(self, p: Problem) -> str | None:
+        return unsupported_reason(p.robot, p.controller, p.trajectory, adapt=p.adapt, B=p.B, dtype=p.dtype,
+                                  device=p.device)
+
+    def run(self, p: Problem) -> SimulationResult:
+        try:
+            loop = NativeLoop(p.robot, p.controller, p.trajectory, integrator=p.integrator, dt=p.dt,
+                              control_period=p.control_period, n_sub=p.n_sub, adapt=p.adapt, q_limit=p.q_limit,
+                              qd_limit=p.qd_limit, B=p.B, dtype=p.dtype, device=p.device)
+        except NativeUnavailable as err:
+            warn_fallback(err)
+            from .numba_engine import NumbaEngine  # noqa: PLC0415 - the fallback, a sibling engine
+
+            return NumbaEngine().run(p)
+        T = p.T
+        return simulate_native(loop, p.q0, p.qd0, p.t0, p.n_steps, p.record_every, T, p.frozen, p.reason,
+                               p.step_of, p.pending, p.progress)

@@ -1,0 +1,182 @@
+"""What every engine shares: the result container, the divergence codes, the problem an
+engine is asked to run, event firing, and the engine interface.
+
+An engine runs one :func:`neurofuzzy.simulate` call. ``simulate`` checks the arguments,
+builds a :class:`Problem`, asks the registry (:mod:`neurofuzzy.engines`) for an engine
+that supports it and calls :meth:`Engine.run`. Engines never import ``simulate``.
+
+Shape symbols: ``B`` robots, ``n`` joints, ``T`` recorded samples.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Callable
+
+import torch
+
+from ..trajectories import Reference
+
+__all__ = ["Divergence", "SimulationResult", "Problem", "Engine", "EngineFallbackWarning", "fire_due",
+           "reference_like", "RECORD"]
+
+#: The ``(T, B, n)`` fields of :class:`SimulationResult`, in the order engines record them.
+RECORD = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")
+
+
+class Divergence(IntEnum):
+    """Codes of ``SimulationResult.diverged_reason``."""
+
+    NONE = 0
+    NONFINITE_STATE = 1
+    STATE_LIMIT = 2
+    NONFINITE_TORQUE = 3
+    FROZEN_ON_ENTRY = 4
+
+
+class EngineFallbackWarning(UserWarning):
+    """An engine could not run as asked and another ran instead (``"compile"`` without a
+    working compiler runs the uncompiled fused step). The test suite turns it into an
+    error, so that no engine is ever tested as another."""
+
+
+@dataclass
+class SimulationResult:
+    """Recorded run. Row ``r`` is control step ``r * record_every``: the state at the
+    start of that control period, its reference and the torque held over it.
+
+    Shape:
+        t: ``(T,)`` float64; q, qd, q_ref, qd_ref, u, e, ed: ``(T, B, n)``
+        (``e = q − q_ref``, ``ed = q̇ − q̇_ref``); diagnostics: ``{name: (T, B)}``;
+        diverged: ``(B,)`` bool; diverged_step: ``(B,)`` int64, the control step of this
+        call at which the element froze (0 for ``FROZEN_ON_ENTRY``, −1 if never);
+        diverged_reason: ``(B,)`` int64 ``Divergence`` codes;
+        q_final, qd_final: ``(B, n)`` state at ``t_final``.
+
+    The numba engine stores its records robot-major and returns ``(T, B, ...)`` views of
+    them (not contiguous); ``.contiguous()`` gives a time-major copy.
+    """
+
+    t: torch.Tensor
+    q: torch.Tensor
+    qd: torch.Tensor
+    q_ref: torch.Tensor
+    qd_ref: torch.Tensor
+    u: torch.Tensor
+    e: torch.Tensor
+    ed: torch.Tensor
+    diverged: torch.Tensor
+    diverged_step: torch.Tensor
+    diverged_reason: torch.Tensor
+    q_final: torch.Tensor
+    qd_final: torch.Tensor
+    t_final: float
+    n_steps: int
+    control_period: float
+    dt: float
+    diagnostics: dict[str, torch.Tensor] = field(default_factory=dict)
+
+    def resume_kwargs(self) -> dict:
+        """Keyword arguments that continue this run: ``simulate(..., **res.resume_kwargs())``."""
+        return dict(q0=self.q_final, qd0=self.qd_final, t0=self.t_final, frozen=self.diverged)
+
+
+@dataclass
+class Problem:
+    """One ``simulate`` call, checked: what an engine runs.
+
+    Control step ``k`` (``0 ≤ k < n_steps``) starts at ``t0 + k · control_period``
+    (accumulated in float64). ``frozen, reason, step_of: (B,)`` are the entry state of the
+    divergence bookkeeping; ``pending`` the ``(time, fn)`` events still due, sorted.
+    """
+
+    robot: object
+    controller: object
+    trajectory: object
+    q0: torch.Tensor
+    qd0: torch.Tensor
+    t0: float
+    n_steps: int
+    n_sub: int
+    dt: float
+    control_period: float
+    integrator: str
+    adapt: bool
+    record_every: int
+    q_limit: float
+    qd_limit: float
+    frozen: torch.Tensor
+    reason: torch.Tensor
+    step_of: torch.Tensor
+    pending: list
+    progress: Callable | None
+
+    @property
+    def B(self) -> int:
+        return self.q0.shape[0]
+
+    @property
+    def n(self) -> int:
+        return self.q0.shape[1]
+
+    @property
+    def T(self) -> int:
+        """Recorded samples: ``ceil(n_steps / record_every)``."""
+        return -(-self.n_steps // self.record_every)
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.q0.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.q0.device
+
+
+class Engine:
+    """An interchangeable implementation of the ``simulate`` loop.
+
+    Subclasses set ``name`` and ``summary`` and implement :meth:`unsupported_reason` (why
+    this engine cannot run a problem, naming the exact obstacle, or ``None``) and
+    :meth:`run`. Every engine gives the same results up to rounding, the same divergence
+    freezing, events, diagnostics and resume.
+    """
+
+    name = ""
+    summary = ""
+
+    def unsupported_reason(self, problem: Problem) -> str | None:
+        raise NotImplementedError
+
+    def run(self, problem: Problem) -> SimulationResult:
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"<engine {self.name!r}: {self.summary}>"
+
+
+def fire_due(pending: list, t_py: float, control_period: float, robot) -> bool:
+    """Call (and drop) the events due at the control step starting at ``t_py``, i.e. those
+    with ``time ≤ t_py + control_period / 2``; ``True`` if any fired."""
+    fired = False
+    while pending and pending[0][0] <= t_py + control_period / 2:
+        pending.pop(0)[1](robot)
+        fired = True
+    return fired
+
+
+def reference_like(trajectory, t: torch.Tensor, q: torch.Tensor) -> Reference:
+    """The trajectory at ``t`` as views of shape ``q.shape`` in ``q``'s dtype."""
+    ref = trajectory(t)
+    return Reference(*(x.to(q.dtype).expand_as(q) for x in ref))
+
+
+def finish(problem: Problem, fields: dict, t: list[float] | torch.Tensor, q, qd, frozen, reason, step_of,
+           t_final: float, diagnostics: dict) -> SimulationResult:
+    """The :class:`SimulationResult` of ``problem`` from an engine's records."""
+    if not isinstance(t, torch.Tensor):
+        t = torch.tensor(t, dtype=torch.float64, device=problem.device).reshape(problem.T)
+    return SimulationResult(
+        t=t, **fields, diverged=frozen, diverged_step=step_of, diverged_reason=reason, q_final=q, qd_final=qd,
+        t_final=t_final, n_steps=problem.n_steps, control_period=problem.control_period, dt=problem.dt,
+        diagnostics=diagnostics)

@@ -1,0 +1,830 @@
+"""Numba kernels of the CPU engine: one definition of the plant, the integrators, every
+controller and the adaptation law for compiled code.
+
+The torch definitions are :mod:`neurofuzzy.robots` (plant), :mod:`neurofuzzy.integrators`,
+:mod:`neurofuzzy.baselines` and :mod:`neurofuzzy.controller` / :mod:`neurofuzzy.adaptation`
+(the law); these kernels compute the same quantities robot by robot, and the engine tests
+hold them to the torch engines at ~1e-12 in float64.
+
+Layout: robots are independent, so :func:`run_parallel` (``prange`` over robots) and
+:func:`run_serial` (one thread, for :class:`~neurofuzzy.realtime.ControlStep` and small
+batches) run each robot through a whole segment of control periods before the next
+robot, and its adapted parameters stay in cache. Both call :func:`robot_segment`.
+
+Every scalar argument comes in two arrays, ``iv`` (int64) and ``dv`` (the working dtype,
+so that float32 runs stay float32: numba promotes a float32 times a Python literal to
+float64, hence the typed constants ``dv[D_HALF]``, ``dv[D_ONE]``, ``dv[D_TWO]``, …). Their
+layouts are the name tuples ``INTS`` and ``DBLS`` below; the engine builds both arrays from
+these tuples, so there is one definition of the layout.
+
+Shape symbols: ``B`` robots, ``n`` joints, ``d = 2n``, ``L`` labels per input, ``m = L**d``
+rules, ``K = 2 + n`` parameter blocks per joint, ``S`` control periods in a segment,
+``T`` recorded samples.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+# Not 'fast': no-NaN/no-inf flags would fold away the divergence checks.
+_FM = {"reassoc", "contract", "nsz"}
+_JIT = dict(cache=True, fastmath=_FM, error_model="numpy", boundscheck=False, nogil=True)
+_INLINE = dict(_JIT, inline="always")  # the per-step pieces: one function, no argument marshalling
+
+INTS = ("kind", "n", "L", "m", "k0", "nsteps", "rec_every", "T_rec", "nsub", "integrator", "plant_kind",
+        "paper", "plant_batched", "dist", "normalize", "tnorm_min", "prod_sums", "labels_batched",
+        "ctrl_batched", "alpha_live", "adapt", "symmetric", "model_kind", "model_paper", "model_batched",
+        "check_inputs")
+DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap", "rcond", "norm_eps", "tiny",
+        "lam", "kd", "gamma", "zero", "half", "one", "two", "six", "nan")
+(I_KIND, I_N, I_L, I_M, I_K0, I_NSTEPS, I_REC_EVERY, I_T_REC, I_NSUB, I_INTEGRATOR, I_PLANT_KIND,
+ I_PAPER, I_PLANT_BATCHED, I_DIST, I_NORMALIZE, I_TNORM_MIN, I_PROD_SUMS, I_LABELS_BATCHED,
+ I_CTRL_BATCHED, I_ALPHA_LIVE, I_ADAPT, I_SYMMETRIC, I_MODEL_KIND, I_MODEL_PAPER, I_MODEL_BATCHED,
+ I_CHECK_INPUTS) = range(len(INTS))
+(D_DT, D_CP, D_Q_LIMIT, D_QD_LIMIT, D_D0_SQ, D_RADIUS, D_EPS_STAR, D_CAP, D_RCOND, D_NORM_EPS, D_TINY,
+ D_LAM, D_KD, D_GAMMA, D_ZERO, D_HALF, D_ONE, D_TWO, D_SIX, D_NAN) = range(len(DBLS))
+
+#: Controller kinds (``iv[I_KIND]``).
+ADAPTIVE, PID, COMPUTED_TORQUE, SLOTINE_LI = 0, 1, 2, 3
+#: Plant kinds: the two-link arm in closed form, the planar point-mass chain.
+TWO_LINK, CHAIN = 0, 1
+#: Two-link constants (``plant[b]``), as ``TwoLinkArm``'s closed form.
+TWO_LINK_KEYS = ("a", "a2", "b", "m11c", "J1", "m22", "g2c", "g1c")
+K_A, K_A2, K_B, K_M11C, K_J1, K_M22, K_G2C, K_G1C = range(8)
+#: Integrators (``iv[I_INTEGRATOR]``) and their stage counts (sines of the stage times).
+INTEGRATOR_CODES = {"rk4": 0, "euler": 1, "semi_implicit": 2}
+STAGES = {"rk4": 3, "euler": 1, "semi_implicit": 1}
+RK4, EULER, SEMI_IMPLICIT = 0, 1, 2
+#: ``simulation.Divergence`` codes the kernel writes.
+DIV_NONE, DIV_NONFINITE_STATE, DIV_STATE_LIMIT, DIV_NONFINITE_TORQUE = 0, 1, 2, 3
+
+
+
+#: Work rows of :func:`adaptive_law`: ``wk[W_*, i]`` per joint, ``wm[M_*, i, k]`` per joint pair/block
+#: (2-D indexing rather than views: each view costs two atomic reference-count updates).
+(W_S, W_NORM, W_D_M, W_A, W_BC, W_BA, W_NSQ, W_SQ, W_COEF, W_SQ_W, W_SCALE) = range(11)
+(M_C, M_CU, M_P, M_R, M_BW) = range(5)
+
+
+# ---------------------------------------------------------------------------- NaN-propagating clamps
+@njit(**_JIT)
+def clamp_lo(x, lo):
+    """torch's ``clamp_min``: NaN stays NaN (``max`` would drop it)."""
+    return lo if x < lo else x
+
+
+@njit(**_JIT)
+def clamp_hi(x, hi):
+    """torch's ``clamp_max``: NaN stays NaN."""
+    return hi if x > hi else x
+
+
+# ---------------------------------------------------------------------------- plant
+#: Rows of the plant's work array ``ws: (PLANT_ROWS + 2n, n)``: stage states and slopes,
+#: ``h = c + g``, the right-hand side, ``sin q̇``, the held torque, the chain's angle sums,
+#: then ``M`` (n rows) and the chain's ``W`` (n rows).
+(R_Q, R_QD, R_X, R_V2, R_V3, R_V4, R_A1, R_A2, R_A3, R_A4, R_H, R_RHS, R_SD, R_U, R_PHI, R_PHID, R_MU, R_ZC,
+ R_SEG) = range(19)
+PLANT_ROWS = 19
+R_M = PLANT_ROWS
+
+
+@njit(**_INLINE)
+def plant_terms(kind, k, paper, n, ws, rq, rqd, dv):
+    """``M(q)`` and ``h = c(q, q̇) + g(q)`` of eq. (1) for ``q = ws[rq]``, ``q̇ = ws[rqd]``, into
+    ``ws[R_M:R_M + n]`` and ``ws[R_H]``.
+
+    ``kind == TWO_LINK``: ``TwoLinkArm`` (constants ``TWO_LINK_KEYS``; ``paper`` selects
+    the printed gravity). ``kind == CHAIN``: ``PlanarArm``'s point-mass chain with
+    constants ``(masses (n), lengths (n), armature (n), g0)``, absolute angles
+    ``φ_a = q_1 + … + q_a`` and tail masses ``μ_a``:
+    ``M_ij = Σ_{a≥i} Σ_{b≥j} W_ab + J_i δ_ij`` with ``W_ab = r_a r_b μ_max(a,b) cos(φ_a − φ_b)``,
+    ``h_i = Σ_{a≥i} (Σ_b r_a r_b μ_max(a,b) sin(φ_a − φ_b) φ̇_b² + g0 μ_a r_a cos φ_a)``.
+    (Work arrays are indexed by row, never sliced: a view costs two atomic reference-count
+    updates, more than this whole function for n = 2.)
+    """
+    zero = dv[D_ZERO]
+    if kind == TWO_LINK:
+        q0, q1, qd0, qd1 = ws[rq, 0], ws[rq, 1], ws[rqd, 0], ws[rqd, 1]
+        c2, s2 = np.cos(q1), np.sin(q1)
+        m12 = k[K_B] + k[K_A] * c2
+        ws[R_M, 0] = k[K_M11C] + k[K_A2] * c2 + k[K_J1]
+        ws[R_M, 1] = m12
+        ws[R_M + 1, 0] = m12
+        ws[R_M + 1, 1] = k[K_M22]
+        g2 = k[K_G2C] * np.cos(q0 + q1)
+        g1 = k[K_G1C] * (c2 if paper else np.cos(q0)) + g2
+        ws[R_H, 0] = g1 - k[K_A] * s2 * (dv[D_TWO] * qd0 * qd1 + qd1 * qd1)
+        ws[R_H, 1] = k[K_A] * s2 * qd0 * qd0 + g2
+        return
+    g0 = k[3 * n]
+    RW = R_M + n  # rows of W
+    acc, accd, tail = zero, zero, zero
+    for a in range(n):
+        acc += ws[rq, a]
+        accd += ws[rqd, a]
+        ws[R_PHI, a], ws[R_PHID, a] = acc, accd
+    for a in range(n - 1, -1, -1):
+        tail += k[a]
+        ws[R_MU, a] = tail
+    for a in range(n):
+        z = zero
+        for b in range(n):
+            w = k[n + a] * k[n + b] * ws[R_MU, max(a, b)]
+            ws[RW + a, b] = w * np.cos(ws[R_PHI, a] - ws[R_PHI, b])
+            z += w * np.sin(ws[R_PHI, a] - ws[R_PHI, b]) * (ws[R_PHID, b] * ws[R_PHID, b])
+        ws[R_ZC, a] = z
+        ws[R_SEG, a] = g0 * ws[R_MU, a] * k[n + a] * np.cos(ws[R_PHI, a])
+    for i in range(n):
+        c = zero
+        for a in range(i, n):
+            c += ws[R_ZC, a] + ws[R_SEG, a]
+        ws[R_H, i] = c
+        for j in range(n):
+            sm = zero
+            for a in range(i, n):
+                for b in range(j, n):
+                    sm += ws[RW + a, b]
+            ws[R_M + i, j] = sm + (k[2 * n + i] if i == j else zero)
+
+
+@njit(**_JIT)
+def solve_small(A, b, x, n):
+    """``x = A⁻¹ b`` by Gaussian elimination with partial pivoting (``A``, ``b`` overwritten)."""
+    for c in range(n):
+        piv = c
+        for r in range(c + 1, n):
+            if abs(A[r, c]) > abs(A[piv, c]):
+                piv = r
+        if piv != c:
+            for j in range(n):
+                A[c, j], A[piv, j] = A[piv, j], A[c, j]
+            b[c], b[piv] = b[piv], b[c]
+        for r in range(c + 1, n):
+            f = A[r, c] / A[c, c]
+            for j in range(c, n):
+                A[r, j] = A[r, j] - f * A[c, j]
+            b[r] = b[r] - f * b[c]
+    for r in range(n - 1, -1, -1):
+        acc = b[r]
+        for j in range(r + 1, n):
+            acc = acc - A[r, j] * x[j]
+        x[r] = acc / A[r, r]
+
+
+@njit(**_INLINE)
+def dynamics(kind, k, paper, dist, dK, dkt, n, ws, rq, rqd, st, rout, dv):
+    """``q̈ = M⁻¹(u + d − c − g)`` (eq. 1) for ``q = ws[rq]``, ``q̇ = ws[rqd]``, ``u = ws[R_U]``,
+    into ``ws[rout]``. ``d = K sin(q̇) + k_t sin t`` when ``dist`` (``FrictionDisturbance``;
+    ``st = sin t``)."""
+    plant_terms(kind, k, paper, n, ws, rq, rqd, dv)
+    if dist:
+        for j in range(n):
+            ws[R_SD, j] = np.sin(ws[rqd, j])
+    for i in range(n):
+        r = ws[R_U, i]
+        if dist:
+            f = dv[D_ZERO]
+            for j in range(n):
+                f += dK[i, j] * ws[R_SD, j]
+            r = r + (f + st * dkt[i])
+        ws[R_RHS, i] = r - ws[R_H, i]
+    if n == 2:
+        m00, m01, m10, m11 = ws[R_M, 0], ws[R_M, 1], ws[R_M + 1, 0], ws[R_M + 1, 1]
+        det = m00 * m11 - m01 * m10
+        r0, r1 = ws[R_RHS, 0], ws[R_RHS, 1]
+        ws[rout, 0] = (m11 * r0 - m01 * r1) / det
+        ws[rout, 1] = (m00 * r1 - m10 * r0) / det
+    else:
+        solve_small(ws[R_M:R_M + n], ws[R_RHS], ws[rout], n)
+
+
+@njit(**_INLINE)
+def plant_step(kind, k, paper, dist, dK, dkt, n, integrator, q, qd, u, sint, s, j, dt, ws, dv):
+    """One step of length ``dt`` with ``u`` held (``integrators.py``), ``q``, ``q̇`` in place.
+    ``sint[s, j]``: sines of the stage times (1 or 3)."""
+    for i in range(n):
+        ws[R_Q, i], ws[R_QD, i], ws[R_U, i] = q[i], qd[i], u[i]
+    if integrator == EULER or integrator == SEMI_IMPLICIT:
+        dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_Q, R_QD, sint[s, j, 0], R_A1, dv)
+        for i in range(n):
+            if integrator == EULER:
+                q[i] = q[i] + dt * qd[i]
+                qd[i] = qd[i] + dt * ws[R_A1, i]
+            else:
+                qd[i] = qd[i] + dt * ws[R_A1, i]
+                q[i] = q[i] + dt * qd[i]
+        return
+    hh = dv[D_HALF] * dt
+    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_Q, R_QD, sint[s, j, 0], R_A1, dv)
+    for i in range(n):
+        ws[R_V2, i] = qd[i] + hh * ws[R_A1, i]
+        ws[R_X, i] = q[i] + hh * qd[i]
+    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_X, R_V2, sint[s, j, 1], R_A2, dv)
+    for i in range(n):
+        ws[R_V3, i] = qd[i] + hh * ws[R_A2, i]
+        ws[R_X, i] = q[i] + hh * ws[R_V2, i]
+    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_X, R_V3, sint[s, j, 1], R_A3, dv)
+    for i in range(n):
+        ws[R_V4, i] = qd[i] + dt * ws[R_A3, i]
+        ws[R_X, i] = q[i] + dt * ws[R_V3, i]
+    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_X, R_V4, sint[s, j, 2], R_A4, dv)
+    w = dt / dv[D_SIX]
+    two = dv[D_TWO]
+    for i in range(n):
+        qn = q[i] + w * (qd[i] + two * ws[R_V2, i] + two * ws[R_V3, i] + ws[R_V4, i])
+        vn = qd[i] + w * (ws[R_A1, i] + two * ws[R_A2, i] + two * ws[R_A3, i] + ws[R_A4, i])
+        q[i] = qn
+        qd[i] = vn
+
+
+# ---------------------------------------------------------------------------- rule firing
+@njit(**_INLINE)
+def firing(x, cen, slo, wid, is_sig, d, L, m, normalize, tmin, prod_sums, norm_eps, mu, g, stage, dv):
+    """ĝ of eqs. (8)–(9) into ``g: (m,)``: labels (sigmoid ``1/(1+e^{−s z})`` or Gaussian
+    ``e^{−(z/w)²}``, ``z = x − c``), grid rule ``j = ((l_1 L + l_2) L + …)``, product or
+    minimum t-norm, then ``ĝ/Σĝ`` (zero where ``Σĝ ≤ norm_eps``).
+
+    With the product t-norm ``Σ_j ĝ_j = Π_a Σ_l μ_al`` (product of sums): each input's
+    labels are divided by their sum first and the rules come out normalised, with no
+    pass over the ``m`` rules for the sum (``prod_sums``).
+    """
+    one = dv[D_ONE]
+    total = one
+    for a in range(d):
+        s = dv[D_ZERO]
+        for l in range(L):
+            z = x[a] - cen[a, l]
+            if is_sig[a, l]:
+                v = one / (one + np.exp(-(slo[a, l] * z)))
+            else:
+                gz = z / wid[a, l]
+                v = np.exp(-gz * gz)
+            mu[a, l] = v
+            s += v
+        if prod_sums:
+            total = total * s
+            if s > 0:
+                inv = one / s
+                for l in range(L):
+                    mu[a, l] = mu[a, l] * inv
+    # outer products, alternating between the two staging rows; the last one writes g
+    if d == 1:
+        for l in range(L):
+            g[l] = mu[0, l]
+    for l in range(L):
+        stage[0, l] = mu[0, l]
+    prev_len = L
+    src = 0
+    for a in range(1, d):
+        last = a == d - 1
+        for i in range(prev_len):
+            xa = stage[src, i]
+            for l in range(L):
+                v = min(xa, mu[a, l]) if tmin else xa * mu[a, l]
+                if last:
+                    g[i * L + l] = v
+                else:
+                    stage[1 - src, i * L + l] = v
+        prev_len *= L
+        src = 1 - src
+    if not normalize:
+        return
+    if prod_sums:
+        if not (total > norm_eps):
+            g[:] = dv[D_ZERO]
+        return
+    s = dv[D_ZERO]
+    for j in range(m):
+        s += g[j]
+    if not (s > norm_eps):
+        g[:] = dv[D_ZERO]
+    else:
+        for j in range(m):
+            g[j] = g[j] / s
+
+
+# ---------------------------------------------------------------------------- dot products
+@njit(**_INLINE)
+def dots_two(thc, om, g, m, adapt, Gc, Gw, Sc, Sw, X):
+    """n = 2: the 14 dot products of the step, ``θ_c·ĝ``, ``ω_ik·ĝ``, ``|θ_c|²``, ``|ω_ik|²``,
+    ``ω_12·ω_21`` and ``ĝ·ĝ``, in two loops of 7 accumulators each (LLVM vectorises those;
+    θ of one robot, 6 KiB in float32, sits in L1). Returns ĝ·ĝ."""
+    z = g.dtype.type(0)
+    gc0, gc1, g00, g01, g10, g11, s_gg = z, z, z, z, z, z, z
+    for j in range(m):
+        gj = g[j]
+        gc0 += thc[0, j] * gj
+        gc1 += thc[1, j] * gj
+        g00 += om[0, 0, j] * gj
+        g01 += om[0, 1, j] * gj
+        g10 += om[1, 0, j] * gj
+        g11 += om[1, 1, j] * gj
+        s_gg += gj * gj
+    Gc[0], Gc[1] = gc0, gc1
+    Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
+    if adapt:
+        sc0, sc1, s00, s01, s10, s11, x01 = z, z, z, z, z, z, z
+        for j in range(m):
+            a0, a1, b00, b01, b10, b11 = thc[0, j], thc[1, j], om[0, 0, j], om[0, 1, j], om[1, 0, j], om[1, 1, j]
+            sc0 += a0 * a0
+            sc1 += a1 * a1
+            s00 += b00 * b00
+            s01 += b01 * b01
+            s10 += b10 * b10
+            s11 += b11 * b11
+            x01 += b01 * b10
+        Sc[0], Sc[1] = sc0, sc1
+        Sw[0, 0], Sw[0, 1], Sw[1, 0], Sw[1, 1] = s00, s01, s10, s11
+        X[0, 0], X[1, 1], X[0, 1], X[1, 0] = s00, s11, x01, x01
+    return s_gg
+
+
+@njit(**_JIT)
+def _dot_sq(row, g, m):
+    """``(row·ĝ, |row|²)`` in one pass."""
+    z = g.dtype.type(0)
+    dg, sq = z, z
+    for j in range(m):
+        v = row[j]
+        dg += v * g[j]
+        sq += v * v
+    return dg, sq
+
+
+@njit(**_JIT)
+def _dot(a, b, m):
+    z = a.dtype.type(0)
+    for j in range(m):
+        z += a[j] * b[j]
+    return z
+
+
+@njit(**_JIT)
+def dots_generic(thc, om, g, n, m, adapt, Gc, Gw, Sc, Sw, X):
+    """Any n: every row of θ is read once for its two dot products (``·ĝ`` and ``|·|²``);
+    the cross products ``ω_ik·ω_ki`` (i < k) read the ω pairs once more. Returns ĝ·ĝ."""
+    for i in range(n):
+        Gc[i], Sc[i] = _dot_sq(thc[i], g, m)
+        for kk in range(n):
+            Gw[i, kk], Sw[i, kk] = _dot_sq(om[i, kk], g, m)
+    if adapt:
+        for i in range(n):
+            X[i, i] = Sw[i, i]
+            for kk in range(i + 1, n):
+                X[i, kk] = X[kk, i] = _dot(om[i, kk], om[kk, i], m)
+    return _dot(g, g, m)
+
+
+# ---------------------------------------------------------------------------- adaptive controller
+@njit(**_JIT)
+def recip_cond(D, n, tiny, A):
+    """``σ_min/σ_max`` of ``D: (n, n)`` (``functional.solve_gain``'s test) by one-sided Jacobi
+    rotations of its columns (accurate for small singular values)."""
+    eps = np.finfo(D.dtype).eps
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = D[i, j]
+    for _ in range(60):
+        rotated = False
+        for i in range(n - 1):
+            for j in range(i + 1, n):
+                al = be = ga = D.dtype.type(0)
+                for r in range(n):
+                    al += A[r, i] * A[r, i]
+                    be += A[r, j] * A[r, j]
+                    ga += A[r, i] * A[r, j]
+                if not (abs(ga) > eps * np.sqrt(al) * np.sqrt(be)):  # no overflow of al·be
+                    continue
+                rotated = True
+                zeta = (be - al) / (ga + ga)
+                one = D.dtype.type(1)
+                t = (one if zeta >= 0 else -one) / (abs(zeta) + np.sqrt(one + zeta * zeta))
+                c = one / np.sqrt(one + t * t)
+                sn = c * t
+                for r in range(n):
+                    ai, aj = A[r, i], A[r, j]
+                    A[r, i] = c * ai - sn * aj
+                    A[r, j] = sn * ai + c * aj
+        if not rotated:
+            break
+    smin = smax = D.dtype.type(0)
+    for j in range(n):
+        n2 = D.dtype.type(0)
+        for r in range(n):
+            n2 += A[r, j] * A[r, j]
+        sv = np.sqrt(n2)
+        if j == 0:
+            smin = smax = sv
+        else:
+            smin = min(smin, sv)
+            smax = max(smax, sv)
+    return smin / clamp_lo(smax, tiny)
+
+
+@njit(**_INLINE)
+def gain_solve(D, r, u, n, rcond, tiny, A, dv):
+    """``u = D⁻¹ r`` (eq. 12), NaN where D is singular: not finite or ``σ_min/σ_max < rcond``
+    (``functional.solve_gain`` with ``on_singular="nan"``). ``D``, ``r`` are overwritten."""
+    fin = True
+    for i in range(n):
+        for kk in range(n):
+            fin = fin and np.isfinite(D[i, kk])
+    if n == 2:
+        Da, Db, Dc, Dd = D[0, 0], D[0, 1], D[1, 0], D[1, 1]
+        fro2 = Da * Da + Db * Db + Dc * Dc + Dd * Dd
+        det = Da * Dd - Db * Dc
+        adet = abs(det)
+        disc = fro2 * fro2 - dv[D_TWO] * dv[D_TWO] * adet * adet
+        smax2 = dv[D_HALF] * (fro2 + np.sqrt(clamp_lo(disc, dv[D_ZERO])))
+        bad = not fin or not (adet / clamp_lo(smax2, tiny) >= rcond)
+        u[0] = dv[D_NAN] if bad else (Dd * r[0] - Db * r[1]) / det
+        u[1] = dv[D_NAN] if bad else (Da * r[1] - Dc * r[0]) / det
+        return
+    bad = not fin or not (recip_cond(D, n, tiny, A) >= rcond)
+    if bad:
+        u[:] = dv[D_NAN]
+    else:
+        solve_small(D, r, u, n)
+
+
+@njit(**_JIT)
+def adaptive_torque(q, qd, rf, n, d, L, m, iv, dv, xs, cen, slo, wid, is_sig, gains, bias,
+                    thc, al, om, u, g, ft, stage, mu, x, e, Gc, Gw, Sc, Sw, X, Aa, D, A, r, adapt):
+    """Layers 1–4 (eqs. 8–12): ĝ into ``g``, the dot products, ``u = D⁻¹(F + h)``.
+    Returns ``(ĝ·ĝ, f̃·f̃)`` for the law (``f̃ = √(ĝ(1 − ĝ))`` into ``ft`` when α is live)."""
+    for i in range(n):
+        x[i] = q[i] * xs[i]
+        x[n + i] = qd[i] * xs[n + i]
+    firing(x, cen, slo, wid, is_sig, d, L, m, iv[I_NORMALIZE], iv[I_TNORM_MIN], iv[I_PROD_SUMS],
+           dv[D_NORM_EPS], mu, g, stage, dv)
+    if n == 2:
+        gg = dots_two(thc, om, g, m, adapt, Gc, Gw, Sc, Sw, X)
+    else:
+        gg = dots_generic(thc, om, g, n, m, adapt, Gc, Gw, Sc, Sw, X)
+    ff = dv[D_ZERO]
+    alpha_live = iv[I_ALPHA_LIVE]
+    if alpha_live:
+        for j in range(m):
+            ft[j] = np.sqrt(clamp_lo(g[j] * (dv[D_ONE] - g[j]), dv[D_ZERO]))
+            ff += ft[j] * ft[j]
+        for i in range(n):
+            Aa[i] = _dot(al[i], ft, m)
+            if adapt:
+                Sa = dv[D_ZERO]
+                for j in range(m):
+                    Sa += al[i, j] * al[i, j]
+                Sc[i] += Sa  # |θ_c|² + |α|²: the law only needs their sum
+    for i in range(n):
+        e[i, 0] = q[i] - rf[0, i]
+        e[i, 1] = qd[i] - rf[1, i]
+        h = rf[2, i] - (gains[i, 0] * e[i, 0] + gains[i, 1] * e[i, 1])
+        F = Gc[i] - Aa[i] if alpha_live else Gc[i]
+        r[i] = F + h
+        for kk in range(n):
+            D[i, kk] = Gw[i, kk] + bias[i, kk]
+    gain_solve(D, r, u, n, dv[D_RCOND], dv[D_TINY], A, dv)
+    return gg, ff
+
+
+@njit(**_JIT)
+def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, ff, active, diag, wk, wm):
+    """One discrete step of the law (21)–(25) with the discrete projection rescale, in closed
+    form over the dot products (``θ̇_i = R_i⁻¹ w s_i − coef_i θ_i`` is rank-one in the rules),
+    θ updated in place when ``active``. ``diag``: in_dead_zone, projecting, |s|, max_i |θ_i|;
+    ``wk: (11, n)``, ``wm: (5, n, 2 + n)`` work rows."""
+    zero, one, half, two = dv[D_ZERO], dv[D_ONE], dv[D_HALF], dv[D_TWO]
+    cp, tiny, radius, eps_star, cap0 = dv[D_CP], dv[D_TINY], dv[D_RADIUS], dv[D_EPS_STAR], dv[D_CAP]
+    alpha_live, sym = iv[I_ALPHA_LIVE], iv[I_SYMMETRIC]
+    K = 2 + n
+    ss = zero
+    for i in range(n):
+        wk[W_S, i] = P1[i, 0] * e[i, 0] + P1[i, 1] * e[i, 1]  # s_i = bᵀ P_i e_i
+        ss += wk[W_S, i] * wk[W_S, i]
+    inside = ss <= dv[D_D0_SQ]  # dead-zone
+    gate = zero if inside else one
+    for i in range(n):
+        for kk in range(K):
+            wm[M_C, i, kk] = (ri[i, kk] * wk[W_S, i]) * gate  # θ̇_iK = c_iK w_K   (21)
+    for i in range(n):
+        in_w, sw = zero, zero
+        for kk in range(n):
+            wm[M_CU, i, kk] = wm[M_C, i, 2 + kk] * u[kk]
+            in_w += wm[M_CU, i, kk] * Gw[i, kk]
+            sw += Sw[i, kk]
+        inner = -wm[M_C, i, 0] * Gc[i] + in_w  # θ_iᵀ θ̇_i before projection
+        if alpha_live:
+            inner = inner + wm[M_C, i, 1] * Aa[i]
+        wk[W_SQ, i] = Sc[i] + sw
+        wk[W_NORM, i] = np.sqrt(wk[W_SQ, i])
+        dist = clamp_lo(wk[W_NORM, i] - radius, zero)
+        wk[W_D_M, i] = clamp_hi(dist / eps_star, one) if inner > 0 else zero  # (22)-(23)
+        wk[W_COEF, i] = wk[W_D_M, i] * inner / clamp_lo(wk[W_SQ, i], tiny)
+        wk[W_A, i] = one - cp * wk[W_COEF, i]
+        wk[W_BC, i] = -cp * wm[M_C, i, 0]
+        wk[W_BA, i] = cp * wm[M_C, i, 1] if alpha_live else zero
+        # |θ_c + α part|² after the step; Sc holds |θ_c|² + |α|² (the α cross terms below)
+        wk[W_NSQ, i] = wk[W_A, i] * wk[W_A, i] * Sc[i] + two * wk[W_A, i] * wk[W_BC, i] * Gc[i] + wk[W_BC, i] * wk[W_BC, i] * gg
+        if alpha_live:
+            wk[W_NSQ, i] = wk[W_NSQ, i] + two * wk[W_A, i] * wk[W_BA, i] * Aa[i] + wk[W_BA, i] * wk[W_BA, i] * ff
+    for i in range(n):
+        wk[W_SQ_W, i] = zero
+    for i in range(n):
+        for kk in range(n):
+            if sym:  # (25): ω̇_ik ← ½(ω̇_ik + ω̇_ki)
+                wm[M_P, i, kk] = one - half * cp * wk[W_COEF, i]
+                wm[M_R, i, kk] = -half * cp * wk[W_COEF, kk]
+                wm[M_BW, i, kk] = half * cp * (wm[M_CU, i, kk] + wm[M_CU, kk, i])
+                nw = (wm[M_P, i, kk] * wm[M_P, i, kk] * Sw[i, kk] + wm[M_R, i, kk] * wm[M_R, i, kk] * Sw[kk, i] + wm[M_BW, i, kk] * wm[M_BW, i, kk] * gg
+                      + two * wm[M_P, i, kk] * wm[M_R, i, kk] * X[i, kk] + two * wm[M_P, i, kk] * wm[M_BW, i, kk] * Gw[i, kk]
+                      + two * wm[M_R, i, kk] * wm[M_BW, i, kk] * Gw[kk, i])
+            else:
+                wm[M_P, i, kk] = wk[W_A, i]
+                wm[M_R, i, kk] = zero
+                wm[M_BW, i, kk] = cp * wm[M_CU, i, kk]
+                nw = wm[M_P, i, kk] * wm[M_P, i, kk] * Sw[i, kk] + two * wm[M_P, i, kk] * wm[M_BW, i, kk] * Gw[i, kk] + wm[M_BW, i, kk] * wm[M_BW, i, kk] * gg
+            wk[W_SQ_W, i] += nw
+    keep = active
+    smin = one
+    for i in range(n):
+        ns = clamp_lo(wk[W_NSQ, i] + wk[W_SQ_W, i], zero)
+        if not np.isfinite(ns):
+            keep = False
+        nn = np.sqrt(ns)
+        cap = clamp_lo(wk[W_NORM, i], cap0)
+        wk[W_SCALE, i] = cap / clamp_lo(nn, tiny) if nn > cap else one  # discrete projection rescale
+        smin = wk[W_SCALE, 0] if i == 0 else (wk[W_SCALE, i] if (wk[W_SCALE, i] < smin or wk[W_SCALE, i] != wk[W_SCALE, i]) else smin)
+    if keep:
+        for i in range(n):
+            Ai, bb = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BC, i]
+            for j in range(m):
+                thc[i, j] = thc[i, j] * Ai + bb * g[j]
+            if alpha_live:
+                ab = wk[W_SCALE, i] * wk[W_BA, i]
+                for j in range(m):
+                    al[i, j] = al[i, j] * Ai + ab * ft[j]
+        for i in range(n):
+            si = smin if sym else wk[W_SCALE, i]
+            for kk in range(i if sym else 0, n):
+                Pk, Bk = si * wm[M_P, i, kk], si * wm[M_BW, i, kk]
+                if not sym:
+                    for j in range(m):
+                        om[i, kk, j] = om[i, kk, j] * Pk + Bk * g[j]
+                elif kk == i:
+                    Rk = si * wm[M_R, i, i]
+                    for j in range(m):
+                        x = om[i, i, j]
+                        om[i, i, j] = x * Pk + Rk * x + Bk * g[j]
+                else:  # ω_ik and ω_ki together: each reads the other's old value
+                    Rk = si * wm[M_R, i, kk]
+                    Pt, Rt, Bt = si * wm[M_P, kk, i], si * wm[M_R, kk, i], si * wm[M_BW, kk, i]
+                    for j in range(m):
+                        x_ik, x_ki, gj = om[i, kk, j], om[kk, i, j], g[j]
+                        om[i, kk, j] = x_ik * Pk + Rk * x_ki + Bk * gj
+                        om[kk, i, j] = x_ki * Pt + Rt * x_ik + Bt * gj
+    tmax = zero
+    proj = False
+    for i in range(n):
+        sw_i = smin if sym else wk[W_SCALE, i]
+        v = wk[W_SCALE, i] * wk[W_SCALE, i] * wk[W_NSQ, i] + sw_i * sw_i * wk[W_SQ_W, i]
+        t = np.sqrt(clamp_lo(v, zero)) if keep else wk[W_NORM, i]
+        tmax = t if i == 0 else (t if (t > tmax or t != t) else tmax)
+        proj = proj or wk[W_D_M, i] > 0
+    diag[0] = one if inside else zero
+    diag[1] = one if proj else zero
+    diag[2] = np.sqrt(ss)
+    diag[3] = tmax
+
+
+# ---------------------------------------------------------------------------- baselines
+@njit(**_JIT)
+def slotine_regressor(q, qd, qr_dot, qr_ddot, paper, Y, dv):
+    """``Y (2, 6)`` with ``Y a = M q̈_r + C q̇_r + g`` (``baselines.two_link_regressor``)."""
+    c2, s2 = np.cos(q[1]), np.sin(q[1])
+    c12 = np.cos(q[0] + q[1])
+    gam = c2 if paper else np.cos(q[0])
+    v1, v2, r1, r2 = qr_ddot[0], qr_ddot[1], qr_dot[0], qr_dot[1]
+    zero = dv[D_ZERO]
+    Y[0, 0], Y[0, 1], Y[0, 2], Y[0, 3], Y[0, 4], Y[0, 5] = (
+        v1, c2 * (dv[D_TWO] * v1 + v2) - s2 * (qd[1] * r1 + (qd[0] + qd[1]) * r2), v2, zero, gam, c12)
+    Y[1, 0], Y[1, 1], Y[1, 2], Y[1, 3], Y[1, 4], Y[1, 5] = zero, c2 * v1 + s2 * qd[0] * r1, v1, v2, zero, c12
+
+
+# ---------------------------------------------------------------------------- one robot, one segment
+@njit(**_JIT)
+def robot_segment(n, kind, pk, b, iv, dv, q_all, qd_all, frozen_all, reason_all, step_all, ref, sint, rec, diag_rec,
+                  plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc_all, al_all, om_all,
+                  kgain, integ, model, a_hat):
+    """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints, controller
+    ``kind``, plant kind ``pk``: compile-time constants, see :func:`segment_kernels`): torque, recording, the
+    controller's state update (law / integral / estimates), ``nsub`` plant substeps with the
+    torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and is
+    not adapted)."""
+    L, m = iv[I_L], iv[I_M]
+    d = 2 * n
+    nsteps, k0, rec_every, T_rec, nsub = iv[I_NSTEPS], iv[I_K0], iv[I_REC_EVERY], iv[I_T_REC], iv[I_NSUB]
+    integrator, paper, dist = iv[I_INTEGRATOR], iv[I_PAPER], iv[I_DIST]
+    adapt = iv[I_ADAPT] != 0
+    dt, cp, q_limit, qd_limit = dv[D_DT], dv[D_CP], dv[D_Q_LIMIT], dv[D_QD_LIMIT]
+    zero = dv[D_ZERO]
+    dtype = q_all.dtype
+    q = q_all[b].copy()
+    qd = qd_all[b].copy()
+    fz = frozen_all[b] != 0
+    reason, step_of = reason_all[b], step_all[b]
+    cb = b if iv[I_CTRL_BATCHED] else 0
+    lb = b if iv[I_LABELS_BATCHED] else 0
+    kplant = plant[b if iv[I_PLANT_BATCHED] else 0]
+    u = np.zeros(n, dtype)
+    q1 = np.empty(n, dtype)
+    qd1 = np.empty(n, dtype)
+    ws = np.empty((PLANT_ROWS + 2 * n, n), dtype)
+    diag = np.zeros(4, dtype)
+    wk = np.empty((11, n), dtype)
+    wm = np.empty((5, n, 2 + n), dtype)
+    # adaptive controller work
+    if kind == ADAPTIVE:
+        g = np.empty(m, dtype)
+        ft = np.empty(m if iv[I_ALPHA_LIVE] else 1, dtype)
+        stage = np.empty((2, m // L if m >= L else 1), dtype)
+        mu = np.empty((d, L), dtype)
+        thc, al, om = thc_all[cb], al_all[cb], om_all[cb]
+    else:
+        g = ft = np.empty(1, dtype)
+        stage = np.empty((2, 1), dtype)
+        mu = np.empty((1, 1), dtype)
+        thc, al, om = thc_all[0], al_all[0], om_all[0]
+    x = np.empty(d, dtype)
+    e = np.empty((n, 2), dtype)
+    Gc = np.zeros(n, dtype)
+    Gw = np.zeros((n, n), dtype)
+    Sc = np.zeros(n, dtype)
+    Sw = np.zeros((n, n), dtype)
+    X = np.zeros((n, n), dtype)
+    Aa = np.zeros(n, dtype)
+    D = np.empty((n, n), dtype)
+    A = np.empty((n, n), dtype)
+    rv = np.empty(n, dtype)
+    Y = np.empty((2, 6), dtype)
+    vv = np.empty(n, dtype)
+    sl = np.empty(n, dtype)
+    mk = model[b if iv[I_MODEL_BATCHED] else 0]
+    # this robot's rows, as views made once (a view costs two atomic reference-count updates)
+    ab = cb if kind == ADAPTIVE else 0  # the adaptive controller's arrays are placeholders otherwise
+    cen_b, slo_b, wid_b = cen[lb], slo[lb], wid[lb]
+    gains_b, bias_b, P1_b, ri_b = gains[ab], bias[ab], P1[ab], ri[ab]
+    for s in range(nsteps):
+        k = k0 + s
+        rf = ref[s]  # (3, n): q_d, q̇_d, q̈_d
+        gg = ff = zero
+        # ---- torque
+        if kind == ADAPTIVE:
+            gg, ff = adaptive_torque(q, qd, rf, n, d, L, m, iv, dv, xs, cen_b, slo_b, wid_b, is_sig,
+                                     gains_b, bias_b, thc, al, om, u, g, ft, stage, mu, x, e, Gc, Gw, Sc, Sw,
+                                     X, Aa, D, A, rv, adapt)
+        elif kind == PID:  # u = −K_p e − K_v ė − K_i ∫e
+            for i in range(n):
+                u[i] = (-kgain[cb, 0, i] * (q[i] - rf[0, i]) - kgain[cb, 1, i] * (qd[i] - rf[1, i])
+                        - kgain[cb, 2, i] * integ[cb, i])
+        elif kind == COMPUTED_TORQUE:  # u = M̂(q) v + ĉ + ĝ, v = q̈_d − k_p e − k_v ė − k_i ∫e
+            for i in range(n):
+                vv[i] = (rf[2, i] - kgain[cb, 0, i] * (q[i] - rf[0, i]) - kgain[cb, 1, i] * (qd[i] - rf[1, i])
+                         - kgain[cb, 2, i] * integ[cb, i])
+            for i in range(n):
+                ws[R_Q, i], ws[R_QD, i] = q[i], qd[i]
+            plant_terms(iv[I_MODEL_KIND], mk, iv[I_MODEL_PAPER], n, ws, R_Q, R_QD, dv)
+            for i in range(n):
+                acc_u = ws[R_H, i]
+                for j in range(n):
+                    acc_u += ws[R_M + i, j] * vv[j]
+                u[i] = acc_u
+        else:  # SLOTINE_LI: q̇_r = q̇_d − Λe, s = ė + Λe, u = Y â − K_D s
+            lam = dv[D_LAM]
+            for i in range(2):
+                ei, edi = q[i] - rf[0, i], qd[i] - rf[1, i]
+                vv[i] = rf[1, i] - lam * ei  # q̇_r
+                x[i] = rf[2, i] - lam * edi  # q̈_r
+                sl[i] = edi + lam * ei
+            slotine_regressor(q, qd, vv, x, iv[I_MODEL_PAPER], Y, dv)
+            for i in range(2):
+                acc_u = zero
+                for j in range(6):
+                    acc_u += Y[i, j] * a_hat[cb, j]
+                u[i] = acc_u - dv[D_KD] * sl[i]
+        u_fin = True
+        for i in range(n):
+            u_fin = u_fin and np.isfinite(u[i])
+        bad_u = (not u_fin) and not fz
+        active = not (fz or bad_u)
+        if not active:
+            u[:] = zero
+        # ---- record sample k / rec_every of each robot-major (B, T, ...) field
+        rec_now = k % rec_every == 0
+        at = k // rec_every
+        if rec_now:
+            for i in range(n):
+                rec[b, 0, at, i], rec[b, 1, at, i] = q[i], qd[i]
+                rec[b, 2, at, i], rec[b, 3, at, i] = rf[0, i], rf[1, i]
+                rec[b, 4, at, i] = u[i]
+                rec[b, 5, at, i], rec[b, 6, at, i] = q[i] - rf[0, i], qd[i] - rf[1, i]
+        # ---- the controller's state update over the control period
+        if adapt:
+            if kind == ADAPTIVE:
+                adaptive_law(n, m, iv, dv, P1_b, ri_b, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw, X, Aa,
+                             gg, ff, active, diag, wk, wm)
+                if rec_now:
+                    for j in range(4):
+                        diag_rec[b, j, at] = diag[j]
+            elif kind == SLOTINE_LI:  # â ← â − dt Γ Yᵀ s
+                ok = active
+                for j in range(6):
+                    v = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
+                    vv_ok = np.isfinite(v)
+                    ok = ok and vv_ok
+                if ok:
+                    for j in range(6):
+                        a_hat[cb, j] = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
+            elif active:  # PID / computed torque: ∫e ← ∫e + dt e
+                for i in range(n):
+                    integ[cb, i] = integ[cb, i] + cp * (q[i] - rf[0, i])
+        # ---- plant: zero-order hold over the substeps, then the divergence check
+        if nsub == 0:  # ControlStep: no plant
+            if bad_u:
+                fz, reason, step_of = True, DIV_NONFINITE_TORQUE, k
+            continue
+        for i in range(n):
+            q1[i], qd1[i] = q[i], qd[i]
+        for j in range(nsub):
+            plant_step(pk, kplant, paper, dist, dK, dkt, n, integrator, q1, qd1, u, sint, s, j, dt, ws, dv)
+        bad_x = False
+        over = False
+        for i in range(n):
+            bad_x = bad_x or not (np.isfinite(q1[i]) and np.isfinite(qd1[i]))
+            over = over or abs(q1[i]) > q_limit or abs(qd1[i]) > qd_limit
+        new = DIV_NONFINITE_STATE if bad_x else (DIV_STATE_LIMIT if over else DIV_NONE)
+        if bad_u:
+            new = DIV_NONFINITE_TORQUE
+        if fz:
+            new = DIV_NONE
+        if new > 0:
+            fz, reason, step_of = True, new, k
+        elif not fz:
+            for i in range(n):
+                q[i], qd[i] = q1[i], qd1[i]
+    for i in range(n):
+        q_all[b, i], qd_all[b, i] = q[i], qd[i]
+    frozen_all[b] = 1 if fz else 0
+    reason_all[b], step_all[b] = reason, step_of
+
+
+def _make_segment(n, kind, pk):
+    """The drivers of one (joints, controller kind, plant kind): :func:`robot_segment` is
+    compiled with the three as constants, so loops over joints unroll and the branches of
+    the other kinds fold away."""
+
+    @njit(parallel=True, **_JIT)
+    def run_parallel(b0, b1, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
+                     cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat):
+        """:func:`robot_segment` for robots ``b0 .. b1 − 1``, spread over numba's threads."""
+        for b in prange(b0, b1):
+            robot_segment(n, kind, pk, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
+                          cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat)
+
+    @njit(**_JIT)
+    def run_serial(b0, b1, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
+                   cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat):
+        """:func:`robot_segment` for robots ``b0 .. b1 − 1`` on the calling thread. With
+        ``check_inputs`` (``ControlStep``), a NaN or infinite entry of ``q``, ``q̇`` or the
+        reference makes it return their count before anything is changed; else 0."""
+        if iv[I_CHECK_INPUTS]:
+            bad = 0
+            for b in range(b0, b1):
+                for i in range(n):
+                    bad += (not np.isfinite(q[b, i])) + (not np.isfinite(qd[b, i]))
+            for s in range(iv[I_NSTEPS]):
+                for r in range(3):
+                    for i in range(n):
+                        bad += not np.isfinite(ref[s, r, i])
+            if bad:
+                return bad
+        for b in range(b0, b1):
+            robot_segment(n, kind, pk, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
+                          cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat)
+        return 0
+
+    return run_parallel, run_serial
+
+
+_made: dict[tuple[int, int, int], tuple] = {}
+
+
+def segment_kernels(n: int, kind: int, plant_kind: int) -> tuple:
+    """``(run_parallel, run_serial)`` for ``n`` joints, a controller kind and a plant kind.
+
+    ``run_parallel(b0, b1, iv, dv, …)`` runs :func:`robot_segment` for robots ``b0 .. b1 − 1``
+    spread over numba's threads; ``run_serial`` on the calling thread. Each combination is
+    compiled on first use (numba caches it on disk: about 10–30 s once per machine)."""
+    key = (int(n), int(kind), int(plant_kind))
+    if key not in _made:
+        _made[key] = _make_segment(*key)
+    return _made[key]
