@@ -5,6 +5,11 @@ wrappers around these functions. Every function broadcasts over leading
 dimensions; parameters with leading ``batch_shape`` dims (one controller per
 batch element) broadcast against inputs with the same leading dims.
 
+The same functions are the generic neuro-fuzzy blocks of :mod:`neurofuzzy.tsk`
+(TSK/ANFIS models): there the symbols are ``N`` samples, ``d`` inputs, ``L``
+labels per input, ``R`` rules (``R = m`` for the grid), ``o`` outputs (``n`` for
+the controller). One definition of each piece of math serves both.
+
 Shape symbols (fixed project-wide): ``B`` batch of independent controllers,
 ``n`` joints, ``d = 2n`` rule inputs, ``L`` labels per input, ``m = L**d``
 rules, ``m_e`` error rules per joint. ``*`` is any number of leading dims.
@@ -22,8 +27,25 @@ __all__ = [
     "gaussian_membership",
     "generalized_bell_membership",
     "partition_bell_membership",
+    "trapezoidal_membership",
+    "triangular_membership",
+    "s_membership",
+    "z_membership",
+    "pi_membership",
+    "log_sigmoid_membership",
+    "log_gaussian_membership",
+    "log_generalized_bell_membership",
+    "log_partition_bell_membership",
+    "safe_log",
     "rule_firing",
+    "log_rule_firing",
+    "reduce_tnorm",
+    "log_reduce_tnorm",
+    "select_antecedents",
     "normalize_firing",
+    "normalize_log_firing",
+    "linear_consequents",
+    "tsk_regressor",
     "spread_regressor",
     "consequent_regressor",
     "singleton_consequents",
@@ -34,6 +56,7 @@ __all__ = [
     "consequent_sum",
     "solve_gain",
     "TNORMS",
+    "LOG_TNORMS",
 ]
 
 
@@ -91,11 +114,147 @@ def partition_bell_membership(x: torch.Tensor, centre: torch.Tensor, width: torc
     return torch.softmax(-z * z, dim=-1)
 
 
+def trapezoidal_membership(
+    x: torch.Tensor, centre: torch.Tensor, core: torch.Tensor, left: torch.Tensor, right: torch.Tensor
+) -> torch.Tensor:
+    """Trapezoid: 1 on the core ``[c - h, c + h]``, linear to 0 over ``left``/``right``.
+
+    ``mu = clip(min((r - (c - h - s_l)) / s_l, ((c + h + s_r) - r) / s_r), 0, 1)``
+    with half-core ``h >= 0`` and spreads ``s_l, s_r > 0`` (the feet are at
+    ``c - h - s_l`` and ``c + h + s_r``). Zero outside the feet (no support).
+
+    Shape:
+        x: ``(*, d)``; centre, core, left, right: ``(*batch, d, L)``; returns ``(*, d, L)``.
+    """
+    r = x.unsqueeze(-1)  # (*, d, 1)
+    rise = (r - (centre - core - left)) / left
+    fall = ((centre + core + right) - r) / right
+    return torch.minimum(rise, fall).clamp(0.0, 1.0)  # (*, d, L)
+
+
+def triangular_membership(
+    x: torch.Tensor, centre: torch.Tensor, left: torch.Tensor, right: torch.Tensor
+) -> torch.Tensor:
+    """Triangle with apex 1 at ``c`` and feet at ``c - s_l``, ``c + s_r``: a trapezoid with ``h = 0``.
+
+    Shape:
+        x: ``(*, d)``; centre, left, right: ``(*batch, d, L)``; returns ``(*, d, L)``.
+    """
+    return trapezoidal_membership(x, centre, torch.zeros_like(centre), left, right)
+
+
+def _s_curve(t: torch.Tensor) -> torch.Tensor:
+    """Zadeh's quadratic S spline on ``t``: 0 for ``t <= -1``, ``½(1+t)²`` on ``[-1, 0]``,
+    ``1 - ½(1-t)²`` on ``[0, 1]``, 1 for ``t >= 1`` (continuous with its derivative)."""
+    u = t.clamp(-1.0, 1.0)
+    return torch.where(u < 0, 0.5 * (1.0 + u) ** 2, 1.0 - 0.5 * (1.0 - u) ** 2)
+
+
+def s_membership(x: torch.Tensor, centre: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
+    """S-shaped label: rises from 0 at ``c - w`` through ½ at ``c`` to 1 at ``c + w``.
+
+    ``mu = S((r - c)/w)`` with Zadeh's quadratic spline (MATLAB ``smf(r, [c-w, c+w])``).
+
+    Shape:
+        x: ``(*, d)``; centre, width: ``(*batch, d, L)``; returns ``(*, d, L)``.
+    """
+    return _s_curve((x.unsqueeze(-1) - centre) / width)
+
+
+def z_membership(x: torch.Tensor, centre: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
+    """Z-shaped label, the mirror of :func:`s_membership`: ``mu = S(-(r - c)/w)``.
+
+    Shape:
+        x: ``(*, d)``; centre, width: ``(*batch, d, L)``; returns ``(*, d, L)``.
+    """
+    return _s_curve((centre - x.unsqueeze(-1)) / width)
+
+
+def pi_membership(
+    x: torch.Tensor, centre: torch.Tensor, core: torch.Tensor, left: torch.Tensor, right: torch.Tensor
+) -> torch.Tensor:
+    """Pi-shaped label: an S rise over ``[c - h - s_l, c - h]``, 1 on the core, a Z fall
+    over ``[c + h, c + h + s_r]`` (MATLAB ``pimf``). The two curves never overlap
+    below 1, so their product is the label.
+
+    Shape:
+        x: ``(*, d)``; centre, core (``h >= 0``), left, right (``> 0``): ``(*batch, d, L)``;
+        returns ``(*, d, L)``.
+    """
+    r = x.unsqueeze(-1)  # (*, d, 1)
+    rise = _s_curve((r - (centre - core - 0.5 * left)) / (0.5 * left))
+    fall = _s_curve(((centre + core + 0.5 * right) - r) / (0.5 * right))
+    return rise * fall
+
+
 # ----------------------------------------------------------------------------
-# Rule matching (eq. 3, eq. 4 matching degree, grid partition)
+# Log-domain memberships (for log-domain firing; see normalize_log_firing)
 # ----------------------------------------------------------------------------
 
-TNORMS = {"product": torch.mul, "min": torch.minimum}
+def safe_log(mu: torch.Tensor) -> torch.Tensor:
+    """``log mu`` with ``log 0 = -inf`` and a zero (never NaN) gradient there.
+
+    Shape: any -> same.
+    """
+    pos = mu > 0
+    return torch.where(pos, torch.log(torch.where(pos, mu, torch.ones_like(mu))),
+                       torch.full_like(mu, float("-inf")))
+
+
+def log_sigmoid_membership(x: torch.Tensor, centre: torch.Tensor, slope: torch.Tensor) -> torch.Tensor:
+    """``log`` of :func:`sigmoid_membership`, ``logsigmoid(s (r - c))`` (no underflow).
+
+    Shape: as :func:`sigmoid_membership`.
+    """
+    return torch.nn.functional.logsigmoid(slope * (x.unsqueeze(-1) - centre))
+
+
+def log_gaussian_membership(x: torch.Tensor, centre: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
+    """``log`` of :func:`gaussian_membership`, ``-((r - c)/σ)²``.
+
+    Shape: as :func:`gaussian_membership`.
+    """
+    z = (x.unsqueeze(-1) - centre) / width  # (*, d, L)
+    return -z * z
+
+
+def log_generalized_bell_membership(
+    x: torch.Tensor, centre: torch.Tensor, width: torch.Tensor, shape: torch.Tensor
+) -> torch.Tensor:
+    """``log`` of :func:`generalized_bell_membership`, ``-log1p((z²)^b)``.
+
+    Shape: as :func:`generalized_bell_membership`.
+    """
+    z = (x.unsqueeze(-1) - centre) / width  # (*, d, L)
+    return -torch.log1p((z * z).pow(shape))
+
+
+def log_partition_bell_membership(x: torch.Tensor, centre: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
+    """``log`` of :func:`partition_bell_membership` (a log-softmax over the labels).
+
+    Shape: as :func:`partition_bell_membership`.
+    """
+    z = (x.unsqueeze(-1) - centre) / width  # (*, d, L)
+    return torch.log_softmax(-z * z, dim=-1)
+
+
+# ----------------------------------------------------------------------------
+# Rule matching (eq. 3, eq. 4 matching degree): t-norms, grid and rule lists
+# ----------------------------------------------------------------------------
+
+#: T-norms by name: the binary operation that combines two inputs' degrees.
+#: ``"geometric"`` is the product followed by the ``d``-th root (HTSK's mean of
+#: log-degrees, Cui et al. 2021), which keeps the firing of many inputs away from 0.
+TNORMS = {"product": torch.mul, "min": torch.minimum, "geometric": torch.mul}
+#: The same t-norms on log-degrees.
+LOG_TNORMS = {"product": torch.add, "min": torch.minimum, "geometric": torch.add}
+
+
+def _tnorm_op(tnorm: str, table: dict):
+    try:
+        return table[tnorm]
+    except KeyError:
+        raise ConfigError(f"tnorm must be one of {sorted(table)}, got {tnorm!r}") from None
 
 
 def rule_firing(mu: torch.Tensor, tnorm: str = "product") -> torch.Tensor:
@@ -103,20 +262,70 @@ def rule_firing(mu: torch.Tensor, tnorm: str = "product") -> torch.Tensor:
 
     Rule ``j`` takes label ``l_k`` for input ``k``; ``l_1`` is the most
     significant digit (row-major): ``j = sum_k l_k L^(d-1-k)``. Built by ``d-1``
-    successive broadcast outer products with the T-norm (``"product"`` or
-    ``"min"``).
+    successive broadcast outer products with the T-norm (see :data:`TNORMS`;
+    ``"geometric"`` takes the ``d``-th root at the end).
 
     Shape:
         mu: ``(*, d, L)``; returns ``(*, m)`` with ``m = L**d``.
     """
-    try:
-        t = TNORMS[tnorm]
-    except KeyError:
-        raise ConfigError(f"tnorm must be one of {sorted(TNORMS)}, got {tnorm!r}") from None
+    t = _tnorm_op(tnorm, TNORMS)
     g = mu[..., 0, :]  # (*, L)
     for k in range(1, mu.shape[-2]):
         g = t(g.unsqueeze(-1), mu[..., k, :].unsqueeze(-2)).flatten(-2)  # (*, L**(k+1))
-    return g
+    return g.pow(1.0 / mu.shape[-2]) if tnorm == "geometric" else g
+
+
+def log_rule_firing(log_mu: torch.Tensor, tnorm: str = "product") -> torch.Tensor:
+    """:func:`rule_firing` on log-degrees: ``log ĝ^j`` of the grid, same rule order.
+
+    Shape:
+        log_mu: ``(*, d, L)``; returns ``(*, m)``.
+    """
+    t = _tnorm_op(tnorm, LOG_TNORMS)
+    lg = log_mu[..., 0, :]  # (*, L)
+    for k in range(1, log_mu.shape[-2]):
+        lg = t(lg.unsqueeze(-1), log_mu[..., k, :].unsqueeze(-2)).flatten(-2)  # (*, L**(k+1))
+    return lg / log_mu.shape[-2] if tnorm == "geometric" else lg
+
+
+def select_antecedents(mu: torch.Tensor, antecedents: torch.Tensor, fill: float = 1.0) -> torch.Tensor:
+    """Degrees of each rule's own labels: ``out[..., k, j] = mu[..., k, antecedents[j, k]]``.
+
+    ``antecedents[j, k] = -1`` means input ``k`` does not appear in rule ``j``
+    (its degree is ``fill``: 1 for degrees, 0 for log-degrees).
+
+    Shape:
+        mu: ``(*, d, L)``; antecedents: ``(R, d)`` long; returns ``(*, d, R)``.
+    """
+    idx = antecedents.clamp_min(0).T  # (d, R)
+    out = mu.gather(-1, idx.expand(*mu.shape[:-1], idx.shape[-1]))  # (*, d, R)
+    missing = (antecedents < 0).T  # (d, R)
+    return torch.where(missing, torch.full_like(out, fill), out) if bool(missing.any()) else out
+
+
+def reduce_tnorm(mu_rules: torch.Tensor, tnorm: str = "product") -> torch.Tensor:
+    """Matching degrees of rules given each rule's label degree per input (eq. 3).
+
+    Shape:
+        mu_rules: ``(*, d, R)``; returns ``(*, R)``.
+    """
+    _tnorm_op(tnorm, TNORMS)
+    if tnorm == "min":
+        return mu_rules.amin(-2)
+    g = mu_rules.prod(-2)  # (*, R)
+    return g.pow(1.0 / mu_rules.shape[-2]) if tnorm == "geometric" else g
+
+
+def log_reduce_tnorm(log_mu_rules: torch.Tensor, tnorm: str = "product") -> torch.Tensor:
+    """:func:`reduce_tnorm` on log-degrees (sum, min or mean over the inputs).
+
+    Shape:
+        log_mu_rules: ``(*, d, R)``; returns ``(*, R)``.
+    """
+    _tnorm_op(tnorm, LOG_TNORMS)
+    if tnorm == "min":
+        return log_mu_rules.amin(-2)
+    return log_mu_rules.mean(-2) if tnorm == "geometric" else log_mu_rules.sum(-2)
 
 
 def normalize_firing(g: torch.Tensor, eps: Optional[float] = None) -> torch.Tensor:
@@ -135,6 +344,25 @@ def normalize_firing(g: torch.Tensor, eps: Optional[float] = None) -> torch.Tens
     fires = s > eps
     s_safe = torch.where(fires, s, torch.ones_like(s))
     return torch.where(fires, g / s_safe, torch.zeros_like(g))
+
+
+def normalize_log_firing(log_g: torch.Tensor) -> torch.Tensor:
+    """Fuzzy basis functions from log-firing: ``exp(log ĝ^j - logsumexp_j' log ĝ^j')``.
+
+    Equal to :func:`normalize_firing` of ``exp(log ĝ)`` wherever that is finite,
+    and also where every ``ĝ^j`` underflows in the working dtype (the largest
+    log-firing is subtracted first). Where no rule fires at all (every
+    ``log ĝ^j = -inf``, e.g. outside the support of triangular labels) the
+    result is all zeros with zero gradient, as in :func:`normalize_firing`.
+
+    Shape:
+        log_g: ``(*, R)``; returns ``(*, R)``.
+    """
+    top = log_g.detach().amax(-1, keepdim=True)  # (*, 1); the softmax does not depend on it
+    fires = torch.isfinite(top)
+    z = torch.exp(log_g - torch.where(fires, top, torch.zeros_like(top)))  # (*, R), max 1 where fires
+    s = z.sum(-1, keepdim=True)
+    return torch.where(fires, z / torch.where(fires, s, torch.ones_like(s)), torch.zeros_like(z))
 
 
 # ----------------------------------------------------------------------------
@@ -225,18 +453,58 @@ def gain_matrix(omega: torch.Tensor, g: torch.Tensor, bias: torch.Tensor) -> tor
     return (omega * g[..., None, None, :]).sum(-1) + bias  # (*, n, n)
 
 
-def consequent_sum(theta_c: torch.Tensor, alpha: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
-    """``F_i = -θ_i^{(ca)T} f̂ = Σ_j θ_{c,ij} ĝ_j - Σ_j α_ij f~_j`` (eq. 12, SPEC §2).
+def consequent_sum(theta_c: torch.Tensor, alpha: Optional[torch.Tensor], g: torch.Tensor) -> torch.Tensor:
+    """``F_i = -θ_i^{(ca)T} f̂ = Σ_j θ_{c,ij} ĝ_j - Σ_j α_ij f~_j`` (eq. 12).
 
-    ``θ_c = ω_ii c_u`` are the credit-weighted consequent centres. With
-    ``β = 1/ω`` the numerator of eq. (6) is ``Σ_j θ_{c,ij} ĝ_j - ½ Σ_j α^{(10)}_ij f~_j``,
-    so this ``α`` is ½ of eq. (10)'s spread difference (a reparametrisation).
+    The TSK defuzzifier (normalised weighted sum of the rule outputs) for
+    normalised firing ``ĝ``; ``α = None`` drops the spread-credit term (plain
+    TSK). In the paper ``θ_c = ω_ii c_u`` are the credit-weighted consequent
+    centres. With ``β = 1/ω`` the numerator of eq. (6) is
+    ``Σ_j θ_{c,ij} ĝ_j - ½ Σ_j α^{(10)}_ij f~_j``, so this ``α`` is ½ of eq. (10)'s
+    spread difference (a reparametrisation). In a TSK model ``θ_c`` are the rule
+    outputs: constants (zero order) or :func:`linear_consequents` (first order).
 
     Shape:
-        theta_c, alpha: ``(*, n, m)``; g: ``(*, m)``; returns ``(*, n)``.
+        theta_c: ``(*, n, m)`` (TSK: ``(*, o, R)``); alpha: same or None;
+        g: ``(*, m)``; returns ``(*, n)``.
     """
+    if alpha is None:
+        return (theta_c * g[..., None, :]).sum(-1)  # (*, o)
     ft = spread_regressor(g)  # (*, m)
     return (theta_c * g[..., None, :] - alpha * ft[..., None, :]).sum(-1)  # (*, n)
+
+
+def linear_consequents(theta: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """First-order (linear) rule outputs ``c_oj(x) = Σ_k θ_ojk x_k + θ_oj,d`` (TSK/ANFIS).
+
+    The last entry of each rule's row is the constant term.
+
+    Shape:
+        theta: ``(*batch, o, R, d + 1)``; x: ``(*, d)`` (``*`` ending in ``*batch``);
+        returns ``(*, o, R)``.
+    """
+    return torch.einsum("...ork,...k->...or", theta[..., :-1], x) + theta[..., -1]
+
+
+def tsk_regressor(g: torch.Tensor, x: Optional[torch.Tensor] = None, spread: bool = False) -> torch.Tensor:
+    """Design row of a TSK output, linear in the consequent parameters.
+
+    Zero order (``x=None``): ``φ = ĝ``, so ``y_o = φ · θ_o`` with ``θ: (o, R)``.
+    First order: ``φ = vec(ĝ_j [x, 1])`` (rule-major), so ``y_o = φ · vec(θ_o)``
+    with ``θ: (o, R, d + 1)`` as in :func:`linear_consequents`. ``spread=True``
+    appends ``-f~`` (eq. 12), whose coefficients are the spread credits ``α``.
+    The least-squares step of hybrid learning solves for these coefficients.
+
+    Shape:
+        g: ``(*, R)``; x: ``(*, d)`` or None; returns ``(*, P)`` with
+        ``P = R`` or ``R (d + 1)``, plus ``R`` with ``spread``.
+    """
+    if x is None:
+        phi = g
+    else:
+        x1 = torch.cat([x, torch.ones_like(x[..., :1])], -1)  # (*, d + 1)
+        phi = (g.unsqueeze(-1) * x1.unsqueeze(-2)).flatten(-2)  # (*, R (d + 1))
+    return torch.cat([phi, -spread_regressor(g)], -1) if spread else phi
 
 
 def centre_average(

@@ -11,7 +11,15 @@ Every family takes ``batch_shape``: its parameters then have shape
 input checks (shape, dtype, finiteness; the finiteness check syncs with the
 host) in hot loops.
 
-Shape symbols: ``B`` batch of controllers, ``d = 2n`` rule inputs, ``L`` labels.
+Every family also has ``log_forward(x) = log mu`` for log-domain firing: in
+closed form where one exists (sigmoid, Gaussian, bells: no underflow), else the
+log of the degrees with ``log 0 = -inf`` (triangular, trapezoidal, Pi, S, Z).
+
+Init values broadcast to ``(d, L)``, or to ``(*batch_shape, d, L)`` to start
+each batch element from its own labels (for example per-seed cluster centres).
+
+Shape symbols: ``B`` batch of controllers (or models), ``d`` rule inputs
+(``2n`` in the controller), ``L`` labels.
 """
 from __future__ import annotations
 
@@ -29,6 +37,11 @@ __all__ = [
     "Gaussian",
     "GeneralizedBell",
     "PartitionBell",
+    "Triangular",
+    "Trapezoidal",
+    "PiShaped",
+    "SShaped",
+    "ZShaped",
     "LabelSet",
     "paper_labels",
     "MEMBERSHIPS",
@@ -63,13 +76,15 @@ class _Family(nn.Module):
         self.num_labels = L
         self.batch_shape = torch.Size(batch_shape)
         self.validate = validate
-        for k, v in inits.items():
-            try:
-                v = torch.broadcast_to(v, (d, L)).clone()  # (d, L)
-            except RuntimeError:
-                raise ConfigError(f"{k} must broadcast to (d, L) = ({d}, {L}), got {tuple(v.shape)}") from None
-            self.register_buffer(f"_{k}0", v, persistent=False)
         self._shape = (*self.batch_shape, d, L)
+        for k, v in inits.items():
+            target = (d, L) if v.dim() <= 2 else self._shape
+            try:
+                v = torch.broadcast_to(v, target).clone()  # (d, L) or (*batch_shape, d, L)
+            except RuntimeError:
+                raise ConfigError(f"{k} must broadcast to (d, L) = ({d}, {L}) or (*batch_shape, d, L) = "
+                                  f"{self._shape}, got {tuple(v.shape)}") from None
+            self.register_buffer(f"_{k}0", v, persistent=False)
 
     def _param(self, **fk) -> nn.Parameter:
         return nn.Parameter(torch.empty(self._shape, **fk))
@@ -77,6 +92,14 @@ class _Family(nn.Module):
     def _check(self, x: torch.Tensor) -> None:
         if self.validate:
             check_input("x", x, (self.d,), "(*, d)")
+
+    def _positive(self, name: str) -> None:
+        if not bool((getattr(self, f"_{name}0") > 0).all()):
+            raise ConfigError(f"{type(self).__name__} {name}s must be > 0 (kept positive by a softplus)")
+
+    def log_forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``log mu``: ``(*, d) -> (*, d, L)``, ``-inf`` where a degree is exactly 0."""
+        return Fn.safe_log(self(x))
 
     def extra_repr(self) -> str:
         return f"d={self.d}, num_labels={self.num_labels}, batch_shape={tuple(self.batch_shape)}"
@@ -122,6 +145,10 @@ class Sigmoid(_Family):
         self._check(x)
         return Fn.sigmoid_membership(x, self.centre, self.slope)
 
+    def log_forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        return Fn.log_sigmoid_membership(x, self.centre, self.slope)
+
 
 class Gaussian(_Family):
     """Gaussian labels ``mu(r) = exp(-((r - c)/σ)^2)`` (eq. 8 has ``σ = 1``).
@@ -153,6 +180,10 @@ class Gaussian(_Family):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check(x)
         return Fn.gaussian_membership(x, self.centre, self.width)
+
+    def log_forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        return Fn.log_gaussian_membership(x, self.centre, self.width)
 
 
 class GeneralizedBell(_Family):
@@ -192,6 +223,10 @@ class GeneralizedBell(_Family):
         self._check(x)
         return Fn.generalized_bell_membership(x, self.centre, self.width, self.shape)
 
+    def log_forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        return Fn.log_generalized_bell_membership(x, self.centre, self.width, self.shape)
+
 
 class PartitionBell(Gaussian):
     """Bell labels that form a partition of unity, eq. (9): ``Σ_l mu_l(r) = 1``.
@@ -208,6 +243,129 @@ class PartitionBell(Gaussian):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check(x)
         return Fn.partition_bell_membership(x, self.centre, self.width)
+
+    def log_forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        return Fn.log_partition_bell_membership(x, self.centre, self.width)
+
+
+class _SpreadFamily(_Family):
+    """A family with a free centre and positive spread parameters ``names`` (softplus)."""
+
+    _spreads: tuple = ()
+
+    def __init__(self, d: int, init: dict, batch_shape, validate, device, dtype) -> None:
+        super().__init__(d, init, batch_shape, validate, device, dtype)
+        fk = {"device": self._centre0.device, "dtype": self._centre0.dtype}
+        for name in self._spreads:
+            self._positive(name)
+        self.centre = self._param(**fk)
+        for name in self._spreads:
+            setattr(self, f"raw_{name}", self._param(**fk))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        with torch.no_grad():
+            self.centre.copy_(self._centre0.expand(self._shape))
+            for name in self._spreads:
+                getattr(self, f"raw_{name}").copy_(_inv_softplus(getattr(self, f"_{name}0")).expand(self._shape))
+
+    def _value(self, name: str) -> torch.Tensor:
+        return nn.functional.softplus(getattr(self, f"raw_{name}"))
+
+
+class Triangular(_SpreadFamily):
+    """Triangular labels: apex 1 at ``c``, feet at ``c - s_l`` and ``c + s_r``.
+
+    ``s_l = softplus(raw_left)``, ``s_r = softplus(raw_right)``; see
+    :func:`neurofuzzy.functional.triangular_membership`.
+
+    Shape:
+        x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+    """
+
+    _spreads = ("left", "right")
+
+    def __init__(self, d: int, centres, left=1.0, right=None, batch_shape: Sequence[int] = (), *,
+                 validate: bool = True, device=None, dtype=None) -> None:
+        super().__init__(d, {"centre": centres, "left": left, "right": left if right is None else right},
+                         batch_shape, validate, device, dtype)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        return Fn.triangular_membership(x, self.centre, self._value("left"), self._value("right"))
+
+
+class Trapezoidal(_SpreadFamily):
+    """Trapezoidal labels: 1 on ``[c - h, c + h]``, linear feet over ``s_l``, ``s_r``.
+
+    ``h = softplus(raw_core)``; see :func:`neurofuzzy.functional.trapezoidal_membership`.
+
+    Shape:
+        x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+    """
+
+    _spreads = ("core", "left", "right")
+
+    def __init__(self, d: int, centres, core=0.5, left=1.0, right=None, batch_shape: Sequence[int] = (), *,
+                 validate: bool = True, device=None, dtype=None) -> None:
+        super().__init__(d, {"centre": centres, "core": core, "left": left,
+                             "right": left if right is None else right}, batch_shape, validate, device, dtype)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        return Fn.trapezoidal_membership(x, self.centre, self._value("core"), self._value("left"),
+                                         self._value("right"))
+
+
+class PiShaped(Trapezoidal):
+    """Pi-shaped labels: the smooth (quadratic-spline) counterpart of :class:`Trapezoidal`.
+
+    See :func:`neurofuzzy.functional.pi_membership`.
+
+    Shape:
+        x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        return Fn.pi_membership(x, self.centre, self._value("core"), self._value("left"), self._value("right"))
+
+
+class SShaped(_SpreadFamily):
+    """S-shaped labels: 0 below ``c - w``, ½ at ``c``, 1 above ``c + w``; ``w = softplus(raw_width)``.
+
+    See :func:`neurofuzzy.functional.s_membership`.
+
+    Shape:
+        x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+    """
+
+    _spreads = ("width",)
+
+    def __init__(self, d: int, centres, widths=1.0, batch_shape: Sequence[int] = (), *,
+                 validate: bool = True, device=None, dtype=None) -> None:
+        super().__init__(d, {"centre": centres, "width": widths}, batch_shape, validate, device, dtype)
+
+    @property
+    def width(self) -> torch.Tensor:
+        return self._value("width")
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        return Fn.s_membership(x, self.centre, self.width)
+
+
+class ZShaped(SShaped):
+    """Z-shaped labels, the mirror image of :class:`SShaped` (1 below ``c - w``, 0 above ``c + w``).
+
+    Shape:
+        x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        return Fn.z_membership(x, self.centre, self.width)
 
 
 class LabelSet(nn.Module):
@@ -248,6 +406,11 @@ class LabelSet(nn.Module):
         mu = torch.cat([f(x) for f in self.families], dim=-1)  # (*, d, L)
         return mu.index_select(-1, self.order)
 
+    def log_forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``log mu`` of every family, same order. Shape: ``(*, d) -> (*, d, L)``."""
+        lmu = torch.cat([f.log_forward(x) for f in self.families], dim=-1)  # (*, d, L)
+        return lmu.index_select(-1, self.order)
+
     def extra_repr(self) -> str:
         return f"d={self.d}, num_labels={self.num_labels}, order={self.order.tolist()}"
 
@@ -274,4 +437,9 @@ MEMBERSHIPS = {
     "gaussian": Gaussian,
     "generalized_bell": GeneralizedBell,
     "partition_bell": PartitionBell,
+    "triangular": Triangular,
+    "trapezoidal": Trapezoidal,
+    "pi": PiShaped,
+    "s": SShaped,
+    "z": ZShaped,
 }

@@ -1,7 +1,7 @@
 """Defuzzification layer of Fig. 3: the computed-torque form of eq. (6), eq. (12)."""
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Optional, Sequence
 
 import torch
 from torch import nn
@@ -9,6 +9,7 @@ from torch import nn
 from .. import functional as Fn
 from .._checks import check_input
 from ..errors import ConfigError
+from ..tsk.guards import check_rule_memory
 
 
 class DefuzzificationLayer(nn.Module):
@@ -25,6 +26,12 @@ class DefuzzificationLayer(nn.Module):
         n: joints; m: x-rules; bias: ``C`` (paper Sec. 6: ``c_ij = 1``).
         on_singular, rcond: see :func:`neurofuzzy.functional.solve_gain`.
         validate: check input shapes, dtypes and finiteness (host sync); off in hot loops.
+        max_bytes: memory limit of ``ω``, checked before allocating
+            (:func:`~neurofuzzy.tsk.guards.check_rule_memory`).
+
+    This is the robot-specific defuzzifier of eq. (12) (a matrix gain solved
+    for the torque); the generic TSK defuzzifier, a normalised weighted sum,
+    is :func:`~neurofuzzy.functional.consequent_sum`.
 
     Shape:
         g: ``(*, m)``; F, h: ``(*, n)``; returns u: ``(*, n)``.
@@ -32,10 +39,11 @@ class DefuzzificationLayer(nn.Module):
 
     def __init__(self, n: int, m: int, batch_shape: Sequence[int] = (), bias=1.0, device=None,
                  dtype=None, on_singular: str = "raise", *, rcond: float = 1e-8,
-                 validate: bool = True) -> None:
+                 validate: bool = True, max_bytes: Optional[int] = None) -> None:
         super().__init__()
         if n < 1 or m < 1:
             raise ConfigError(f"n, m must be >= 1, got {n}, {m}")
+        check_rule_memory(m, n * n, batch_shape, dtype, what="DefuzzificationLayer (omega)", max_bytes=max_bytes)
         if on_singular not in ("raise", "nan"):
             raise ConfigError(f"on_singular must be 'raise' or 'nan', got {on_singular!r}")
         self.n, self.m = n, m

@@ -9,6 +9,7 @@ from torch import nn
 from .. import functional as Fn
 from .._checks import check_input
 from ..errors import ConfigError
+from ..tsk.guards import check_rule_memory
 
 
 class Implication(NamedTuple):
@@ -41,6 +42,11 @@ class ImplicationLayer(nn.Module):
         n: joints; m: x-rules; num_error_rules: ``m_e``.
         kp, kv: initial TS gains (paper Sec. 6: 100, 65).
         validate: check input shapes, dtypes and finiteness (host sync); off in hot loops.
+        max_bytes: memory limit of ``θ_c`` and ``α`` together, checked before allocating
+            (:func:`~neurofuzzy.tsk.guards.check_rule_memory`).
+
+    ``F`` is the generic zero-order TSK output with the spread-credit term,
+    :func:`~neurofuzzy.functional.consequent_sum`, as in :class:`neurofuzzy.tsk.Consequent`.
 
     Shape:
         g: ``(*, m)``; e: ``(*, n, 2)``; qdd_ref: ``(*, n)``; g_e: ``(*, n, m_e)``
@@ -49,10 +55,12 @@ class ImplicationLayer(nn.Module):
 
     def __init__(self, n: int, m: int, batch_shape: Sequence[int] = (), num_error_rules: int = 1,
                  device=None, dtype=None, *, kp: float = 100.0, kv: float = 65.0,
-                 validate: bool = True) -> None:
+                 validate: bool = True, max_bytes: Optional[int] = None) -> None:
         super().__init__()
         if n < 1 or m < 1 or num_error_rules < 1:
             raise ConfigError(f"n, m, num_error_rules must be >= 1, got {n}, {m}, {num_error_rules}")
+        check_rule_memory(m, 2 * n, batch_shape, dtype, what="ImplicationLayer (theta_c, alpha)",
+                          max_bytes=max_bytes)
         self.n, self.m, self.num_error_rules = n, m, num_error_rules
         self.batch_shape = torch.Size(batch_shape)
         self.kp, self.kv = float(kp), float(kv)

@@ -3,18 +3,19 @@ from __future__ import annotations
 
 from typing import Optional
 
-import torch
 from torch import nn
 
-from .. import functional as Fn
-from ..errors import ConfigError
+from ..tsk.antecedent import Antecedent
+from ..tsk.rules import GridRules
 
 
-class RuleMatchingLayer(nn.Module):
+class RuleMatchingLayer(Antecedent):
     """Rule matching (Sec. 3.2, eqs. 3, 4, 8): ``ĝ^j = T(A_1^j(x_1), ..., A_d^j(x_d))``.
 
-    Every rule takes one label per input (grid partition), ``m = L**d`` rules,
-    rule ``j`` <-> labels ``(l_1, ..., l_d)`` with ``l_1`` most significant
+    The generic :class:`~neurofuzzy.tsk.Antecedent` with the grid rule base and
+    linear-domain firing (the paper's computation). Every rule takes one label
+    per input (grid partition), ``m = L**d`` rules, rule ``j`` <-> labels
+    ``(l_1, ..., l_d)`` with ``l_1`` most significant
     (``j = Σ_k l_k L^(d-1-k)``, see :func:`neurofuzzy.functional.rule_firing`).
 
     ``normalize=True`` (default) returns fuzzy basis functions ``ĝ / Σ_j ĝ^j``.
@@ -29,9 +30,10 @@ class RuleMatchingLayer(nn.Module):
     Args:
         membership: module mapping ``(*, d) -> (*, d, L)`` with attributes ``d``
             and ``num_labels`` (e.g. :func:`neurofuzzy.membership.paper_labels`).
-        tnorm: ``"product"`` (paper) or ``"min"``.
+        tnorm: ``"product"`` (paper), ``"min"`` or ``"geometric"``.
         normalize: return normalised firing strengths.
         eps: normalisation guard, see :func:`neurofuzzy.functional.normalize_firing`.
+        firing: ``"linear"`` (paper), ``"log"`` or ``"auto"``, see :mod:`neurofuzzy.tsk.antecedent`.
 
     Input validation is done by ``membership`` (its ``validate`` flag).
 
@@ -40,27 +42,9 @@ class RuleMatchingLayer(nn.Module):
     """
 
     def __init__(self, membership: nn.Module, tnorm: str = "product", normalize: bool = True,
-                 eps: Optional[float] = None) -> None:
-        super().__init__()
-        if tnorm not in Fn.TNORMS:
-            raise ConfigError(f"tnorm must be one of {sorted(Fn.TNORMS)}, got {tnorm!r}")
-        self.membership = membership
-        self.tnorm = tnorm
-        self.normalize = normalize
-        self.eps = eps
-
-    @property
-    def num_rules(self) -> int:
-        """``m = L**d``."""
-        return self.membership.num_labels ** self.membership.d
-
-    def raw_firing(self, x: torch.Tensor) -> torch.Tensor:
-        """Unnormalised matching degrees. Shape: ``(*, d) -> (*, m)``."""
-        return Fn.rule_firing(self.membership(x), self.tnorm)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        g = self.raw_firing(x)  # (*, m)
-        return Fn.normalize_firing(g, self.eps) if self.normalize else g
+                 eps: Optional[float] = None, *, firing: str = "linear", max_bytes: Optional[int] = None) -> None:
+        super().__init__(membership, GridRules(), tnorm=tnorm, normalize=normalize, firing=firing, eps=eps,
+                         max_bytes=max_bytes)
 
     def extra_repr(self) -> str:
         return f"num_rules={self.num_rules}, tnorm={self.tnorm!r}, normalize={self.normalize}"
