@@ -10,11 +10,14 @@ from .disturbances import DISTURBANCES, FunctionDisturbance, NoDisturbance, Pape
 from .errors import ConfigError, NonFiniteError, ShapeError, SingularGainError
 from .integrators import INTEGRATORS
 from .layers import DefuzzificationLayer, Implication, ImplicationLayer, InputLayer, LayerInput, RuleMatchingLayer
-from .membership import MEMBERSHIPS, Gaussian, GeneralizedBell, LabelSet, PartitionBell, Sigmoid, paper_labels
+from .membership import (MEMBERSHIPS, Gaussian, GeneralizedBell, LabelSet, PartitionBell, PiShaped, Sigmoid,
+                         SShaped, Trapezoidal, Triangular, ZShaped, paper_labels)
 from .riccati import InfeasibleAttenuationError, attenuation_bound, solve_attenuation_riccati
 from .robots import ROBOTS, PlanarArm, TwoLinkArm, make_robot
 from .simulation import Divergence, SimulationResult, simulate
 from .trajectories import TRAJECTORIES, PaperTrajectory, QuinticTrajectory, Reference, SinusoidTrajectory
+from .tsk import (TSK, Antecedent, ClusterRules, Consequent, GridRules, RuleBaseTooLargeError, RuleList, TSKConfig,
+                  ZeroFiringWarning, fit_adam, fit_hybrid, load_model, rules_as_text, save_model, tsk_from_data)
 
 __version__ = "0.1.0"
 
@@ -27,4 +30,16 @@ __all__ = [
     "Sigmoid", "SimulationResult", "SingularGainError", "SinusoidTrajectory", "SlotineLiController",
     "TRAJECTORIES", "TwoLinkArm", "__version__", "attenuation_bound", "functional", "make_robot",
     "paper_adaptation_weights", "paper_labels", "resolve_rho", "simulate", "solve_attenuation_riccati",
+    "Antecedent", "ClusterRules", "Consequent", "GridRules", "PiShaped", "RuleBaseTooLargeError", "RuleList",
+    "SShaped", "TSK", "TSKConfig", "TSKRegressor", "Trapezoidal", "Triangular", "ZShaped", "ZeroFiringWarning",
+    "fit_adam", "fit_hybrid", "load_model", "rules_as_text", "save_model", "tsk_from_data",
 ]
+
+
+def __getattr__(name):
+    """``neurofuzzy.TSKRegressor`` is loaded on first use: it needs the optional scikit-learn."""
+    if name == "TSKRegressor":
+        from .tsk.estimator import TSKRegressor
+
+        return TSKRegressor
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
