@@ -1,0 +1,301 @@
+"""Benchmarks of the TSK / ANFIS toolkit (neurofuzzy.tsk), with highFIS and xanfis side by side.
+
+Tasks (each printed as a markdown table; the last line of output is one JSON object):
+
+1. **Mackey-Glass, Jang's setup.** τ = 17, x(0) = 1.2, x(t) = 0 for t < 0,
+   integrated by RK4 with step 0.1 (the delayed value linearly interpolated at
+   the half step), sampled at integer t. Inputs x(t-18), x(t-12), x(t-6), x(t)
+   → x(t+6) for t = 118..1117; the first 500 pairs train, the last 500 check.
+   16 rules (2 generalised-bell labels per input, grid), first order, hybrid
+   learning. Deterministic (grid init, least squares, full-batch Adam), so one
+   run. Reports the checking RMSE at the end, the best over the epochs, and the
+   wall time until the checking RMSE first reached the target 0.0015 (if it did).
+2. **Friedman #1** (``make_friedman1``, noise 0, 1000 training / 500 test
+   samples), d = 10 and d = 20, 20 cluster rules (k-means), first order, the
+   geometric-mean t-norm (HTSK), hybrid learning. All seeds are trained at once
+   as ``batch_shape=(S,)``. Peers with the same rule count, one fit per seed:
+   highFIS ``HTSKRegressor(n_mfs=20, mf_init="kmeans")`` (one rule per cluster)
+   and xanfis ``AnfisRegressor(num_rules=20)``; both get standardised inputs and
+   targets. Median and [min, max] over the seeds.
+3. **Speed per epoch** against highFIS on the same model (HTSK, d = 10, 20
+   cluster rules, N = 1000, full-batch Adam, no per-epoch evaluation): best of
+   ``--repeats`` runs.
+4. **64 models at once**: 64 independent models (the Mackey-Glass model; the
+   Friedman d = 10 model with 64 cluster seeds) trained as ``batch_shape=(64,)``
+   against 64 sequential fits from the same initial parameters, by hybrid
+   learning and by full-batch Adam; also the largest difference between the
+   two results (they compute the same thing).
+
+Usage::
+
+    python benchmarks/tsk_benchmark.py            # everything (about 15-20 minutes on 2 busy cores)
+    python benchmarks/tsk_benchmark.py --quick    # small sizes, a minute or two
+    python benchmarks/tsk_benchmark.py --no-peers # without highFIS/xanfis
+
+Threads default to 1 (``--threads``) because the machine is shared: every
+timing is taken in this one process, ours and the peers' alike.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import statistics
+import time
+import warnings
+
+import numpy as np
+import torch
+
+from neurofuzzy.tsk import fit_adam, fit_hybrid, rmse, tsk_from_data
+
+TARGET_MG = 0.0015
+
+
+def mackey_glass(t_end: int, tau: float = 17.0, dt: float = 0.1, x0: float = 1.2) -> torch.Tensor:
+    """x(t) at t = 0, 1, ..., t_end of dx/dt = 0.2 x(t-τ)/(1 + x(t-τ)^10) - 0.1 x(t), x(t<0) = 0."""
+    lag, sub = int(round(tau / dt)), int(round(1 / dt))
+    x = [x0]
+
+    def f(xt, xl):
+        return 0.2 * xl / (1.0 + xl ** 10) - 0.1 * xt
+
+    for i in range(t_end * sub):
+        a = x[i - lag] if i >= lag else 0.0
+        c = x[i - lag + 1] if i - lag + 1 >= 0 else 0.0
+        b, xt = 0.5 * (a + c), x[i]
+        k1 = f(xt, a)
+        k2 = f(xt + 0.5 * dt * k1, b)
+        k3 = f(xt + 0.5 * dt * k2, b)
+        k4 = f(xt + dt * k3, c)
+        x.append(xt + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
+    return torch.tensor(x[::sub], dtype=torch.float64)
+
+
+def mg_data():
+    s = mackey_glass(1200)
+    t = torch.arange(118, 1118)
+    X = torch.stack([s[t - 18], s[t - 12], s[t - 6], s[t]], 1)
+    Y = s[t + 6]
+    return X[:500], Y[:500], X[500:], Y[500:]
+
+
+def n_params(model) -> int:
+    per = math.prod(model.batch_shape) if len(model.batch_shape) else 1
+    return sum(p.numel() for p in model.parameters()) // per
+
+
+def med_range(v) -> str:
+    v = [float(a) for a in v]
+    return f"{statistics.median(v):.4g} [{min(v):.4g}, {max(v):.4g}]"
+
+
+def task_mackey_glass(epochs: int, lr: float) -> dict:
+    xtr, ytr, xte, yte = mg_data()
+    model = tsk_from_data(xtr, ytr, rules="grid", num_labels=2, membership="generalized_bell", firing="linear")
+    reached = {}
+
+    def cb(epoch, h):
+        if "epoch" not in reached and float(h.val_rmse[-1]) <= TARGET_MG:
+            reached.update(epoch=epoch + 1, wall_s=h.wall_s[-1])
+        return False
+
+    t0 = time.perf_counter()
+    h = fit_hybrid(model, xtr, ytr, epochs=epochs, lr=lr, x_val=xte, y_val=yte, callback=cb)
+    wall = time.perf_counter() - t0
+    val = h.stacked("val_rmse")
+    row = {"train_rmse": float(rmse(model, xtr, ytr)), "check_rmse": float(rmse(model, xte, yte)),
+           "best_check_rmse": float(val.min()), "best_epoch": int(val.argmin()) + 1, "rules": model.num_rules,
+           "params": n_params(model), "epochs": epochs, "wall_s": wall,
+           "target_check_rmse": TARGET_MG, "reached_epoch": reached.get("epoch"),
+           "wall_s_to_target": reached.get("wall_s")}
+    print(f"\n**Mackey-Glass** (Jang's setup, 16 rules, first order, hybrid, {epochs} epochs, lr {lr})\n")
+    print("| model | rules | params | train RMSE | checking RMSE | best checking RMSE (epoch) | wall s | "
+          "epochs / wall s to checking RMSE <= 0.0015 |")
+    print("|---|---:|---:|---:|---:|---:|---:|---|")
+    to = "not reached" if row["reached_epoch"] is None else f"{row['reached_epoch']} / {row['wall_s_to_target']:.1f}"
+    print(f"| neurofuzzy TSK (hybrid) | {row['rules']} | {row['params']} | {row['train_rmse']:.4g} | "
+          f"{row['check_rmse']:.4g} | {row['best_check_rmse']:.4g} ({row['best_epoch']}) | {wall:.1f} | {to} |")
+    print("| Jang (1993), as published | 16 | 104 | 0.0016 | 0.0015 | | | |")
+    return row
+
+
+def friedman(d: int):
+    from sklearn.datasets import make_friedman1
+
+    X, y = make_friedman1(1500, n_features=d, noise=0.0, random_state=0)
+    return (torch.tensor(X[:1000]), torch.tensor(y[:1000]), torch.tensor(X[1000:]), torch.tensor(y[1000:]))
+
+
+def _std(xtr, ytr, xte):
+    xm, xs = xtr.mean(0), xtr.std(0)
+    ym, ys = ytr.mean(), ytr.std()
+    return ((xtr - xm) / xs).numpy(), ((ytr - ym) / ys).numpy(), ((xte - xm) / xs).numpy(), float(ym), float(ys)
+
+
+def peer_highfis(xtr, ytr, xte, yte, seed, epochs, lr=0.01):
+    import highfis
+
+    a, b, c, ym, ys = _std(xtr, ytr, xte)
+    t0 = time.perf_counter()
+    m = highfis.HTSKRegressor(n_mfs=20, mf_init="kmeans", random_state=seed, epochs=epochs, learning_rate=lr,
+                              verbose=False).fit(a, b)
+    wall = time.perf_counter() - t0
+    p = m.predict(c) * ys + ym
+    tr = m.predict(a) * ys + ym
+    nparam = sum(q.numel() for q in m.model_.parameters()) if hasattr(m, "model_") else None
+    return {"train_rmse": float(np.sqrt(np.mean((tr - ytr.numpy()) ** 2))),
+            "test_rmse": float(np.sqrt(np.mean((p - yte.numpy()) ** 2))), "wall_s": wall, "params": nparam}
+
+
+def peer_xanfis(xtr, ytr, xte, yte, seed, epochs):
+    import xanfis
+
+    a, b, c, ym, ys = _std(xtr, ytr, xte)
+    t0 = time.perf_counter()
+    m = xanfis.AnfisRegressor(num_rules=20, mf_class="Gaussian", epochs=epochs, batch_size=64,
+                              optim_params={"lr": 0.01}, early_stopping=False, verbose=False, seed=seed)
+    m.fit(a, b.reshape(-1, 1))
+    wall = time.perf_counter() - t0
+    p = m.predict(c).ravel() * ys + ym
+    tr = m.predict(a).ravel() * ys + ym
+    nparam = sum(q.numel() for q in m.network.parameters()) if hasattr(m, "network") else None
+    return {"train_rmse": float(np.sqrt(np.mean((tr - ytr.numpy()) ** 2))),
+            "test_rmse": float(np.sqrt(np.mean((p - yte.numpy()) ** 2))), "wall_s": wall, "params": nparam}
+
+
+def task_friedman(d: int, seeds: int, peer_seeds: int, epochs: int, peer_epochs: dict, peers: dict) -> dict:
+    xtr, ytr, xte, yte = friedman(d)
+    model = tsk_from_data(xtr, ytr, rules="cluster", num_rules=20, tnorm="geometric", batch_shape=(seeds,), seed=0)
+    t0 = time.perf_counter()
+    fit_hybrid(model, xtr, ytr, epochs=epochs, lr=0.01, log_every=0)
+    wall = time.perf_counter() - t0
+    ours = {"train_rmse": rmse(model, xtr, ytr).tolist(), "test_rmse": rmse(model, xte, yte).tolist(),
+            "rules": model.num_rules, "params": n_params(model), "seeds": seeds, "epochs": epochs,
+            "wall_s_all_seeds": wall}
+    out = {"neurofuzzy": ours}
+    print(f"\n**Friedman #1, d = {d}** (1000 train / 500 test, noise 0, 20 rules; median [min, max] over seeds)\n")
+    print("| model | seeds | epochs | params | train RMSE | test RMSE | wall s per fit |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    print(f"| neurofuzzy TSK, HTSK t-norm, hybrid (all seeds in one batch) | {seeds} | {epochs} | {ours['params']} | "
+          f"{med_range(ours['train_rmse'])} | {med_range(ours['test_rmse'])} | {wall / seeds:.2f} |")
+    for name, fn in peers.items():
+        runs = [fn(xtr, ytr, xte, yte, s, peer_epochs[name]) for s in range(peer_seeds)]
+        out[name] = {"train_rmse": [r["train_rmse"] for r in runs], "test_rmse": [r["test_rmse"] for r in runs],
+                     "wall_s": [r["wall_s"] for r in runs], "params": runs[0]["params"], "rules": 20,
+                     "seeds": peer_seeds, "epochs": peer_epochs[name]}
+        print(f"| {name} | {peer_seeds} | {peer_epochs[name]} | {runs[0]['params']} | "
+              f"{med_range(out[name]['train_rmse'])} | {med_range(out[name]['test_rmse'])} | "
+              f"{statistics.median(out[name]['wall_s']):.2f} |")
+    return out
+
+
+def task_speed(epochs: int, repeats: int, with_highfis: bool) -> dict:
+    xtr, ytr, _, _ = friedman(10)
+    a, b, _, _, _ = _std(xtr, ytr, xtr)
+    ours, theirs = [], []
+    for _ in range(repeats):  # alternate the two, so both see the same machine load
+        model = tsk_from_data(xtr.float(), ytr.float(), rules="cluster", num_rules=20, tnorm="geometric",
+                              firing="log", seed=0)
+        t0 = time.perf_counter()
+        fit_adam(model, xtr.float(), ytr.float(), epochs=epochs, lr=0.01, log_every=0)
+        ours.append((time.perf_counter() - t0) / epochs)
+        if with_highfis:
+            import highfis
+
+            m = highfis.HTSKRegressor(n_mfs=20, mf_init="kmeans", random_state=0, epochs=epochs, batch_size=None,
+                                      eval_metrics_every=0, verbose=False)
+            t0 = time.perf_counter()
+            m.fit(a.astype(np.float32), b.astype(np.float32))
+            theirs.append((time.perf_counter() - t0) / epochs)
+    out = {"neurofuzzy_ms_per_epoch": 1e3 * min(ours)}
+    print(f"\n**Speed per epoch** (HTSK, d = 10, 20 cluster rules, N = 1000, full-batch Adam, float32, "
+          f"{epochs} epochs, best of {repeats}, alternating)\n")
+    print("| library | ms / epoch |")
+    print("|---|---:|")
+    print(f"| neurofuzzy (training only; cluster init before) | {out['neurofuzzy_ms_per_epoch']:.2f} |")
+    if with_highfis:
+        out["highfis_ms_per_epoch"] = 1e3 * min(theirs)
+        print(f"| highFIS (whole fit incl. its k-means, divided by epochs) | {out['highfis_ms_per_epoch']:.2f} |")
+    return out
+
+
+def task_batched(models: int, epochs: int, device: str) -> dict:
+    problems = {
+        "Mackey-Glass (16 grid rules, d = 4, N = 500)":
+            (mg_data()[:2], dict(rules="grid", num_labels=2, membership="generalized_bell", firing="linear")),
+        "Friedman #1 (20 cluster rules, d = 10, N = 1000)":
+            (friedman(10)[:2], dict(rules="cluster", num_rules=20, tnorm="geometric", seed=0)),
+    }
+    out = {"models": models, "epochs": epochs, "device": device}
+    print(f"\n**{models} models at once** ({epochs} epochs, float64, {device}; every model from its own initial "
+          f"parameters: cluster seeds, or the same grid)\n")
+    print("| problem | training | {m} sequential fits, wall s | one fit with batch_shape=({m},), wall s | speed-up | "
+          "largest difference |".format(m=models))
+    print("|---|---|---:|---:|---:|---:|")
+    for prob, ((xtr, ytr), kw) in problems.items():
+        xtr, ytr = xtr.to(device), ytr.to(device)
+        init = tsk_from_data(xtr, ytr, batch_shape=(models,), **kw).state_dict()
+        for name, fit in (("hybrid", fit_hybrid), ("adam", fit_adam)):
+            batched = tsk_from_data(xtr, ytr, batch_shape=(models,), **kw)
+            batched.load_state_dict(init)
+            t0 = time.perf_counter()
+            fit(batched, xtr, ytr, epochs=epochs, lr=0.01, log_every=0)
+            t_batch = time.perf_counter() - t0
+            diff, t_seq = 0.0, 0.0
+            for b in range(models):
+                single = tsk_from_data(xtr, ytr, **{k: v for k, v in kw.items()})
+                single.load_state_dict({k: (v[b] if k.startswith(("antecedent", "consequent")) else v)
+                                        for k, v in init.items()})
+                t0 = time.perf_counter()
+                fit(single, xtr, ytr, epochs=epochs, lr=0.01, log_every=0)
+                t_seq += time.perf_counter() - t0
+                with torch.no_grad():
+                    diff = max(diff, float((single(xtr) - batched(xtr)[:, b]).abs().max()))
+            print(f"| {prob} | {name} | {t_seq:.2f} | {t_batch:.2f} | {t_seq / t_batch:.2f} | {diff:.3g} |")
+            out[f"{prob.split(' (')[0]} {name}"] = {"sequential_s": t_seq, "batched_s": t_batch,
+                                                     "speedup": t_seq / t_batch, "max_abs_diff": diff}
+    return out
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes (a minute or two)")
+    ap.add_argument("--no-peers", action="store_true", help="skip highFIS and xanfis even where installed")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--seeds", type=int, default=5, help="seeds of our Friedman runs (trained as one batch)")
+    ap.add_argument("--peer-seeds", type=int, default=3, help="seeds of each peer's Friedman runs")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of the speed measurement (best kept)")
+    ap.add_argument("--device", default="cpu", help="device of the batched-models task (e.g. cuda)")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)])  # torch's one-time optimizer imports, outside the timings
+    warnings.filterwarnings("ignore", category=UserWarning)
+    q = args.quick
+    peers = {}
+    if not args.no_peers:
+        try:
+            import highfis  # noqa: F401
+            peers["highFIS HTSKRegressor"] = peer_highfis
+        except ImportError:
+            print("highfis not installed: its rows are skipped (pip install -e '.[bench]')")
+        try:
+            import xanfis  # noqa: F401
+            peers["xanfis AnfisRegressor"] = peer_xanfis
+        except ImportError:
+            print("xanfis not installed: its rows are skipped (pip install -e '.[bench]')")
+    print(f"machine: {platform.machine()}, torch {torch.__version__}, threads={torch.get_num_threads()}")
+    result = {"machine": platform.machine(), "torch": torch.__version__, "threads": torch.get_num_threads()}
+    result["mackey_glass"] = task_mackey_glass(epochs=50 if q else 500, lr=0.01)
+    pe = {"highFIS HTSKRegressor": 20 if q else 200, "xanfis AnfisRegressor": 10 if q else 100}
+    for d in (10, 20):
+        result[f"friedman_d{d}"] = task_friedman(d, 2 if q else args.seeds, 1 if q else args.peer_seeds,
+                                                 20 if q else 200, pe, peers)
+    result["speed"] = task_speed(20 if q else 100, 1 if q else args.repeats, "highFIS HTSKRegressor" in peers)
+    result["batched"] = task_batched(8 if q else 64, 5 if q else 20, args.device)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
