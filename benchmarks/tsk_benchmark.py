@@ -204,11 +204,14 @@ def task_speed(epochs: int, repeats: int, with_highfis: bool) -> dict:
         if with_highfis:
             import highfis
 
-            m = highfis.HTSKRegressor(n_mfs=20, mf_init="kmeans", random_state=0, epochs=epochs, batch_size=None,
-                                      eval_metrics_every=0, verbose=False)
-            t0 = time.perf_counter()
-            m.fit(a.astype(np.float32), b.astype(np.float32))
-            theirs.append((time.perf_counter() - t0) / epochs)
+            walls = []
+            for e in (epochs, 2 * epochs):  # the difference leaves out its set-up (k-means, model build)
+                m = highfis.HTSKRegressor(n_mfs=20, mf_init="kmeans", random_state=0, epochs=e, batch_size=None,
+                                          eval_metrics_every=0, verbose=False)
+                t0 = time.perf_counter()
+                m.fit(a.astype(np.float32), b.astype(np.float32))
+                walls.append(time.perf_counter() - t0)
+            theirs.append((walls[1] - walls[0]) / epochs)
     out = {"neurofuzzy_ms_per_epoch": 1e3 * min(ours)}
     print(f"\n**Speed per epoch** (HTSK, d = 10, 20 cluster rules, N = 1000, full-batch Adam, float32, "
           f"{epochs} epochs, best of {repeats}, alternating)\n")
@@ -217,7 +220,8 @@ def task_speed(epochs: int, repeats: int, with_highfis: bool) -> dict:
     print(f"| neurofuzzy (training only; cluster init before) | {out['neurofuzzy_ms_per_epoch']:.2f} |")
     if with_highfis:
         out["highfis_ms_per_epoch"] = 1e3 * min(theirs)
-        print(f"| highFIS (whole fit incl. its k-means, divided by epochs) | {out['highfis_ms_per_epoch']:.2f} |")
+        print(f"| highFIS HTSKRegressor (fit of 2E epochs minus fit of E epochs, over E) | "
+              f"{out['highfis_ms_per_epoch']:.2f} |")
     return out
 
 
