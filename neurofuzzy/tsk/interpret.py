@@ -79,7 +79,7 @@ def rules_as_text(model: TSK, input_names: Optional[Sequence[str]] = None,
 
 def controller_rules_as_text(controller, initial_theta_c: Optional[torch.Tensor] = None, *, index=(),
                              top: Optional[int] = None, digits: int = 4) -> list[str]:
-    """The paper controller's x-rules: ``IF q1 is NB AND ... THEN F1 = θ_c,1j, F2 = θ_c,2j; D_j = ω_j``.
+    """The paper controller's x-rules: ``IF q1 is NB AND ... THEN F1 = θ_c,1j, F2 = θ_c,2j; ω_j = [...]``.
 
     ``initial_theta_c`` (``(*batch, n, m)``, e.g. a copy taken before
     ``simulate``) adds each rule's change and sorts by it, largest first: which
@@ -108,7 +108,7 @@ def controller_rules_as_text(controller, initial_theta_c: Optional[torch.Tensor]
         gain = "; ".join(" ".join(f"{float(om[i, k, j]):.{digits}g}" for k in range(n)) for i in range(n))
         learned = "" if delta is None else f" (learned |Δθ_c| = {float(delta[j]):.{digits}g})"
         lines.append(f"R{j + 1}: IF {_antecedent_text(table[j].tolist(), inputs, [names] * d)} THEN {then}; "
-                     f"D_j = [{gain}]{learned}")
+                     f"ω_j = [{gain}]{learned}")
     return lines
 
 
