@@ -7,7 +7,8 @@ Tasks (each printed as a markdown table; the last line of output is one JSON obj
    the half step), sampled at integer t. Inputs x(t-18), x(t-12), x(t-6), x(t)
    → x(t+6) for t = 118..1117; the first 500 pairs train, the last 500 check.
    16 rules (2 generalised-bell labels per input, grid), first order, hybrid
-   learning. Deterministic (grid init, least squares, full-batch Adam), so one
+   learning. Repeated on the series integrated with step 0.01: the chaotic
+   series differs point by point, and with it the figures. Deterministic (grid init, least squares, full-batch Adam), so one
    run. Reports the checking RMSE at the end, the best over the epochs, and the
    wall time until the checking RMSE first reached the target 0.0015 (if it did).
 2. **Friedman #1** (``make_friedman1``, noise 0, 1000 training / 500 test
@@ -73,8 +74,8 @@ def mackey_glass(t_end: int, tau: float = 17.0, dt: float = 0.1, x0: float = 1.2
     return torch.tensor(x[::sub], dtype=torch.float64)
 
 
-def mg_data():
-    s = mackey_glass(1200)
+def mg_data(dt: float = 0.1):
+    s = mackey_glass(1200, dt=dt)
     t = torch.arange(118, 1118)
     X = torch.stack([s[t - 18], s[t - 12], s[t - 6], s[t]], 1)
     Y = s[t + 6]
@@ -92,33 +93,38 @@ def med_range(v) -> str:
 
 
 def task_mackey_glass(epochs: int, lr: float) -> dict:
-    xtr, ytr, xte, yte = mg_data()
-    model = tsk_from_data(xtr, ytr, rules="grid", num_labels=2, membership="generalized_bell", firing="linear")
-    reached = {}
-
-    def cb(epoch, h):
-        if "epoch" not in reached and float(h.val_rmse[-1]) <= TARGET_MG:
-            reached.update(epoch=epoch + 1, wall_s=h.wall_s[-1])
-        return False
-
-    t0 = time.perf_counter()
-    h = fit_hybrid(model, xtr, ytr, epochs=epochs, lr=lr, x_val=xte, y_val=yte, callback=cb)
-    wall = time.perf_counter() - t0
-    val = h.stacked("val_rmse")
-    row = {"train_rmse": float(rmse(model, xtr, ytr)), "check_rmse": float(rmse(model, xte, yte)),
-           "best_check_rmse": float(val.min()), "best_epoch": int(val.argmin()) + 1, "rules": model.num_rules,
-           "params": n_params(model), "epochs": epochs, "wall_s": wall,
-           "target_check_rmse": TARGET_MG, "reached_epoch": reached.get("epoch"),
-           "wall_s_to_target": reached.get("wall_s")}
-    print(f"\n**Mackey-Glass** (Jang's setup, 16 rules, first order, hybrid, {epochs} epochs, lr {lr})\n")
-    print("| model | rules | params | train RMSE | checking RMSE | best checking RMSE (epoch) | wall s | "
+    print(f"\n**Mackey-Glass** (Jang's setup, 16 rules, first order, hybrid, {epochs} epochs, lr {lr}; RK4 step "
+          f"0.1 as Jang, and 0.01 to show how much the chaotic series itself moves the figures)\n")
+    print("| model | RK4 step | rules | params | train RMSE | checking RMSE | best checking RMSE (epoch) | wall s | "
           "epochs / wall s to checking RMSE <= 0.0015 |")
-    print("|---|---:|---:|---:|---:|---:|---:|---|")
-    to = "not reached" if row["reached_epoch"] is None else f"{row['reached_epoch']} / {row['wall_s_to_target']:.1f}"
-    print(f"| neurofuzzy TSK (hybrid) | {row['rules']} | {row['params']} | {row['train_rmse']:.4g} | "
-          f"{row['check_rmse']:.4g} | {row['best_check_rmse']:.4g} ({row['best_epoch']}) | {wall:.1f} | {to} |")
-    print("| Jang (1993), as published | 16 | 104 | 0.0016 | 0.0015 | | | |")
-    return row
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---|")
+    out = {}
+    for dt in (0.1, 0.01):
+        xtr, ytr, xte, yte = mg_data(dt)
+        model = tsk_from_data(xtr, ytr, rules="grid", num_labels=2, membership="generalized_bell", firing="linear")
+        reached = {}
+
+        def cb(epoch, h):
+            if "epoch" not in reached and float(h.val_rmse[-1]) <= TARGET_MG:
+                reached.update(epoch=epoch + 1, wall_s=h.wall_s[-1])
+            return False
+
+        t0 = time.perf_counter()
+        h = fit_hybrid(model, xtr, ytr, epochs=epochs, lr=lr, x_val=xte, y_val=yte, callback=cb)
+        wall = time.perf_counter() - t0
+        val = h.stacked("val_rmse")
+        row = {"rk4_step": dt, "train_rmse": float(rmse(model, xtr, ytr)), "check_rmse": float(rmse(model, xte, yte)),
+               "best_check_rmse": float(val.min()), "best_epoch": int(val.argmin()) + 1, "rules": model.num_rules,
+               "params": n_params(model), "epochs": epochs, "wall_s": wall,
+               "target_check_rmse": TARGET_MG, "reached_epoch": reached.get("epoch"),
+               "wall_s_to_target": reached.get("wall_s")}
+        to = "not reached" if row["reached_epoch"] is None else \
+            f"{row['reached_epoch']} / {row['wall_s_to_target']:.1f}"
+        print(f"| neurofuzzy TSK (hybrid) | {dt} | {row['rules']} | {row['params']} | {row['train_rmse']:.4g} | "
+              f"{row['check_rmse']:.4g} | {row['best_check_rmse']:.4g} ({row['best_epoch']}) | {wall:.1f} | {to} |")
+        out["mackey_glass" if dt == 0.1 else f"mackey_glass_step{dt}"] = row
+    print("| Jang (1993), as published | 0.1 | 16 | 104 | 0.0016 | 0.0015 | | | |")
+    return out
 
 
 def friedman(d: int):
@@ -181,7 +187,17 @@ def task_friedman(d: int, seeds: int, peer_seeds: int, epochs: int, peer_epochs:
     print(f"| neurofuzzy TSK, HTSK t-norm, hybrid (all seeds in one batch) | {seeds} | {epochs} | {ours['params']} | "
           f"{med_range(ours['train_rmse'])} | {med_range(ours['test_rmse'])} | {wall / seeds:.2f} |")
     for name, fn in peers.items():
-        runs = [fn(xtr, ytr, xte, yte, s, peer_epochs[name]) for s in range(peer_seeds)]
+        runs, failed = [], []
+        for seed in range(peer_seeds):
+            try:
+                runs.append(fn(xtr, ytr, xte, yte, seed, peer_epochs[name]))
+            except Exception as exc:  # a peer that breaks is a result too: say so and go on
+                failed.append(f"seed {seed}: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}")
+        if failed:
+            out[name] = {"failed": failed, "seeds": peer_seeds, "epochs": peer_epochs[name]}
+            print(f"| {name} | {peer_seeds} | {peer_epochs[name]} | | failed ({len(failed)} of {peer_seeds} seeds): "
+                  f"{failed[0]} | | |")
+            continue
         out[name] = {"train_rmse": [r["train_rmse"] for r in runs], "test_rmse": [r["test_rmse"] for r in runs],
                      "wall_s": [r["wall_s"] for r in runs], "params": runs[0]["params"], "rules": 20,
                      "seeds": peer_seeds, "epochs": peer_epochs[name]}
@@ -291,7 +307,7 @@ def main(argv=None) -> None:
             print("xanfis not installed: its rows are skipped (pip install -e '.[bench]')")
     print(f"machine: {platform.machine()}, torch {torch.__version__}, threads={torch.get_num_threads()}")
     result = {"machine": platform.machine(), "torch": torch.__version__, "threads": torch.get_num_threads()}
-    result["mackey_glass"] = task_mackey_glass(epochs=50 if q else 500, lr=0.01)
+    result.update(task_mackey_glass(epochs=50 if q else 500, lr=0.01))
     pe = {"highFIS HTSKRegressor": 20 if q else 200, "xanfis AnfisRegressor": 10 if q else 100}
     for d in (10, 20):
         result[f"friedman_d{d}"] = task_friedman(d, 2 if q else args.seeds, 1 if q else args.peer_seeds,
