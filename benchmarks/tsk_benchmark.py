@@ -8,9 +8,10 @@ Tasks (each printed as a markdown table; the last line of output is one JSON obj
    → x(t+6) for t = 118..1117; the first 500 pairs train, the last 500 check.
    16 rules (2 generalised-bell labels per input, grid), first order, hybrid
    learning. Repeated on the series integrated with step 0.01: the chaotic
-   series differs point by point, and with it the figures. Deterministic (grid init, least squares, full-batch Adam), so one
-   run. Reports the checking RMSE at the end, the best over the epochs, and the
-   wall time until the checking RMSE first reached the target 0.0015 (if it did).
+   series differs point by point, and with it the figures. Deterministic
+   (grid init, least squares, full-batch Adam), so one run. Reports the
+   checking RMSE at the end, the best over the epochs, and the wall time
+   until the checking RMSE first reached the target 0.0015 (if it did).
 2. **Friedman #1** (``make_friedman1``, noise 0, 1000 training / 500 test
    samples), d = 10 and d = 20, 20 cluster rules (k-means), first order, the
    geometric-mean t-norm (HTSK), hybrid learning. All seeds are trained at once

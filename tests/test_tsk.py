@@ -1,15 +1,13 @@
 """The TSK / ANFIS toolkit: exact least squares, log-domain firing, guards, batching, save/load."""
-import warnings
-
 import pytest
 import torch
 from torch.autograd import gradcheck
 
 from neurofuzzy import functional as Fn
 from neurofuzzy.membership import Gaussian, GeneralizedBell, Triangular
-from neurofuzzy.tsk import (TSK, Antecedent, ClusterRules, Consequent, GridRules, RuleBaseTooLargeError, RuleList,
-                            ZeroFiringWarning, build_tsk, controller_rules_as_text, fit_adam, fit_hybrid, fuzzy_cmeans, kmeans, least_squares_,
-                            load_model, rmse, rules_as_text, save_model, tsk_from_data)
+from neurofuzzy.tsk import (Antecedent, ClusterRules, Consequent, GridRules, RuleBaseTooLargeError, RuleList,
+                            ZeroFiringWarning, build_tsk, controller_rules_as_text, fit_adam, fit_hybrid, fuzzy_cmeans,
+                            kmeans, least_squares_, load_model, rmse, rules_as_text, save_model, tsk_from_data)
 from neurofuzzy.tsk.guards import check_rule_memory
 
 D64 = torch.float64
@@ -177,7 +175,7 @@ def test_memory_guard_fires_before_allocation(monkeypatch):
 
 
 def test_batched_models_equal_separate_models():
-    x, g = _data(120, 2)
+    x, _ = _data(120, 2)
     y = torch.sin(x[:, 0]) * x[:, 1]
     B = 3
     batched = tsk_from_data(x, y, rules="cluster", num_rules=4, batch_shape=(B,), seed=5)

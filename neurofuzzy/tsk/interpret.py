@@ -15,6 +15,7 @@ from typing import Optional, Sequence
 import torch
 
 from ..errors import ConfigError
+from ..membership import PAPER_LABEL_NAMES
 from .model import TSK
 
 __all__ = ["rules_as_text", "controller_rules_as_text", "plot_memberships", "plot_surface"]
@@ -85,8 +86,6 @@ def controller_rules_as_text(controller, initial_theta_c: Optional[torch.Tensor]
     ``simulate``) adds each rule's change and sorts by it, largest first: which
     rules the adaptation law taught. ``top`` keeps the first ``top`` lines.
     """
-    from ..membership import PAPER_LABEL_NAMES
-
     rm = controller.rule_matching
     n = controller.implication.n
     d = rm.membership.d

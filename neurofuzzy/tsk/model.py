@@ -199,7 +199,6 @@ def tsk_from_data(x: torch.Tensor, y: torch.Tensor, *, rules: str = "grid", num_
     Shape:
         x: ``(N, d)``; y: ``(N,)`` or ``(N, o)``.
     """
-    check_trailing("x", x, (x.shape[-1],), "(N, d)")
     if x.dim() != 2 or not x.is_floating_point() or x.dtype not in _DTYPES.values():
         raise ConfigError(f"x must be a float32/float64 (N, d) tensor, got {tuple(x.shape)} {x.dtype}")
     y2 = y.reshape(y.shape[0], -1)

@@ -63,8 +63,7 @@ def rmse(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Root mean squared error of each model. Shape: ``-> (*batch_shape,)``."""
     with torch.no_grad():
         err = model(x) - _targets(model, x, y)  # (N, *batch, o)
-        return err.square().mean(-1).mean(0).sqrt().expand(model.batch_shape) if err.dim() > 2 else \
-            err.square().mean().sqrt()
+        return err.square().mean(-1).mean(0).sqrt()
 
 
 def _mse_sum(model: TSK, x: torch.Tensor, yt: torch.Tensor) -> torch.Tensor:
