@@ -64,8 +64,33 @@ def test_label_set_order_and_shape():
 
 
 def test_registry():
-    assert set(MEMBERSHIPS) == {"sigmoid", "gaussian", "generalized_bell", "partition_bell"}
+    assert set(MEMBERSHIPS) == {"sigmoid", "gaussian", "generalized_bell", "partition_bell", "triangular",
+                                "trapezoidal", "pi", "s", "z"}
     assert MEMBERSHIPS["partition_bell"] is PartitionBell
+
+
+@pytest.mark.parametrize("name", ["sigmoid", "gaussian", "generalized_bell", "partition_bell", "triangular",
+                                  "trapezoidal", "pi", "s", "z"])
+def test_every_family_log_forward_is_log_of_forward_and_batches(name):
+    from neurofuzzy.tsk.init import make_family
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(7, 3, 2, generator=g, dtype=torch.float64)  # (N, B, d): B = 3 models
+    c = torch.randn(3, 2, 4, generator=g, dtype=torch.float64)  # per-model centres (B, d, L)
+    s = torch.rand(3, 2, 4, generator=g, dtype=torch.float64) + 0.3
+
+    def build(cc, ss, batch):
+        if name == "sigmoid":
+            return MEMBERSHIPS[name](2, cc, 4.0 * ss, batch_shape=batch, dtype=torch.float64)
+        return make_family(name, 2, cc, ss, batch, dtype=torch.float64)
+
+    fam = build(c, s, (3,))
+    mu, lmu = fam(x), fam.log_forward(x)  # (N, B, d, L)
+    assert mu.shape == (7, 3, 2, 4)
+    pos = mu > 0
+    torch.testing.assert_close(lmu[pos], mu[pos].log())
+    assert bool((lmu[~pos] == float("-inf")).all()) and bool(((mu >= 0) & (mu <= 1)).all())
+    for b in range(3):  # batch element b is the model built from element b's labels
+        torch.testing.assert_close(build(c[b], s[b], ())(x[:, b]), mu[:, b])
 
 
 @pytest.mark.parametrize("k", range(5))

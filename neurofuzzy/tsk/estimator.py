@@ -87,8 +87,8 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         tdt, ndt = _DT[self.dtype]
         X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=ndt)
         self._y_1d = y.ndim == 1
-        x = torch.as_tensor(np.ascontiguousarray(X), dtype=tdt)
-        yt = torch.as_tensor(np.ascontiguousarray(y), dtype=tdt).reshape(len(X), -1)
+        x = torch.tensor(np.asarray(X), dtype=tdt)  # a copy: X may be read-only
+        yt = torch.tensor(np.asarray(y), dtype=tdt).reshape(len(X), -1)
         seed = 0 if self.random_state is None else int(self.random_state)
         kw = {"num_rules": min(int(self.n_rules), len(X))} if self.rules == "cluster" else {}
         self.model_ = tsk_from_data(x, yt, rules=self.rules, num_labels=int(self.n_labels), membership=self.membership,
@@ -106,7 +106,7 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         check_is_fitted(self, "model_")
         tdt, ndt = _DT[self.dtype]
         X = validate_data(self, X, reset=False, dtype=ndt)
-        x = torch.as_tensor(np.ascontiguousarray(X), dtype=tdt)
+        x = torch.tensor(np.asarray(X), dtype=tdt)  # a copy: X may be read-only
         with torch.no_grad():
             f = self.model_.fire(x)
             warn_zero_firing(int(f.no_rule.sum()), len(X), tdt)
