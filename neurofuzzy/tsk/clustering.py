@@ -98,7 +98,7 @@ def kmeans(x: torch.Tensor, R: int, batch_shape: Sequence[int] = (), *, seed: in
 
 
 def fuzzy_cmeans(x: torch.Tensor, R: int, batch_shape: Sequence[int] = (), *, seed: int = 0, m: float = 2.0,
-                 iters: int = 300, tol: float = 1e-9, spread_floor: float = 0.05) -> Clusters:
+                 iters: int = 300, tol: float = 1e-6, spread_floor: float = 0.05) -> Clusters:
     """Bezdek's fuzzy c-means (fuzzifier ``m > 1``) from k-means++ centres, batched.
 
     Iterates ``u_nr ∝ |x_n - c_r|^(-2/(m-1))`` (rows sum to 1) and
