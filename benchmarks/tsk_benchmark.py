@@ -30,7 +30,7 @@ Tasks (each printed as a markdown table; the last line of output is one JSON obj
 
 Usage::
 
-    python benchmarks/tsk_benchmark.py            # everything (about 15-20 minutes on 2 busy cores)
+    python benchmarks/tsk_benchmark.py            # everything (about 10 minutes on 2 busy cores)
     python benchmarks/tsk_benchmark.py --quick    # small sizes, a minute or two
     python benchmarks/tsk_benchmark.py --no-peers # without highFIS/xanfis
 
