@@ -22,13 +22,14 @@ from typing import Callable
 
 import torch
 
+from . import sweep
 from .baselines import ComputedTorqueController, ControllerBank, PDController, SlotineLiController
 from .config import ExperimentConfig, load_config
 from .controller import AdaptiveFuzzyController, paper_adaptation_weights, resolve_rho
 from .errors import ConfigError
 from .metrics import rms_per_period, summarize
 from .robots import PlanarArm, TwoLinkArm
-from .simulation import SimulationResult, simulate
+from .simulation import SimulationResult
 from .trajectories import PaperTrajectory, SinusoidTrajectory
 
 __all__ = [
@@ -242,7 +243,7 @@ def run(setup: Setup, controller, *, B: int, adapt: bool = True, t0: float = 0.0
     q0, qd0 = setup.initial_state(B)
     kw = dict(q0=q0, qd0=qd0, t0=t0) if state is None else state
     with few_threads(B, setup.device):
-        return simulate(
+        return sweep.simulate(  # sharded where a sweep is active (neurofuzzy.sweep.using)
             robot, controller, setup.trajectory, t_end=setup.t_end if t_end is None else t_end, dt=cfg.dt,
             control_period=cfg.control_period, integrator=cfg.integrator, adapt=adapt,
             record_every=cfg.record_every, events=setup.events, progress=progress,
