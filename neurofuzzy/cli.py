@@ -45,6 +45,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", choices=("cpu", "cuda", "auto"), help="torch device; auto = cuda where present")
     p.add_argument("--dtype", choices=("float64", "float32"), help="tensor dtype")
     p.add_argument("--seed", type=int, help="seed of every random draw")
+    p.add_argument("--ray", nargs="?", const="env", metavar="local[:N]|ADDRESS",
+                   help="run the simulations' shards on Ray: local:N starts Ray here with N workers, ADDRESS joins a "
+                        "cluster (alone: $RAY_ADDRESS); needs the distributed extra")
 
 
 def parse_overrides(items: list[str], base: ExperimentConfig | None = None) -> dict:
@@ -101,20 +104,23 @@ def _train_parser() -> argparse.ArgumentParser:
 
 
 def _train(argv) -> int:
+    from .sweep_ray import open_sweep
     from .training import train
 
     args = _train_parser().parse_args(argv)
     items = _items(args)
     if args.resume:
-        result = train(resume=args.resume, run_dir=args.out, overrides=parse_overrides(items),
-                       progress=not args.no_progress, chunk_steps=args.chunk_steps, max_chunks=args.max_chunks,
-                       echo=_echo)
+        with open_sweep(args.ray) as sweep:
+            result = train(resume=args.resume, run_dir=args.out, overrides=parse_overrides(items),
+                           progress=not args.no_progress, chunk_steps=args.chunk_steps, max_chunks=args.max_chunks,
+                           echo=_echo, sweep=sweep)
     else:
         cfg = load_config(args.config)
         defaults = [f"{k}={v}" for k, v in TRAIN_DEFAULTS.items()]
         cfg = apply_overrides(cfg, defaults + items)
-        result = train(cfg, run_dir=args.out, runs_dir=args.runs_dir, progress=not args.no_progress,
-                       chunk_steps=args.chunk_steps, max_chunks=args.max_chunks, echo=_echo)
+        with open_sweep(args.ray) as sweep:
+            result = train(cfg, run_dir=args.out, runs_dir=args.runs_dir, progress=not args.no_progress,
+                           chunk_steps=args.chunk_steps, max_chunks=args.max_chunks, echo=_echo, sweep=sweep)
     _train_summary(result)
     if result.interrupted is not None:
         name = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}.get(result.interrupted, "a stop request")
@@ -178,6 +184,7 @@ def _eval(argv) -> int:
     from datetime import datetime
 
     from .evaluation import evaluate_to, trained_from_checkpoint, update_readme
+    from .sweep_ray import open_sweep
 
     args = _eval_parser().parse_args(argv)
     names = [n for item in args.scenarios for n in item.split(",") if n]
@@ -194,8 +201,9 @@ def _eval(argv) -> int:
         if why:
             print(f"note: {why}", file=sys.stderr)
     out = Path(args.out) if args.out else Path("runs") / f"eval__{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    report = evaluate_to(out, names, overrides, trained=trained, quick=args.quick,
-                         echo=lambda msg: print(msg, file=sys.stderr, flush=True))
+    with open_sweep(args.ray) as sweep:
+        report = evaluate_to(out, names, overrides, trained=trained, quick=args.quick,
+                             echo=lambda msg: print(msg, file=sys.stderr, flush=True), sweep=sweep)
     print(report.markdown)
     print(f"metrics:     {report.metrics}")
     print(f"table:       {report.table}")

@@ -28,6 +28,7 @@ from . import experiments as ex, tb
 from .checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
 from .config import ExperimentConfig
 from .controller import AdaptiveFuzzyController
+from .sweep import using
 
 __all__ = ["QUICK", "EvalReport", "evaluate_to", "quick_overrides", "trained_from_checkpoint", "strict_json",
            "markdown_tables", "update_readme", "README_START", "README_END"]
@@ -175,8 +176,12 @@ def update_readme(path, markdown: str) -> None:
 
 
 def evaluate_to(out, names, overrides: dict | None = None, *, trained=None, quick: bool = False,
-                echo: Callable[[str], None] | None = None) -> EvalReport:
-    """Run ``names`` (scenario keys of :data:`~neurofuzzy.experiments.SCENARIOS`) and write the report to ``out``."""
+                echo: Callable[[str], None] | None = None, sweep=None) -> EvalReport:
+    """Run ``names`` (scenario keys of :data:`~neurofuzzy.experiments.SCENARIOS`) and write the report to ``out``.
+
+    ``sweep`` (a :class:`neurofuzzy.sweep.Sweep`, e.g. on Ray) shards the scenarios'
+    simulations; the numbers written are the same bit for bit.
+    """
     from . import plots
 
     say = echo or (lambda msg: None)
@@ -194,7 +199,8 @@ def evaluate_to(out, names, overrides: dict | None = None, *, trained=None, quic
         for name in names:
             ov = quick_overrides(name, overrides) if quick else dict(overrides or {})
             say(f"scenario {name} ...")
-            res = ex.evaluate([name], ov, trained=trained)[name]
+            with using(sweep):
+                res = ex.evaluate([name], ov, trained=trained)[name]
             results[name] = res
             tb.log_eval(writer, name, res["metrics"])
             curves = {label: torch.tensor(row["rms_per_period"], dtype=torch.float64)

@@ -62,6 +62,9 @@ def parse_spec(spec: str) -> tuple[str | None, int | None]:
             raise ConfigError("--ray env joins the cluster in RAY_ADDRESS, which is not set; "
                               "give --ray ADDRESS or --ray local[:N]")
         return address, None
+    if "=" in spec:
+        raise ConfigError(f"--ray got {spec!r}, a config override; put --ray after the KEY=VALUE overrides "
+                          f"or give it a value (local, local:N, env or an address)")
     if not spec:
         raise ConfigError("--ray needs local, local:N, env or a cluster address (HOST:PORT, ray://HOST:PORT, auto)")
     return spec, None

@@ -40,6 +40,7 @@ from .checkpoint import CHECKPOINT_NAME, FORMAT, CheckpointError, load_checkpoin
 from .config import ExperimentConfig
 from .errors import ConfigError
 from .metrics import rms_per_period
+from .sweep import using
 
 __all__ = ["TrainResult", "train", "new_run_dir", "resume_config", "RESUMABLE_KEYS", "history_element"]
 
@@ -211,7 +212,7 @@ def _cat(parts: list[torch.Tensor], empty: torch.Tensor) -> torch.Tensor:
 def train(cfg: ExperimentConfig | None = None, *, run_dir=None, runs_dir="runs", resume=None,
           overrides: dict | None = None, progress: bool = False, chunk_steps: int | None = None,
           max_chunks: int | None = None, log_points_per_period: int = 100, figures: bool = True,
-          echo: Callable[[str], None] | None = None) -> TrainResult:
+          echo: Callable[[str], None] | None = None, sweep=None) -> TrainResult:
     """Run (or continue) a training run; see the module docstring.
 
     Args:
@@ -226,6 +227,8 @@ def train(cfg: ExperimentConfig | None = None, *, run_dir=None, runs_dir="runs",
         log_points_per_period: per-sample TensorBoard scalars per period and variant.
         figures: write ``fig4.png`` and ``learning.png`` (and the Fig. 4 image to TensorBoard).
         echo: called with one-line status messages (e.g. ``print``).
+        sweep: a :class:`neurofuzzy.sweep.Sweep` (e.g. on Ray) that shards each chunk's
+            simulation over the batch (Monte Carlo); the run is the same bit for bit.
 
     Returns:
         :class:`TrainResult`. Raises :class:`~neurofuzzy.ConfigError` (and its subclass
@@ -319,7 +322,7 @@ def train(cfg: ExperimentConfig | None = None, *, run_dir=None, runs_dir="runs",
     last_ckpt_block = step // ckpt_steps
     bar = _Bar(False, total, step, cfg.experiment)
     try:
-        with stopper:
+        with stopper, using(sweep):
             say(f"run directory: {run_dir} ({'resuming at step ' + str(step) if ckpt else 'new run'}, "
                 f"{total} control steps, B = {B})")  # from here on, Ctrl-C stops at the end of a chunk
             bar = _Bar(progress and sys.stderr.isatty() and step < total, total, step, cfg.experiment)
