@@ -38,9 +38,9 @@ its members' rows; :class:`~neurofuzzy.baselines.SlotineLiController` keeps its
 per-element estimates in ``a_hat (B, 6)``; a batched membership family
 (``MEMBERSHIPS``) has per-element parameters and shared ``(d, L)`` buffers. After a shard
 ran, its per-element tensors are written back into the job's modules at its rows (the
-controller adapted, a payload event changed the robot), and a shared tensor that the run
-changed is an error, since the shards would disagree about it. The trajectory is shared
-and must not be batched.
+controller adapted, a payload event changed the robot); a shared tensor that the runs
+changed (a payload on an unbatched plant) is written back when every shard changed it the
+same way, and is an error otherwise. The trajectory is shared and must not be batched.
 
 **Failures.** A shard that raises, or whose worker died more often than the backend
 retries, is reported by a :class:`SweepError` naming its element range; the shards that
@@ -270,14 +270,20 @@ def _pairs(full, part, start: int, stop: int, B: int) -> Iterator[tuple[str, tor
 
 
 @torch.no_grad()
-def _write_back(full, part, start: int, stop: int, B: int) -> None:
-    """Copy the shard's per-element tensors into ``full``'s rows; a changed shared tensor is an error."""
+def _write_back(full, part, start: int, stop: int, B: int, first: bool) -> None:
+    """Copy the shard's per-element tensors into ``full``'s rows.
+
+    A shared tensor the run changed (an event on an unbatched plant, say) is copied from
+    the ``first`` shard of the job; every other shard must have changed it the same way.
+    """
     for name, a, b, per in _pairs(full, part, start, stop, B):
         if per:
             a.copy_(b)
         elif not (a.shape == b.shape and torch.equal(a, b.to(a.device))):
-            raise ConfigError(f"{name} is shared by all elements (no leading batch dim) but the run changed it; "
-                              f"a module that a run changes must keep that state per element, with batch_shape (B,)")
+            if not first or a.shape != b.shape:
+                raise ConfigError(f"{name} is shared by all elements (no leading batch dim), but the shards' runs "
+                                  f"changed it differently; state that differs per element needs batch_shape (B,)")
+            a.copy_(b)
 
 
 def take(job: Job, start: int, stop: int) -> Job:
@@ -449,8 +455,8 @@ class Sweep:
         for j, job in enumerate(jobs):
             mine = [s for s in shards if s.job == j]
             for s in mine:
-                _write_back(job.robot, done[s].robot, s.start, s.stop, job.B)
-                _write_back(job.controller, done[s].controller, s.start, s.stop, job.B)
+                _write_back(job.robot, done[s].robot, s.start, s.stop, job.B, s is mine[0])
+                _write_back(job.controller, done[s].controller, s.start, s.stop, job.B, s is mine[0])
             results.append(merge([done[s].result for s in mine]))
         if progress is not None:
             steps.update({s: n_steps for s in first})
