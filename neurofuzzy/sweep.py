@@ -47,10 +47,11 @@ retries, is reported by a :class:`SweepError` naming its element range; the shar
 finished are kept in ``SweepError.done`` and ``Sweep.run(jobs, done=err.done)`` runs only
 the missing ones.
 
-**Progress.** ``progress(k, n_steps, info)`` is called on the driver, with ``k`` the
-control steps done averaged over the job's elements (``info`` has ``"t"``,
-``"shards_done"`` and ``"shards"``); TensorBoard logging stays on the driver, which holds
-the merged records.
+**Progress.** ``progress(k, total, info)`` is called on the driver: for one job ``k`` is
+the control steps done averaged over its elements and ``total`` its ``n_steps`` (as
+``simulate`` calls it; ``info`` has ``"t"``, ``"shards_done"`` and ``"shards"``), for
+several jobs both count robot-steps over all of them. TensorBoard logging stays on the
+driver, which holds the merged records.
 
 A tuner submits each batch of trials as one ``Sweep.run(jobs)`` call: one job per trial
 (or one job whose elements are the trials), each split into shards like any other.
@@ -411,34 +412,30 @@ class Sweep:
         """Run every job, sharded; returns one merged :class:`SimulationResult` per job, in order.
 
         The job's controller and robot end in the state a single ``simulate`` call would
-        leave them in (adapted parameters, events applied). ``progress(k, n_steps, info)``
-        follows the first job. ``done`` (from a :class:`SweepError`) skips shards that finished.
+        leave them in (adapted parameters, events applied). ``progress``: see the module
+        docstring. ``done`` (from a :class:`SweepError`) skips shards that finished.
         """
         jobs = list(jobs)
         shards = self.plan(jobs)
-        if not isinstance(self.backend, InProcess) or len(shards) > len(jobs):
+        # One shard per job in process: simulate itself, on the job's modules (unless progress must add up jobs).
+        direct = isinstance(self.backend, InProcess) and len(shards) == len(jobs) and (progress is None or len(jobs) == 1)
+        if not direct:
             return self._run_sharded(jobs, shards, progress, dict(done or {}))
         if done:
             raise ConfigError("done= is only meaningful for a sharded run")
-        out = []
-        for j, job in enumerate(jobs):  # one shard per job in process: simulate itself, on the job's modules
-            out.append(_simulate(job.robot, job.controller, job.trajectory, job.q0, job.qd0,
-                                 progress=progress if j == 0 else None, **job.options))
-        return out
+        return [_simulate(job.robot, job.controller, job.trajectory, job.q0, job.qd0, progress=progress, **job.options)
+                for job in jobs]
 
     def _run_sharded(self, jobs, shards, progress, done) -> list[SimulationResult]:
         todo = [s for s in shards if s not in done]
         tasks = [take(jobs[s.job], s.start, s.stop) for s in todo]
-        first = [s for s in shards if s.job == 0]
-        steps = {s: 0 for s in first}
-        n_steps = _n_steps(jobs[0])
-        state = {"finished": sum(s in done for s in shards)}
+        n_steps = [_n_steps(job) for job in jobs]
+        steps = {s: (n_steps[s.job] if s in done else 0) for s in shards}
 
         def report(i: int, k: int) -> None:
             s = todo[i]
-            if s in steps:
-                steps[s] = max(steps[s], k)
-                _progress(progress, jobs[0], steps, n_steps, state["finished"], len(shards))
+            steps[s] = max(steps[s], k)
+            _progress(progress, jobs, steps, n_steps)
 
         fn = _remote_shard if getattr(self.backend, "remote", False) else run_shard
         outcomes = self.backend.run(fn, tasks, None if progress is None else report)
@@ -448,7 +445,6 @@ class Sweep:
                 failures.append(ShardFailure(s, outcome.error, outcome.tries))
             else:
                 done[s] = outcome
-                state["finished"] += 1
         if failures:
             raise SweepError(failures, done, len(shards))
         results = []
@@ -459,8 +455,7 @@ class Sweep:
                 _write_back(job.controller, done[s].controller, s.start, s.stop, job.B, s is mine[0])
             results.append(merge([done[s].result for s in mine]))
         if progress is not None:
-            steps.update({s: n_steps for s in first})
-            _progress(progress, jobs[0], steps, n_steps, len(shards), len(shards))
+            _progress(progress, jobs, {s: n_steps[s.job] for s in shards}, n_steps)
         return results
 
 
@@ -474,11 +469,18 @@ def _n_steps(job: Job) -> int:
     return max(0, math.floor((float(o["t_end"]) - t0) / cp + 1e-9))
 
 
-def _progress(progress, job: Job, steps: dict, n_steps: int, finished: int, total: int) -> None:
-    k = sum(v * (s.stop - s.start) for s, v in steps.items()) // job.B
-    cp = float(job.options.get("control_period", 1e-3))
-    progress(k, n_steps, {"t": float(job.options.get("t0", 0.0)) + k * cp, "shards_done": finished,
-                          "shards": total})
+def _progress(progress, jobs: list[Job], steps: dict, n_steps: list[int]) -> None:
+    """One job: ``progress(k, n_steps, {"t", "shards_done", "shards"})``, ``k`` the steps done averaged over its
+    elements. Several jobs: ``k`` and the total are robot-steps over all of them."""
+    work = sum(v * (s.stop - s.start) for s, v in steps.items())
+    info = {"shards_done": sum(v >= n_steps[s.job] for s, v in steps.items()), "shards": len(steps)}
+    if len(jobs) == 1:
+        job = jobs[0]
+        k = work // job.B
+        info["t"] = float(job.options.get("t0", 0.0)) + k * float(job.options.get("control_period", 1e-3))
+        progress(k, n_steps[0], info)
+    else:
+        progress(work, sum(n * job.B for n, job in zip(n_steps, jobs)), info)
 
 
 # ------------------------------------------------------------------ the active sweep

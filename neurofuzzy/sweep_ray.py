@@ -115,10 +115,10 @@ class RayBackend:
         address, num_cpus = parse_spec(spec)
         self.owner = not ray.is_initialized()
         if self.owner:
-            kw = dict(include_dashboard=False, logging_level=logging.WARNING, configure_logging=True)
+            kw = dict(include_dashboard=False, logging_level=logging.WARNING)
             try:
-                if address is None:
-                    ray.init(num_cpus=num_cpus or os.cpu_count(), **kw)
+                if address is None:  # "local" starts a new Ray here even where RAY_ADDRESS is set
+                    ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), **kw)
                 else:
                     ray.init(address=address, **kw)
             except (ConnectionError, RuntimeError, ValueError) as err:

@@ -272,12 +272,12 @@ def test_ray_sharded_equals_unsharded(ray_backend):
     calls = []
     sweep = Sweep(ray_backend)
     assert [len([s for s in sweep.plan(jobs) if s.job == j]) for j in range(3)] == [2, 2, 1]
-    results = sweep.run(jobs, progress=lambda k, total, info: calls.append(k))
+    results = sweep.run(jobs, progress=lambda k, total, info: calls.append((k, total)))
     for (ref, ref_job), res, job in zip(refs, results, jobs):
         assert_same_result(ref, res)
         assert_same_modules(ref_job.controller, job.controller)
         assert_same_modules(ref_job.robot, job.robot)
-    assert calls == sorted(calls) and calls[-1] == 200
+    assert calls == sorted(calls) and calls[-1] == (200 * sum(job.B for job in jobs),) * 2  # robot-steps
     results = Sweep(ray_backend, shards=3).run(copy.deepcopy(protos[:1]))
     assert_same_result(refs[0][0], results[0])
 
