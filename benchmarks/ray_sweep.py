@@ -32,7 +32,7 @@ import time
 import torch
 
 from neurofuzzy import experiments as ex
-from neurofuzzy.sweep import Sweep, using
+from neurofuzzy.sweep import InProcess, Sweep, using
 from neurofuzzy.sweep_ray import RayBackend
 
 
@@ -50,6 +50,19 @@ def _timed(setup, controller, B, sweep) -> tuple[float, int]:
         res = ex.run(setup, c, B=B)
         wall = time.perf_counter() - t0
     return wall, res.n_steps
+
+
+class _Sizes(InProcess):
+    """Runs shards here, as a remote backend would (compact records), and weighs what it would send."""
+
+    remote = True
+
+    def run(self, fn, tasks, report=None):
+        import ray.cloudpickle as cloudpickle
+
+        out = super().run(fn, tasks, report)
+        self.sizes = [(task.B, len(cloudpickle.dumps(task)), len(cloudpickle.dumps(o))) for task, o in zip(tasks, out)]
+        return out
 
 
 def _slope(xs, ys) -> float:
@@ -120,6 +133,12 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         ray.get([empty.remote() for _ in range(200)])
         t_empty = (time.perf_counter() - t0) / 200 * args.workers
+        sizes = _Sizes()
+        _timed(o_setup, o_controller, o_B, Sweep(sizes, shards=args.workers))
+        robots = sum(b for b, _, _ in sizes.sizes)
+        out_kib = sum(o for _, o, _ in sizes.sizes) / robots / 1024
+        back_kib = sum(r for _, _, r in sizes.sizes) / robots / 1024
+        cfg = o_setup.cfg
         per_worker = ray_rate / args.workers
         min_steps = 100 * per_task * per_worker
         print(f"\nPer-task overhead: B = {o_B} robots, {args.overhead_periods:g} periods, cut into "
@@ -132,12 +151,17 @@ def main(argv=None) -> int:
               f"{t_empty * 1e3:.2f} ms); at {per_worker:.3g} robot-steps/s per worker a shard needs at least "
               f"{min_steps:.3g} robot-steps (e.g. {min_steps / n_steps:.0f} robots over "
               f"{args.periods:g} periods) to keep it under 1 %")
+        print(f"transfer per robot ({args.dtype}): {out_kib:.1f} KiB to its worker (controller, robot, state); "
+              f"{back_kib:.1f} KiB back for {o_setup.t_end:g} s simulated at record_every = {cfg.record_every} "
+              f"(records, adapted parameters)")
     if args.json:
         print(json.dumps({"workers": args.workers, "B": B, "n_steps": n_steps, "dtype": args.dtype,
                           "ray_init_s": t_init, "warmup_s": t_warm, "walls": rows,
                           "rate_in_process": base, "rate_ray": ray_rate, "overhead_fraction": 1 - ray_rate / base,
                           "overhead_shards": args.overhead_shards, "overhead_walls": walls,
-                          "per_task_s": per_task, "empty_task_s": t_empty, "min_shard_robot_steps": min_steps}))
+                          "per_task_s": per_task, "empty_task_s": t_empty, "min_shard_robot_steps": min_steps,
+                          "kib_per_robot_out": out_kib, "kib_per_robot_back": back_kib,
+                          "back_simulated_s": o_setup.t_end}))
     return 0
 
 
