@@ -11,7 +11,7 @@ flight together.
 Backends:
 
 * :class:`InProcess` (the default) runs the shards one after the other in this process.
-  It imports nothing beyond torch; with one shard per job (the default), ``Sweep.run`` is
+  It needs nothing but torch; with one shard per job (the default), ``Sweep.run`` is
   exactly ``simulate`` on the job's own modules.
 * :class:`neurofuzzy.sweep_ray.RayBackend` sends each shard to a Ray worker
   (``pip install -e ".[distributed]"``); this module never imports Ray.
@@ -76,8 +76,8 @@ from .errors import ConfigError
 from .membership import MEMBERSHIPS
 from .simulation import SimulationResult, simulate as _simulate
 
-__all__ = ["Job", "Shard", "ShardFailure", "SweepError", "InProcess", "Sweep", "split", "take", "run_shard",
-           "merge", "element_exact", "using", "active", "simulate"]
+__all__ = ["Job", "Shard", "ShardOutput", "ShardFailure", "TaskFailed", "SweepError", "InProcess", "Sweep", "split",
+           "take", "run_shard", "merge", "element_exact", "using", "active", "simulate"]
 
 _PER_STEP = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")  # (T, B, n) records
 _PER_ELEMENT = ("diverged", "diverged_step", "diverged_reason", "q_final", "qd_final")  # (B, ...)
@@ -343,13 +343,21 @@ def merge(parts: Sequence[SimulationResult]) -> SimulationResult:
 
 
 # ------------------------------------------------------------------ backends and the sweep
+@dataclass
+class TaskFailed:
+    """What a backend returns for a task that did not finish: why, and how often it was tried."""
+
+    error: str
+    tries: int
+
+
 class InProcess:
     """Runs shards one after the other in this process (no Ray, no copies beyond the split)."""
 
     remote = False
 
     def run(self, fn: Callable, tasks: Sequence, report: Callable[[int, int], None] | None = None) -> list:
-        """``fn(task, report_k)`` for every task, in order; an entry is the output, or ``_Failed`` if it raised.
+        """``fn(task, report_k)`` for every task, in order; an entry is the output, or ``TaskFailed`` if it raised.
 
         ``report(i, k)``: task ``i`` has done ``k`` control steps (``report_k`` is ``None`` without it).
         """
@@ -358,24 +366,19 @@ class InProcess:
             try:
                 out.append(fn(task, None if report is None else (lambda k, i=i: report(i, k))))
             except Exception as err:  # reported with its shard; KeyboardInterrupt goes through
-                out.append(_Failed(f"{type(err).__name__}: {err}", 1))
+                out.append(TaskFailed(f"{type(err).__name__}: {err}", 1))
         return out
-
-
-@dataclass
-class _Failed:
-    """What a backend returns for a task that did not finish."""
-
-    error: str
-    tries: int
 
 
 class Sweep:
     """Split jobs into shards, run them on ``backend`` (default :class:`InProcess`), merge in order.
 
     Args:
-        backend: where shards run; anything with ``run(fn, tasks, report)`` like
-            :class:`InProcess` or :class:`neurofuzzy.sweep_ray.RayBackend`.
+        backend: where shards run, :class:`InProcess` or
+            :class:`neurofuzzy.sweep_ray.RayBackend`; anything with their
+            ``run(fn, tasks, report)`` (returning outputs in task order, :class:`TaskFailed`
+            for the failed), ``remote`` (``True`` where tasks leave this process) and,
+            optionally, ``workers``.
         shards: shards per job (at most ``B``); default the backend's ``workers``
             (one shard per worker), or 1 in process.
         shard_size: elements per shard instead (at most).
@@ -441,7 +444,7 @@ class Sweep:
         outcomes = self.backend.run(fn, tasks, None if progress is None else report)
         failures = []
         for s, outcome in zip(todo, outcomes):
-            if isinstance(outcome, _Failed):
+            if isinstance(outcome, TaskFailed):
                 failures.append(ShardFailure(s, outcome.error, outcome.tries))
             else:
                 done[s] = outcome

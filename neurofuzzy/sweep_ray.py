@@ -30,7 +30,7 @@ import time
 from typing import Callable, Sequence
 
 from .errors import ConfigError
-from .sweep import Sweep, _Failed
+from .sweep import Sweep, TaskFailed
 
 __all__ = ["RayBackend", "INSTALL", "parse_spec", "open_sweep"]
 
@@ -131,7 +131,7 @@ class RayBackend:
         self._task = ray.remote(_task).options(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)
 
     def run(self, fn: Callable, tasks: Sequence, report: Callable[[int, int], None] | None = None) -> list:
-        """``fn(task, report_k)`` on a worker for every task; results in task order (``_Failed`` for failures)."""
+        """``fn(task, report_k)`` on a worker for every task; results in task order (``TaskFailed`` for failures)."""
         ray = self.ray
         board = ray.remote(_Board).options(num_cpus=0).remote() if report is not None else None
         refs = [self._task.remote(fn, task, i, board, self.interval) for i, task in enumerate(tasks)]
@@ -142,7 +142,7 @@ class RayBackend:
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1, timeout=self.interval)
                 for ref in ready:
-                    out[where[ref]] = self._outcome(ref, _Failed)
+                    out[where[ref]] = self._outcome(ref)
                 if board is not None:
                     for i, k in ray.get(board.read.remote()).items():
                         report(i, k)
@@ -155,17 +155,17 @@ class RayBackend:
                 ray.kill(board)
         return out
 
-    def _outcome(self, ref, failed):
+    def _outcome(self, ref):
         ray = self.ray
         try:
             return ray.get(ref)
         except ray.exceptions.RayTaskError as err:  # the task raised: not retried
             cause = err.cause if isinstance(getattr(err, "cause", None), BaseException) else err
-            return failed(f"{type(cause).__name__}: {' '.join(str(cause).split())[:300]}", 1)
+            return TaskFailed(f"{type(cause).__name__}: {' '.join(str(cause).split())[:300]}", 1)
         except ray.exceptions.RayError as err:  # the worker or its node died, each retry too
             name = type(err).__name__
-            return failed(f"its worker died ({name}), also in each of {self.max_retries} retries",
-                          self.max_retries + 1)
+            return TaskFailed(f"its worker died ({name}), also in each of {self.max_retries} retries",
+                              self.max_retries + 1)
 
     def close(self) -> None:
         """Shut Ray down if this backend started it."""
