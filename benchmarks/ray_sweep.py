@@ -61,7 +61,8 @@ class _Sizes(InProcess):
         import ray.cloudpickle as cloudpickle
 
         out = super().run(fn, tasks, report)
-        self.sizes = [(task.B, len(cloudpickle.dumps(task)), len(cloudpickle.dumps(o))) for task, o in zip(tasks, out)]
+        self.sizes = [(task.B, len(cloudpickle.dumps(task)), len(cloudpickle.dumps(o)))
+                      for task, o in zip(tasks, out)]
         return out
 
 

@@ -104,23 +104,22 @@ def _train_parser() -> argparse.ArgumentParser:
 
 
 def _train(argv) -> int:
-    from .sweep_ray import open_sweep
+    from .sweep_ray import sweep_for
     from .training import train
 
     args = _train_parser().parse_args(argv)
     items = _items(args)
+    sweep = sweep_for(args.ray)
     if args.resume:
-        with open_sweep(args.ray) as sweep:
-            result = train(resume=args.resume, run_dir=args.out, overrides=parse_overrides(items),
-                           progress=not args.no_progress, chunk_steps=args.chunk_steps, max_chunks=args.max_chunks,
-                           echo=_echo, sweep=sweep)
+        result = train(resume=args.resume, run_dir=args.out, overrides=parse_overrides(items),
+                       progress=not args.no_progress, chunk_steps=args.chunk_steps, max_chunks=args.max_chunks,
+                       echo=_echo, sweep=sweep)
     else:
         cfg = load_config(args.config)
         defaults = [f"{k}={v}" for k, v in TRAIN_DEFAULTS.items()]
         cfg = apply_overrides(cfg, defaults + items)
-        with open_sweep(args.ray) as sweep:
-            result = train(cfg, run_dir=args.out, runs_dir=args.runs_dir, progress=not args.no_progress,
-                           chunk_steps=args.chunk_steps, max_chunks=args.max_chunks, echo=_echo, sweep=sweep)
+        result = train(cfg, run_dir=args.out, runs_dir=args.runs_dir, progress=not args.no_progress,
+                       chunk_steps=args.chunk_steps, max_chunks=args.max_chunks, echo=_echo, sweep=sweep)
     _train_summary(result)
     if result.interrupted is not None:
         name = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}.get(result.interrupted, "a stop request")
@@ -184,7 +183,7 @@ def _eval(argv) -> int:
     from datetime import datetime
 
     from .evaluation import evaluate_to, trained_from_checkpoint, update_readme
-    from .sweep_ray import open_sweep
+    from .sweep_ray import sweep_for
 
     args = _eval_parser().parse_args(argv)
     names = [n for item in args.scenarios for n in item.split(",") if n]
@@ -201,9 +200,8 @@ def _eval(argv) -> int:
         if why:
             print(f"note: {why}", file=sys.stderr)
     out = Path(args.out) if args.out else Path("runs") / f"eval__{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    with open_sweep(args.ray) as sweep:
-        report = evaluate_to(out, names, overrides, trained=trained, quick=args.quick,
-                             echo=lambda msg: print(msg, file=sys.stderr, flush=True), sweep=sweep)
+    report = evaluate_to(out, names, overrides, trained=trained, quick=args.quick,
+                         echo=lambda msg: print(msg, file=sys.stderr, flush=True), sweep=sweep_for(args.ray))
     print(report.markdown)
     print(f"metrics:     {report.metrics}")
     print(f"table:       {report.table}")

@@ -421,7 +421,8 @@ class Sweep:
         jobs = list(jobs)
         shards = self.plan(jobs)
         # One shard per job in process: simulate itself, on the job's modules (unless progress must add up jobs).
-        direct = isinstance(self.backend, InProcess) and len(shards) == len(jobs) and (progress is None or len(jobs) == 1)
+        direct = (isinstance(self.backend, InProcess) and len(shards) == len(jobs)
+                  and (progress is None or len(jobs) == 1))
         if not direct:
             return self._run_sharded(jobs, shards, progress, dict(done or {}))
         if done:

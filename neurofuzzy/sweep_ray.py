@@ -32,7 +32,7 @@ from typing import Callable, Sequence
 from .errors import ConfigError
 from .sweep import Sweep, TaskFailed
 
-__all__ = ["RayBackend", "INSTALL", "parse_spec", "open_sweep"]
+__all__ = ["RayBackend", "INSTALL", "parse_spec", "open_sweep", "sweep_for"]
 
 #: What to install for ``--ray``.
 INSTALL = 'pip install -e ".[distributed]"  (or: pip install "ray>=2.9")'
@@ -42,7 +42,8 @@ def _ray():
     try:
         import ray
     except ImportError:
-        raise ConfigError(f"--ray needs Ray, which is not installed; install the distributed extra: {INSTALL}") from None
+        raise ConfigError(f"--ray needs Ray, which is not installed; install the distributed extra: "
+                          f"{INSTALL}") from None
     return ray
 
 
@@ -181,9 +182,19 @@ class RayBackend:
         return False
 
 
+def sweep_for(spec: str | None, **kw) -> Sweep | None:
+    """A :class:`~neurofuzzy.sweep.Sweep` on Ray for ``spec``, or ``None`` (nothing imported) without one.
+
+    For a command line: a Ray it starts stays up until the process exits (Ray shuts it
+    down then); in a long-lived process use :func:`open_sweep`.
+    """
+    return None if spec is None else Sweep(RayBackend(spec, **kw))
+
+
 @contextlib.contextmanager
 def open_sweep(spec: str | None, **kw):
-    """``with open_sweep("local:2") as sweep:`` — a :class:`~neurofuzzy.sweep.Sweep` on Ray, or ``None`` for no spec."""
+    """``with open_sweep("local:2") as sweep:``: a :class:`~neurofuzzy.sweep.Sweep` on Ray (``None`` without a spec);
+    a Ray it started is shut down at the end of the block."""
     if spec is None:
         yield None
         return

@@ -221,6 +221,7 @@ def test_train_with_a_sweep_is_the_same_run(tmp_path):
 def test_the_default_path_never_imports_ray():
     code = ("import sys\nfrom neurofuzzy import cli, sweep, sweep_ray, experiments as ex\n"
             "assert cli._eval_parser().parse_args(['--quick']).ray is None\n"
+            "assert sweep_ray.sweep_for(None) is None\n"
             "with sweep_ray.open_sweep(None) as s:\n    assert s is None\n"
             "cfg = ex.scenario_config('montecarlo', {'batch': 2, 'periods': 0.01})\n"
             "with sweep.using(sweep.Sweep(shards=2)):\n    ex.scenario_montecarlo(cfg)\n"
