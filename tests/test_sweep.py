@@ -344,3 +344,13 @@ def test_ray_eval_cli_writes_the_same_metrics(ray_session, tmp_path, capsys):
     plain = (tmp_path / "plain" / "metrics.json").read_text()
     assert json.loads(plain)["montecarlo"]["metrics"]
     assert (tmp_path / "ray" / "metrics.json").read_text() == plain
+
+
+def test_ray_train_is_the_same_run(ray_backend, tmp_path):
+    """``python -m train --config montecarlo --ray …``: every chunk sharded, the run bit for bit the same."""
+    cfg = _cfg(batch=3)
+    a = train(cfg, run_dir=tmp_path / "a", chunk_steps=100, figures=False)
+    b = train(cfg, run_dir=tmp_path / "b", chunk_steps=100, figures=False, sweep=Sweep(ray_backend))
+    for key in a.history:
+        assert torch.equal(a.history[key], b.history[key]), key
+    assert_same_modules(a.controller, b.controller)
