@@ -44,7 +44,8 @@ from .engines.eager import StepOutput, control_step
 from .errors import ConfigError, ShapeError
 from .integrators import INTEGRATORS
 
-__all__ = ["simulate", "SimulationResult", "Divergence", "StepOutput", "control_step", "ENGINE_NAMES"]
+__all__ = ["simulate", "make_problem", "engine_for", "SimulationResult", "Divergence", "StepOutput", "control_step",
+           "ENGINE_NAMES"]
 
 
 def _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, record_every):
@@ -124,6 +125,18 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
 
     Shape: ``q0, qd0: (B, n)`` -> ``SimulationResult`` with ``T = ceil(n_steps / record_every)``.
     """
+    problem = make_problem(robot, controller, trajectory, q0, qd0, t_end=t_end, dt=dt, control_period=control_period,
+                           t0=t0, integrator=integrator, adapt=adapt, record_every=record_every, q_limit=q_limit,
+                           qd_limit=qd_limit, events=events, progress=progress, frozen=frozen)
+    return select(engine, problem).run(problem)
+
+
+def make_problem(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor, *, t_end: float,
+                 dt: float = 1e-3, control_period: float = 1e-3, t0: float = 0.0, integrator: str = "rk4",
+                 adapt: bool = True, record_every: int = 1, q_limit: float = 1e2, qd_limit: float = 1e3,
+                 events: Iterable = (), progress: Callable | None = None,
+                 frozen: torch.Tensor | None = None) -> Problem:
+    """The checked :class:`~neurofuzzy.engines.Problem` of a ``simulate`` call (same arguments)."""
     t0, t_end = float(t0), float(t_end)
     n_sub, n_steps = _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, record_every)
     B = q0.shape[0]
@@ -140,4 +153,13 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
                       integrator=integrator, adapt=bool(adapt), record_every=record_every, q_limit=float(q_limit),
                       qd_limit=float(qd_limit), frozen=frozen, reason=reason, step_of=step_of, pending=pending,
                       progress=progress)
-    return select(engine, problem).run(problem)
+    return problem
+
+
+def engine_for(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor, *, engine: str = "auto",
+               **options):
+    """The engine ``simulate(robot, controller, trajectory, q0, qd0, engine=engine, **options)`` would run
+    (``ConfigError`` where the named engine cannot)."""
+    options.setdefault("t_end", 0.0)
+    options.pop("progress", None)
+    return select(engine, make_problem(robot, controller, trajectory, q0, qd0, **options))

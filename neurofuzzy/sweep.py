@@ -20,14 +20,15 @@ Backends:
 least-squares samples) is drawn by the caller when it builds the job, before any split, so
 a shard carries no generator of its own: its seed is the slice of the job's draws it holds,
 the same numbers whatever the shard boundaries. A job is split only where ``simulate``
-computes every element on its own, bit for bit whatever the batch around it: the native
-engine (:func:`element_exact`), which runs robot by robot. The torch engines (eager, fused,
-compile) are not: a batched matmul such as the paper disturbance's ``sin(q̇) Kᵀ`` takes
-a different BLAS path for another batch size and rounds differently, so their jobs (the
-baselines) run as one shard each; ``Sweep(exact=False)`` splits them anyway (equal to
+computes every element on its own, bit for bit whatever the batch around it: the
+robot-major CPU engines, native and numba (:func:`element_exact`; every controller of the
+package, the baseline banks included, runs on one of them on a CPU). The torch engines
+(eager, fused, compile) are not: a batched matmul such as the paper disturbance's
+``sin(q̇) Kᵀ`` takes a different BLAS path for another batch size and rounds differently, so
+their jobs run as one shard each; ``Sweep(exact=False)`` splits them anyway (equal to
 rounding, not bitwise). Shards are merged by their index, never by completion order.
-Across machines the native kernel is compiled per CPU (``-march=native``), so
-bit-identity across the nodes of a cluster needs nodes with the same CPU flags.
+Across machines the kernels are compiled per CPU (``-march=native``; numba targets the host
+CPU), so bit-identity across the nodes of a cluster needs nodes with the same CPU flags.
 
 **What is split.** A module is split along its ``batch_shape`` (which must be ``(B,)``):
 its direct parameters and buffers with leading dim ``B`` are per-element; everything else
@@ -74,7 +75,7 @@ from torch import nn
 from .baselines import ControllerBank, SlotineLiController
 from .errors import ConfigError
 from .membership import MEMBERSHIPS
-from .simulation import SimulationResult, simulate as _simulate
+from .simulation import SimulationResult, engine_for, simulate as _simulate
 
 __all__ = ["Job", "Shard", "ShardOutput", "ShardFailure", "TaskFailed", "SweepError", "InProcess", "Sweep", "split",
            "take", "run_shard", "merge", "element_exact", "using", "active", "simulate"]
@@ -147,15 +148,13 @@ class SweepError(ValueError):
 
 
 def element_exact(job: Job) -> bool:
-    """Whether ``simulate`` computes each element of ``job`` bit for bit as it would alone: the native engine."""
-    engine = job.options.get("engine", "auto")
-    if engine not in ("native", "auto"):
+    """Whether ``simulate`` computes each element of ``job`` bit for bit as it would alone: the
+    robot-major CPU engines (``Engine.element_exact``: native, numba)."""
+    options = {k: v for k, v in job.options.items() if k not in ("events",)}
+    try:
+        return engine_for(job.robot, job.controller, job.trajectory, job.q0, job.qd0, **options).element_exact
+    except ConfigError:
         return False
-    from . import native
-
-    why = native.unsupported_reason(job.robot, job.controller, job.trajectory, adapt=job.options.get("adapt", True),
-                                    B=job.B, dtype=job.q0.dtype, device=job.q0.device)
-    return why is None and native.available(job.q0.dtype, job.robot.n)
 
 
 def split(B: int, *, shards: int | None = None, shard_size: int | None = None) -> list[tuple[int, int]]:

@@ -144,6 +144,9 @@ class Engine:
 
     name = ""
     summary = ""
+    #: Each batch element is computed on its own, bit for bit whatever the batch around it
+    #: (the robot-major CPU kernels), so a run may be split into shards of elements.
+    element_exact = False
 
     def unsupported_reason(self, problem: Problem) -> str | None:
         raise NotImplementedError

@@ -442,6 +442,7 @@ def warn_fallback(err: Exception) -> None:
 
 class NativeEngine(Engine):
     name = "native"
+    element_exact = True
     summary = ("the C kernel of the adaptive controller on the two-link arm and the undisturbed planar chain "
                "of 2-4 joints (CPU; needs a C compiler at run time)")
 

@@ -303,6 +303,7 @@ def _threads(B: int) -> int:
 
 class NumbaEngine(Engine):
     name = "numba"
+    element_exact = True
     summary = ("robot-major numba kernels: every controller and plant of the package, on the CPU; "
                "the fastest engine there")
 
