@@ -1,4 +1,4 @@
-"""Throughput of the full paper controller on B uncertain robots (GitHub issue 4).
+"""Throughput of the full paper controller (and of the baselines) on B uncertain robots.
 
 The setup is the paper's (Sec. 6): 256 rules (n = 2), adaptation on with dead-zone,
 projection and the symmetric law, RK4 plant under zero-order hold, 1 ms control
@@ -8,12 +8,16 @@ ONE robot (``neurofuzzy.reference``) measured in the same process.
 
 Usage::
 
-    python benchmarks/throughput.py                       # full table, float32: native, fused, compile
+    python benchmarks/throughput.py                       # full table, float32: native, numba, fused, compile
     python benchmarks/throughput.py --quick --json        # < 60 s, JSON line last
-    python benchmarks/throughput.py --dtype float64 --engines native fused
-    python benchmarks/throughput.py --n 3 --engines compile --batches 1 16 256   # 4096 rules (PlanarArm)
-    python benchmarks/throughput.py --scaling             # markdown cost-growth tables
+    python benchmarks/throughput.py --dtype float64 --engines native numba fused
+    python benchmarks/throughput.py --n 3 --engines numba --batches 1 16 256   # 4096 rules (PlanarArm)
+    python benchmarks/throughput.py --scaling             # markdown cost-growth tables (n = 2, 3, 4)
+    python benchmarks/throughput.py --baselines           # PD, PID, computed torque, Slotine-Li against the fuzzy controller
+    python benchmarks/throughput.py --roofline            # fraction of the machine's float32 matmul rate reached
     python benchmarks/throughput.py --device cuda --batches 1 4096 65536 1000000   # fused + compile
+
+Engines are names of ``neurofuzzy.engines.ENGINES``.
 
 Timings are of whole ``simulate`` calls (controller, adaptation, the RK4 plant and the
 recording of every step) divided by their control steps; each run is sized to about
@@ -38,16 +42,35 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import torch  # noqa: E402
 
-from neurofuzzy import AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot, simulate  # noqa: E402
+from neurofuzzy import (AdaptiveFuzzyController, ComputedTorqueController, PaperTrajectory, PDController,  # noqa: E402
+                        PIDController, PlanarArm, SinusoidTrajectory, SlotineLiController, TwoLinkArm, make_robot,
+                        simulate)
+from neurofuzzy.engines import ENGINES  # noqa: E402
 from neurofuzzy.reference import numpy_plant  # noqa: E402
 from neurofuzzy.reference.numpy_controller import NumpyFuzzyController  # noqa: E402
 
-Q0 = {2: (-1.5, -1.2), 3: (-1.5, -1.2, 0.3)}
+Q0 = {2: (-1.5, -1.2), 3: (-1.5, -1.2, 0.3), 4: (-1.5, -1.2, 0.3, 0.2)}
+#: Multiplications and additions of one robot-step of the algorithm of issue 14's count (n = 2,
+#: m = 256): 14 930 in the controller (memberships, firing, 14 dot products, the law's update) and
+#: 224 in the RK4 plant.
+FLOPS_PER_ROBOT_STEP = 15_154
+BASELINES = ("pd", "pid", "ct", "ct_integral", "slotine_li")
 
 
-def build(B: int, n: int, dtype, device, seed: int = 0):
+def build(B: int, n: int, dtype, device, seed: int = 0, controller: str = "fuzzy"):
     """Robots, controller, trajectory and initial state for one configuration."""
     g = torch.Generator().manual_seed(seed)
+    if controller != "fuzzy":
+        robot = TwoLinkArm.paper_true("paper", dtype=dtype).sample_uncertain(B, generator=g)
+        nominal = TwoLinkArm.paper_nominal("paper", dtype=dtype)
+        ctrl = {"pd": lambda: PDController(2, batch_shape=(B,), dtype=dtype),
+                "pid": lambda: PIDController(2, ki=2000.0, batch_shape=(B,), dtype=dtype),
+                "ct": lambda: ComputedTorqueController(nominal, batch_shape=(B,)),
+                "ct_integral": lambda: ComputedTorqueController(nominal, ki=100.0, batch_shape=(B,)),
+                "slotine_li": lambda: SlotineLiController(nominal, batch_shape=(B,))}[controller]()
+        traj = PaperTrajectory(dtype=dtype)
+        q0 = torch.tensor([Q0[2]] * B, dtype=dtype, device=device)
+        return robot.to(device), ctrl.to(device), traj.to(device), q0, torch.zeros_like(q0)
     if n == 2:
         robot = TwoLinkArm.paper_true("paper", dtype=dtype).sample_uncertain(B, generator=g)
         ctrl = AdaptiveFuzzyController(2, batch_shape=(B,), dtype=dtype, d0=0.05, radius=470.0, validate=False)
@@ -55,13 +78,14 @@ def build(B: int, n: int, dtype, device, seed: int = 0):
         traj = PaperTrajectory(dtype=dtype)
         ctrl.initialize_least_squares_(nominal, traj, period=8.0, generator=torch.Generator().manual_seed(seed))
     else:
-        robot = make_robot("planar3", dtype=dtype).sample_uncertain(B, generator=g)
+        robot = (make_robot("planar3", dtype=dtype) if n == 3 else
+                 PlanarArm(n, masses=[1.0, 6.0, 1.0, 0.5], lengths=[1.0, 0.8, 0.4, 0.3], armature=[5.0, 5.0, 1.0, 0.5],
+                           dtype=dtype)).sample_uncertain(B, generator=g)
         inf = float("inf")
-        w = [[0.005, inf, 3000.0, 2000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0, 2000.0],
-             [0.0025, inf, 2000.0, 2000.0, 3000.0]]
-        ctrl = AdaptiveFuzzyController(3, batch_shape=(B,), dtype=dtype, d0=0.05, radius=470.0, validate=False,
+        w = [[0.005 if i == 0 else 0.0025, inf] + [3000.0 if k == i else 2000.0 for k in range(n)] for i in range(n)]
+        ctrl = AdaptiveFuzzyController(n, batch_shape=(B,), dtype=dtype, d0=0.05, radius=470.0, validate=False,
                                        adaptation_weights=w)
-        traj = SinusoidTrajectory([[0.3], [0.3], [0.2]], [[1.5], [1.5], [1.5]], dtype=dtype)
+        traj = SinusoidTrajectory([[0.3]] * (n - 1) + [[0.2]], [[1.5]] * n, dtype=dtype)
     ctrl.randomize_consequents_(generator=torch.Generator().manual_seed(seed + 1))
     robot, ctrl, traj = robot.to(device), ctrl.to(device), traj.to(device)
     q0 = torch.tensor([Q0[n]] * B, dtype=dtype, device=device)
@@ -73,7 +97,7 @@ def _sync(device):
         torch.cuda.synchronize()
 
 
-def time_config(B, n, dtype, device, engine, steps, record_every=(1,), target_s=0.25, reps=2):
+def time_config(B, n, dtype, device, engine, steps, record_every=(1,), target_s=0.25, reps=2, controller="fuzzy"):
     """Seconds per control step of ``simulate`` for each ``record_every`` (steady state;
     compile time reported apart).
 
@@ -83,7 +107,7 @@ def time_config(B, n, dtype, device, engine, steps, record_every=(1,), target_s=
     is a small share of what is timed. The settings in ``record_every``
     alternate ``reps`` times on the same robots and controller. Returns every run's
     seconds per step, by setting (the caller keeps the best, or pairs them up)."""
-    robot, ctrl, traj, q0, qd0 = build(B, n, dtype, device)
+    robot, ctrl, traj, q0, qd0 = build(B, n, dtype, device, controller=controller)
     cp = 1e-3
     t = time.perf_counter()
     res = simulate(robot, ctrl, traj, q0, qd0, t_end=2 * cp, engine=engine)  # warm-up (compiles)
@@ -120,7 +144,7 @@ def state_bytes_per_robot(robot, ctrl, B, engine):
         for x in list(mod.parameters()) + list(mod.buffers()):
             if x.dim() and x.shape[0] == B:
                 total += x.numel() * x.element_size()
-    if engine in ("fused", "compile") and ctrl.symmetric:
+    if engine in ("fused", "compile") and getattr(ctrl, "symmetric", False):
         om = ctrl.defuzzification.omega
         total += om.numel() * om.element_size()
     return total / B
@@ -185,8 +209,8 @@ def run_table(args):
     rows, best = [], {}
     for B in args.batches:
         for engine in args.engines:
-            if engine == "native" and device.type != "cpu":
-                print(f"B={B:>7} {engine:>8}: skipped (the native kernel runs on the CPU)")
+            if engine in ("native", "numba") and device.type != "cpu":
+                print(f"B={B:>7} {engine:>8}: skipped (the {engine} kernel runs on the CPU)")
                 continue
             if str(device).startswith("cuda"):
                 torch.cuda.reset_peak_memory_stats()
@@ -219,7 +243,7 @@ def run_table(args):
           f"{torch.__version__}, threads={torch.get_num_threads()}, device={device}, dtype={args.dtype}, n={args.n}")
     print(f"NumPy reference loop (1 robot): {np_sps:.0f} steps/s")
     latency = None
-    if device.type == "cpu" and args.n == 2 and "native" in args.engines:
+    if device.type == "cpu" and args.n == 2 and not args.no_control_step:
         latency = control_step_latency(dtype)
         print(f"ControlStep, B = 1 (neurofuzzy.realtime: torque + one adaptation step per call, no plant), "
               f"{latency['calls']} calls: median {latency['median_us']:.1f} µs, 99th percentile "
@@ -250,8 +274,11 @@ def run_scaling(args):
           f"{os.cpu_count()} cores\n")
     print("| n | rules m | engine | B | θ MiB (all robots) | µs / step | ns / robot-step | ns / (robot·rule) |")
     print("|---:|---:|---|---:|---:|---:|---:|---:|")
-    n3_max = 4096 if eng == "native" else 256  # θ of 4096 rules is 192 KiB a robot (float32)
-    for n, batches in ((2, args.batches), (3, [b for b in args.batches if b <= n3_max])):
+    n3_max = 4096 if eng in ("native", "numba") else 256  # θ of 4096 rules is 192 KiB a robot (float32)
+    sizes = [(2, args.batches), (3, [b for b in args.batches if b <= n3_max])]
+    if eng == "numba":
+        sizes.append((4, [1]))  # 65536 rules, 5 MiB of θ a robot (float32): the real-time question at 1 kHz
+    for n, batches in sizes:
         m = 4 ** (2 * n)
         for B in batches:
             runs, _, ctrl, _ = time_config(B, n, dtype, device, eng, args.steps, target_s=args.seconds)
@@ -261,6 +288,79 @@ def run_scaling(args):
                   f"{sec * 1e9 / B / m:.2f} |", flush=True)
 
 
+def matmul_gflops(size: int = 2048, seconds: float = 2.0) -> float:
+    """The machine's float32 matmul rate (GFLOP/s, 2 size³ per product), best of repeated products,
+    with torch's threads as set."""
+    a = torch.randn(size, size)
+    b = torch.randn(size, size)
+    a @ b
+    best = 0.0
+    t_end = time.perf_counter() + seconds
+    while time.perf_counter() < t_end:
+        t = time.perf_counter()
+        a @ b
+        best = max(best, 2 * size ** 3 / (time.perf_counter() - t) / 1e9)
+    return best
+
+
+def run_baselines(args):
+    """Robot-steps/s of every baseline against the adaptive controller, same robots and engine."""
+    dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
+    eng = args.engines[0]
+    print(f"Baselines and the fuzzy controller, {args.dtype}, engine={eng}, threads={torch.get_num_threads()}, "
+          f"{os.cpu_count()} cores\n")
+    print("| controller | B | µs / step | robot-steps/s |")
+    print("|---|---:|---:|---:|")
+    out = {}
+    for name in ("fuzzy",) + BASELINES:
+        for B in args.batches:
+            runs, _, _, _ = time_config(B, 2, dtype, "cpu", eng, args.steps, target_s=args.seconds, controller=name)
+            sec = min(runs[1])
+            out[f"{name}/{B}"] = B / sec
+            print(f"| {name} | {B} | {sec * 1e6:.1f} | {B / sec:.3g} |", flush=True)
+    if args.json:
+        print(json.dumps({"baselines_robot_steps_per_s": out, "engine": eng, "dtype": args.dtype}))
+
+
+def run_roofline(args):
+    """Robot-steps/s of the adaptive controller against the machine's float32 matmul rate."""
+    gf = matmul_gflops()
+    bound = gf * 1e9 / FLOPS_PER_ROBOT_STEP
+    print(f"float32 matmul 2048×2048: {gf:.1f} GFLOP/s, threads={torch.get_num_threads()}; "
+          f"{FLOPS_PER_ROBOT_STEP} flops per robot-step (n = 2, m = 256) → roofline {bound:.3g} robot-steps/s\n")
+    print("| engine | B | robot-steps/s | fraction of the roofline |")
+    print("|---|---:|---:|---:|")
+    out = {}
+    for eng in args.engines:
+        for B in args.batches:
+            runs, _, _, _ = time_config(B, 2, torch.float32, "cpu", eng, args.steps, target_s=args.seconds)
+            rate = B / min(runs[1])
+            out[f"{eng}/{B}"] = rate / bound
+            print(f"| {eng} | {B} | {rate:.3g} | {rate / bound:.2f} |", flush=True)
+    if args.json:
+        print(json.dumps({"matmul_gflops": gf, "roofline_robot_steps_per_s": bound, "fraction": out}))
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive whole number, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return v
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="finish in under 60 s (fewer batches and steps)")
@@ -268,19 +368,26 @@ def main(argv=None):
     p.add_argument("--device", default="cpu")
     p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
     p.add_argument("--compile", action="store_true", help="also (only, with --engines unset) torch.compile")
-    p.add_argument("--engines", nargs="+", default=None, choices=("eager", "fused", "compile", "native"),
-                   help="default: native fused compile (--quick: native fused); --scaling times the last one")
-    p.add_argument("--batches", nargs="+", type=int, default=None)
+    p.add_argument("--engines", nargs="+", default=None, choices=tuple(ENGINES),
+                   help="default: native numba fused compile (--quick: native numba fused); --scaling times the last "
+                        "one, --baselines the first")
+    p.add_argument("--batches", nargs="+", type=_positive_int, default=None)
     p.add_argument("--n", "--rules", dest="n", type=int, default=2, choices=(2, 3),
                    help="joints: n = 2 gives 256 rules, n = 3 gives 4096")
-    p.add_argument("--steps", type=int, default=200000,
+    p.add_argument("--steps", type=_positive_int, default=200000,
                    help="most timed control steps per run (each run is sized to about 0.25 s)")
-    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--threads", type=_positive_int, default=None)
     p.add_argument("--record-cost", action="store_true",
                    help="also time without recording (record cost column: every step recorded against only "
                         "the first; median over seven back-to-back pairs of runs)")
     p.add_argument("--scaling", action="store_true", help="print the cost-growth tables (markdown)")
-    p.add_argument("--seconds", type=float, default=None, help="length of each timed run (default 0.25; --quick 0.05)")
+    p.add_argument("--seconds", type=_positive_float, default=None,
+                   help="length of each timed run (default 0.25; --quick 0.05)")
+    p.add_argument("--baselines", action="store_true", help="PD, PID, computed torque (with and without integral "
+                   "action) and Slotine-Li against the fuzzy controller, on the first engine")
+    p.add_argument("--roofline", action="store_true",
+                   help="measure float32 matmul GFLOP/s and the fraction of it the adaptive controller reaches")
+    p.add_argument("--no-control-step", action="store_true", help="skip the ControlStep latency line")
     args = p.parse_args(argv)
     if args.seconds is None:
         args.seconds = 0.05 if args.quick else 0.25
@@ -288,9 +395,10 @@ def main(argv=None):
         torch.set_num_threads(args.threads)
     torch.set_grad_enabled(False)
     if args.engines is None:
-        args.engines = ["native", "fused", "compile"] if args.compile or not args.quick else ["native", "fused"]
-        if args.device.startswith("cuda"):  # the native kernel is CPU-only
-            args.engines.remove("native")
+        args.engines = ["native", "numba", "fused", "compile"] if args.compile or not args.quick else \
+            ["native", "numba", "fused"]
+        if args.device.startswith("cuda"):  # the CPU kernels
+            args.engines = [e for e in args.engines if e not in ("native", "numba")]
     if args.batches is None:
         if args.device.startswith("cuda"):
             args.batches = [1, 16, 256, 4096, 16384, 65536, 262144, 1000000]
@@ -300,6 +408,10 @@ def main(argv=None):
             args.batches = [1, 16, 256, 4096, 16384]
     if args.scaling:
         run_scaling(args)
+    elif args.baselines:
+        run_baselines(args)
+    elif args.roofline:
+        run_roofline(args)
     else:
         run_table(args)
 

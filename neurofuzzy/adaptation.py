@@ -1,7 +1,7 @@
 """The Lyapunov adaptation law of Sec. 4 as pure functions returning ``θ̇``.
 
 Parameter layout. The adapted parameters of joint ``i`` are
-``θ_i = (θ_{c,i}, α_i, ω_i1, …, ω_in)`` (SPEC §3): ``K = 2 + n`` blocks of
+``θ_i = (θ_{c,i}, α_i, ω_i1, …, ω_in)`` (paper notes §3): ``K = 2 + n`` blocks of
 length ``m``. They are handled here stacked as one tensor
 
     theta: (*, n, K, m)     block 0 = θ_c, block 1 = α, block 2+k = ω_ik

@@ -45,7 +45,7 @@ def paper_adaptation_weights(n: int = 2) -> list[list[float]]:
 
     ``R_1 = blkdiag(0.005 I, 3000 I, 2000 I)``, ``R_2 = blkdiag(0.0025 I, 2000 I, 3000 I)``
     with α held fixed (``R^{(a)} = ∞``), read as ``(R^{(c)}, R^{(a)}, R^{(1)}, R^{(2)})``
-    (SPEC §4). Only defined for n = 2.
+    (paper notes §4). Only defined for n = 2.
     """
     if n != 2:
         raise ValueError(f"the paper gives R_i only for n = 2 joints, got n = {n}; pass adaptation_weights")
@@ -82,7 +82,7 @@ class AdaptiveFuzzyController(nn.Module):
         membership: label module ``(*, d) → (*, d, L)``; default the four labels
             of Sec. 6 (NB, NS, PS, PB) on every input, ``m = 4^{2n}`` rules.
         normalize: fuzzy basis functions ``ĝ/Σĝ`` (default) or the paper's raw
-            product (literal; diverges from the paper's initial state, SPEC §2).
+            product (literal; diverges from the paper's initial state, paper notes §2).
         gains: ``a_i = (k_p, k_v)`` of eq. (11)/(12), shared by the joints.
         q_weight: ``Q_i = q_weight · I₂`` in eq. (18).
         rho: attenuation level ρ of eq. (18), a number or one per element

@@ -231,8 +231,8 @@ def run(setup: Setup, controller, *, B: int, adapt: bool = True, t0: float = 0.0
         state=None, progress=None, robot=None, engine: str | None = None) -> SimulationResult:
     """Simulate ``B`` elements of ``controller`` on (a copy of) the setup's plant.
 
-    ``engine`` defaults to ``cfg.engine`` (``"auto"`` picks the fastest engine that supports
-    the controller, the baseline bank included).
+    ``engine`` defaults to ``cfg.engine`` for the fuzzy controller and to ``"auto"`` for anything
+    else (the baseline bank: the numba engine on the CPU).
 
     ``robot`` defaults to a fresh deep copy of ``setup.robot`` (so payload events of one
     run do not leak into another); a sampled plant of batch ``cfg.batch`` is tiled to ``B``.
@@ -247,7 +247,7 @@ def run(setup: Setup, controller, *, B: int, adapt: bool = True, t0: float = 0.0
             robot, controller, setup.trajectory, t_end=setup.t_end if t_end is None else t_end, dt=cfg.dt,
             control_period=cfg.control_period, integrator=cfg.integrator, adapt=adapt,
             record_every=cfg.record_every, events=setup.events, progress=progress,
-            engine=engine or cfg.engine, **kw,
+            engine=engine or (cfg.engine if isinstance(controller, AdaptiveFuzzyController) else "auto"), **kw,
         )
 
 

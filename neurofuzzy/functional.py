@@ -1,4 +1,4 @@
-"""The math of the network of Fig. 3 as pure functions (paper Sec. 3, SPEC §2).
+"""The math of the network of Fig. 3 as pure functions (paper Sec. 3, paper notes §2).
 
 Modules in :mod:`neurofuzzy.membership` and :mod:`neurofuzzy.layers` are thin
 wrappers around these functions. Every function broadcasts over leading
@@ -442,7 +442,7 @@ def takagi_sugeno_output(
 
 
 def gain_matrix(omega: torch.Tensor, g: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """``D_ik = ω_ik^T ĝ + c_ik`` (eq. 12; SPEC §2 reads the printed ``ĝ_1`` as ``ĝ_n``).
+    """``D_ik = ω_ik^T ĝ + c_ik`` (eq. 12; paper notes §2 reads the printed ``ĝ_1`` as ``ĝ_n``).
 
     Shape:
         omega: ``(*, n, n, m)``; g: ``(*, m)``; bias ``C``: ``(*, n, n)`` or a

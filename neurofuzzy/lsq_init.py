@@ -7,7 +7,7 @@ parameters. With more rules than samples (the paper: 32 samples, 256 rules)
 the problem is underdetermined; the small ridge ``λ`` picks the
 minimum-norm-like solution.
 
-The trap (SPEC §5): where the samples fire few rules, ``D ≈ C``. With the
+The trap (paper notes §5): where the samples fire few rules, ``D ≈ C``. With the
 paper's ``C = 1`` (all ones, singular) and trajectory-only samples, ``D`` is
 nearly singular at the paper's initial state. Our default therefore
 

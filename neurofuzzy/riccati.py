@@ -13,7 +13,7 @@ Hamiltonian matrix has eigenvalues on the imaginary axis and there is no such
 :class:`InfeasibleAttenuationError` whose ``gamma_min`` is ``γ*``.
 
 With the paper's ``Q = 10 I``, ``k_p = 100``, ``k_v = 65`` one gets
-``γ* ≈ 0.0489``, so the paper's ``ρ = 0.01`` is infeasible (SPEC §3).
+``γ* ≈ 0.0489``, so the paper's ``ρ = 0.01`` is infeasible (paper notes §3).
 
 All computations run in float64 on the CPU (these are 2×2 design-time
 problems); the result is returned in the dtype/device of ``A``.

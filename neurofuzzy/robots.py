@@ -1,7 +1,7 @@
 """Robot plants of eq. (1)–(2): ``M(q) q̈ + c(q, q̇) + g(q) = u + d(q, q̇, t)``.
 
 ``PlanarArm`` is a planar n-link chain of point masses with rotor inertias on the
-diagonal of ``M`` (SPEC §1, "r-form"); ``TwoLinkArm`` is the two-link arm of Sec. 6
+diagonal of ``M`` (paper notes §1, "r-form"); ``TwoLinkArm`` is the two-link arm of Sec. 6
 in closed form, with the printed (``"paper"``) or the physically consistent
 (``"physical"``) gravity.
 
@@ -135,7 +135,7 @@ def solve_inertia(m: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
 
 
 class PlanarArm(nn.Module):
-    """Planar n-link arm of point masses (SPEC §1 "r-form"), eq. (1).
+    """Planar n-link arm of point masses (paper notes §1 "r-form"), eq. (1).
 
     Point mass ``m_k`` sits at the tip of segment ``k`` (length ``r_k``); joint
     ``k+1`` sits there too. Rotor inertias ``J_k`` add to the diagonal of ``M``.
@@ -287,7 +287,7 @@ class PlanarArm(nn.Module):
 
 
 class TwoLinkArm(PlanarArm):
-    """Two-link arm of Sec. 6 in closed form (SPEC §1):
+    """Two-link arm of Sec. 6 in closed form (paper notes §1):
 
     ``M11 = (m1+m2) r1² + m2 r2² + 2 m2 r1 r2 cos q2 + J1``,
     ``M12 = m2 r2² + m2 r1 r2 cos q2``, ``M22 = m2 r2² + J2``,
@@ -434,7 +434,7 @@ class TwoLinkArm(PlanarArm):
         return torch.stack((self.g0 * (m1 + m2) * r1 * torch.cos(q[..., 0]) + g2, g2), -1)
 
     def forward_dynamics(self, q, qd, u, t):
-        """``q̈ = M⁻¹(u + d − c − g)`` (eqs. 1–2) with the SPEC §1 terms fused: one
+        """``q̈ = M⁻¹(u + d − c − g)`` (eqs. 1–2) with the paper notes §1 terms fused: one
         ``sin``/``cos`` of ``q2`` and the closed-form 2×2 inverse (the simulation hot path).
 
         Shape: ``q, qd, u: (*, 2)`` -> ``(*, 2)``.

@@ -95,7 +95,7 @@ class PaperTrajectory(SinusoidTrajectory):
     """Desired trajectory of Sec. 6 (period 8 s):
 
     ``q1d = (π/12) sin(0.5πt)``, ``q2d = (2.5π/12) cos(0.5πt) + (2.5π/24) cos(0.25πt)``
-    (the second line is printed garbled as ``I_i(t)``; SPEC §1). Written as sinusoids
+    (the second line is printed garbled as ``I_i(t)``; paper notes §1). Written as sinusoids
     with phase ``π/2`` for the cosines.
 
     Shape: ``t: ()`` or ``(*,)`` -> ``Reference`` of ``(*, 2)``.

@@ -273,7 +273,7 @@ def test_infeasible_rho_is_refused_and_nearest_policy_is_documented():
 
 
 def test_least_squares_default_keeps_D_invertible_where_literal_reading_does_not():
-    """Regression for the SPEC §5 trap: trajectory-only samples with C = 1 leave D ≈ C near q(0)."""
+    """Regression for the paper notes §5 trap: trajectory-only samples with C = 1 leave D ≈ C near q(0)."""
     x0 = torch.tensor([[*Q0, 0.0, 0.0]], dtype=F64)
 
     def rcond_at_x0(**kw):

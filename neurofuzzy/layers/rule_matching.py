@@ -19,7 +19,7 @@ class RuleMatchingLayer(Antecedent):
     (``j = Σ_k l_k L^(d-1-k)``, see :func:`neurofuzzy.functional.rule_firing`).
 
     ``normalize=True`` (default) returns fuzzy basis functions ``ĝ / Σ_j ĝ^j``.
-    The paper does not normalise the x-rules, but in our reading (SPEC §2) the
+    The paper does not normalise the x-rules, but in our reading (paper notes §2) the
     raw products diverged from the paper's initial state in every variant
     tried, while normalised basis functions tracked: with ``Σ_j ĝ^j = 1`` the
     gain matrix ``D = ω ĝ + C`` stays a convex combination of the rule gains

@@ -1,6 +1,6 @@
 """Plain-NumPy plant of eq. (1) for ONE robot, written independently of ``robots.py``.
 
-- ``two_link_terms``: SPEC §1 closed-form ``M, c, g`` (``"paper"`` and ``"physical"``).
+- ``two_link_terms``: paper notes §1 closed-form ``M, c, g`` (``"paper"`` and ``"physical"``).
 - ``planar_terms``: n-link point-mass chain from the point masses' Jacobians:
   ``M = Σ_k m_k J_kᵀ J_k + diag(J)``, ``c = Σ_k m_k J_kᵀ (J̇_k q̇)``,
   ``g = Σ_k m_k g0 J_kᵀ ŷ``.

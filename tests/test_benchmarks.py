@@ -1,0 +1,17 @@
+"""The benchmark scripts refuse bad arguments with one line and exit code 2 (no traceback)."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "throughput.py"
+
+
+@pytest.mark.parametrize("args, what", [(["--batches", "0"], "--batches"), (["--steps", "-5"], "--steps"),
+                                        (["--seconds", "nan"], "--seconds"), (["--engines", "jit"], "--engines")])
+def test_bad_benchmark_arguments_are_one_line_and_exit_2(args, what):
+    proc = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
+    assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr
