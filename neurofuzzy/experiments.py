@@ -37,7 +37,7 @@ __all__ = [
     "paper_variants", "SCENARIOS", "evaluate", "resolve_device",
 ]
 
-PERIOD = 8.0
+PERIOD = PaperTrajectory.period  # s, the paper trajectory's (Sec. 6)
 INF = float("inf")
 
 
@@ -303,15 +303,6 @@ def _slice(result: SimulationResult, s: slice) -> SimulationResult:
 
 
 # ---------------------------------------------------------------------------- scenarios
-@dataclass
-class ScenarioOutput:
-    """Per controller label: its runs (one :class:`SimulationResult` slice) and metric rows."""
-
-    name: str
-    runs: dict[str, SimulationResult]
-    figures: dict[str, object]
-
-
 def _groups(setup: Setup, variants: list[Variant], baselines=True, k=None) -> dict[str, SimulationResult]:
     k = setup.cfg.batch if k is None else k
     runs: dict[str, SimulationResult] = {}

@@ -7,6 +7,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
+from .trajectories import PaperTrajectory  # noqa: E402
+
 __all__ = ["figure4", "learning_curves", "save"]
 
 _STYLES = ["-", ":", "--", "-."]
@@ -41,7 +43,8 @@ def figure4(runs: dict[str, dict[str, torch.Tensor]], *, title: str = "") -> plt
     return fig
 
 
-def learning_curves(curves: dict[str, torch.Tensor], *, period: float = 8.0, title: str = "") -> plt.Figure:
+def learning_curves(curves: dict[str, torch.Tensor], *, period: float = PaperTrajectory.period,
+                    title: str = "") -> plt.Figure:
     """RMS position error per period, one panel per joint, log scale.
 
     Args:
