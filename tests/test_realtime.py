@@ -148,3 +148,24 @@ def test_three_joints_replay_an_eager_closed_loop():
         u = step(res.q[k], res.qd[k], ref.q, ref.qd, ref.qdd)
         torch.testing.assert_close(u, res.u[k], rtol=0, atol=1e-9 * (1 + float(res.u[k].abs().max())))
     torch.testing.assert_close(step_c.theta, c.theta, rtol=0, atol=1e-9 * float(c.theta.abs().max()))
+
+
+def test_control_step_drives_the_baselines_and_advances_their_state():
+    """A PID (its integral) and Slotine–Li (its estimates) under ControlStep replay an eager run."""
+    from neurofuzzy import PIDController, SlotineLiController
+
+    traj = PaperTrajectory(dtype=F64)
+    robot = TwoLinkArm.paper_true("paper", dtype=F64)
+    for make in (lambda: PIDController(2, ki=500.0, batch_shape=(1,), dtype=F64),
+                 lambda: SlotineLiController(TwoLinkArm.paper_nominal("paper", dtype=F64), batch_shape=(1,))):
+        c, step_c = make(), make()
+        q0, qd0 = initial_state(1)
+        res = simulate(copy.deepcopy(robot), c, traj, q0, qd0, t_end=0.2, engine="eager")
+        step = ControlStep(step_c)
+        for k in range(res.n_steps):
+            ref = traj(res.t[k])
+            u = step(res.q[k], res.qd[k], ref.q, ref.qd, ref.qdd)
+            torch.testing.assert_close(u, res.u[k], rtol=1e-10, atol=1e-9)
+        for (name, a), b in zip(c.state_dict().items(), step_c.state_dict().values()):
+            torch.testing.assert_close(b, a, rtol=1e-10, atol=1e-12, msg=name)
+        assert step.diagnostics == {}
