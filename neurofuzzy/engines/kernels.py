@@ -612,15 +612,16 @@ def slotine_regressor(q, qd, qr_dot, qr_ddot, paper, Y, dv):
 
 # ---------------------------------------------------------------------------- one robot, one segment
 @njit(**_JIT)
-def robot_segment(n, kind, pk, b, iv, dv, q_all, qd_all, frozen_all, reason_all, step_all, ref, sint, rec, diag_rec,
+def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_all, step_all, ref, sint, rec, diag_rec,
                   plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc_all, al_all, om_all,
                   kgain, integ, model, a_hat):
     """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints, controller
-    ``kind``, plant kind ``pk``: compile-time constants, see :func:`segment_kernels`): torque, recording, the
+    ``kind``, plant kind ``pk``, ``L`` labels per input: compile-time constants, see
+    :func:`segment_kernels`): torque, recording, the
     controller's state update (law / integral / estimates), ``nsub`` plant substeps with the
     torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and is
     not adapted)."""
-    L, m = iv[I_L], iv[I_M]
+    m = iv[I_M]
     d = 2 * n
     nsteps, k0, rec_every, T_rec, nsub = iv[I_NSTEPS], iv[I_K0], iv[I_REC_EVERY], iv[I_T_REC], iv[I_NSUB]
     integrator, paper, dist = iv[I_INTEGRATOR], iv[I_PAPER], iv[I_DIST]
@@ -777,7 +778,7 @@ def robot_segment(n, kind, pk, b, iv, dv, q_all, qd_all, frozen_all, reason_all,
     reason_all[b], step_all[b] = reason, step_of
 
 
-def _make_segment(n, kind, pk):
+def _make_segment(n, kind, pk, L):
     """The drivers of one (joints, controller kind, plant kind): :func:`robot_segment` is
     compiled with the three as constants, so loops over joints unroll and the branches of
     the other kinds fold away."""
@@ -787,7 +788,7 @@ def _make_segment(n, kind, pk):
                      cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat):
         """:func:`robot_segment` for robots ``b0 .. b1 − 1``, spread over numba's threads."""
         for b in prange(b0, b1):
-            robot_segment(n, kind, pk, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
                           cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat)
 
     @njit(**_JIT)
@@ -808,23 +809,24 @@ def _make_segment(n, kind, pk):
             if bad:
                 return bad
         for b in range(b0, b1):
-            robot_segment(n, kind, pk, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
                           cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat)
         return 0
 
     return run_parallel, run_serial
 
 
-_made: dict[tuple[int, int, int], tuple] = {}
+_made: dict[tuple[int, int, int, int], tuple] = {}
 
 
-def segment_kernels(n: int, kind: int, plant_kind: int) -> tuple:
-    """``(run_parallel, run_serial)`` for ``n`` joints, a controller kind and a plant kind.
+def segment_kernels(n: int, kind: int, plant_kind: int, L: int = 1) -> tuple:
+    """``(run_parallel, run_serial)`` for ``n`` joints, a controller kind, a plant kind and ``L``
+    labels per input (the adaptive controller's; 1 for the others).
 
     ``run_parallel(b0, b1, iv, dv, …)`` runs :func:`robot_segment` for robots ``b0 .. b1 − 1``
     spread over numba's threads; ``run_serial`` on the calling thread. Each combination is
     compiled on first use (numba caches it on disk: about 10–30 s once per machine)."""
-    key = (int(n), int(kind), int(plant_kind))
+    key = (int(n), int(kind), int(plant_kind), int(L))
     if key not in _made:
         _made[key] = _make_segment(*key)
     return _made[key]

@@ -196,7 +196,8 @@ class KernelCall:
                            integ=np.zeros((1, n), real), model=one, a_hat=np.zeros((1, 6), real))
         self._controller_arrays(controller)
         self.set_robot(robot)
-        self.kernels = K.segment_kernels(n, self.ints["kind"], self.ints["plant_kind"])
+        self.kernels = K.segment_kernels(n, self.ints["kind"], self.ints["plant_kind"],
+                                         self.ints["L"] if self.ints["kind"] == K.ADAPTIVE else 1)
 
     def _controller_arrays(self, c) -> None:
         a, i, d, real = self.arrays, self.ints, self.dbl, self.dtype
