@@ -1,27 +1,39 @@
 """Command lines of ``python -m train`` / ``neurofuzzy-train`` and ``python -m eval`` / ``neurofuzzy-eval``.
 
 They only parse arguments, build the config and call :func:`neurofuzzy.training.train`
-or :func:`neurofuzzy.evaluation.evaluate_to`. Bad input (unknown config key, bad value,
-missing or corrupt checkpoint, unwritable output directory) is one line ``error: …`` on
-stderr and exit code 2, never a traceback. Ctrl-C (SIGINT) or SIGTERM during training
-stops at the end of the current chunk with the checkpoint and logs written (exit 130 /
-143); ``--resume RUN_DIR`` continues.
+or :func:`neurofuzzy.evaluation.evaluate_to`. Exit codes:
+
+* 0 — the run is complete and no robot diverged;
+* 2 (:data:`EXIT_ERROR`) — an error, printed as one line ``error: …`` on stderr, never a
+  traceback: bad input (unknown config key, bad value, a missing, corrupt or other-format
+  checkpoint, a run directory that exists, ``--resume`` with an option that would change
+  the run) or a failed write (unwritable directory, full disk);
+* 3 (:data:`EXIT_DIVERGED`) — the run is complete, but some robots diverged: one
+  ``diverged: …`` line per variant says how many, when and why; the other robots'
+  results, the checkpoint and the figures are written as usual;
+* 130 / 143 — stopped by Ctrl-C (SIGINT) / SIGTERM at the end of the current chunk, with the
+  checkpoint and logs written; ``--resume RUN_DIR`` continues. A Ctrl-C during start-up
+  (imports) prints ``interrupted`` and exits with 130 too.
 """
 from __future__ import annotations
 
 import argparse
 import signal
 import sys
+import threading
 from pathlib import Path
 
 from .config import CONFIG_DIR, ExperimentConfig, apply_overrides, load_config
+from .errors import ConfigError
 
-__all__ = ["train_main", "eval_main", "parse_overrides", "TRAIN_DEFAULTS"]
+__all__ = ["train_main", "eval_main", "parse_overrides", "TRAIN_DEFAULTS", "EXIT_ERROR", "EXIT_DIVERGED",
+           "EXIT_SIGINT", "EXIT_SIGTERM"]
 
 #: Overrides ``python -m train`` applies to a fresh run before the user's (none: the preset as written).
 TRAIN_DEFAULTS: dict[str, object] = {}
 
-EXIT_BAD_INPUT = 2
+EXIT_ERROR = 2
+EXIT_DIVERGED = 3
 EXIT_SIGINT = 128 + signal.SIGINT  # 130
 EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
 
@@ -30,7 +42,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error (``error: …``, exit 2) instead of usage + message."""
 
     def error(self, message):
-        self.exit(EXIT_BAD_INPUT, f"error: {message} (see {self.prog} --help)\n")
+        self.exit(EXIT_ERROR, f"error: {message} (see {self.prog} --help)\n")
 
 
 def _presets() -> str:
@@ -71,15 +83,30 @@ def _one_line(err: BaseException) -> str:
     return text or type(err).__name__
 
 
+def _quiet_writer_threads(args) -> None:
+    """``threading.excepthook`` for the CLI: an ``OSError`` in a background writer thread (TensorBoard's,
+    e.g. on a full disk) is not printed as a traceback; the main thread meets the same error on its next
+    write or flush and reports it as one ``error:`` line."""
+    if issubclass(args.exc_type, OSError):
+        return
+    _default_excepthook(args)
+
+
+_default_excepthook = threading.excepthook
+
+
 def _guard(fn, argv) -> int:
+    threading.excepthook = _quiet_writer_threads
     try:  # ConfigError and CheckpointError are ValueErrors
         return fn(argv)
     except (ValueError, OSError) as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return EXIT_ERROR
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_SIGINT
+    finally:
+        threading.excepthook = _default_excepthook
 
 
 # ------------------------------------------------------------------------------ train
@@ -88,14 +115,17 @@ def _train_parser() -> argparse.ArgumentParser:
         "Run the paper's simulation (Sec. 6): the adaptive fuzzy controller learns on-line while it tracks. "
         "Writes runs/<experiment>__<seed>__<time>/ with checkpoint.pt, config.json, TensorBoard events, "
         "fig4.png and learning.png."))
-    p.add_argument("--config", default="paper", metavar="NAME|PATH",
+    p.add_argument("--config", metavar="NAME|PATH",
                    help=f"preset name ({_presets()}) or a JSON file; default: paper")
     _common(p)
-    p.add_argument("--runs-dir", default="runs", help="parent folder of new run directories (default: runs)")
-    p.add_argument("--out", help="write into exactly this run directory instead of a new one under --runs-dir")
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR (or a checkpoint file)")
+    p.add_argument("--runs-dir", help="parent folder of new run directories (default: runs)")
+    p.add_argument("--out", help="write into exactly this new run directory (it must not exist, or be empty) "
+                                 "instead of a new one under --runs-dir")
+    p.add_argument("--resume", metavar="RUN_DIR",
+                   help="continue the run in RUN_DIR (or a checkpoint file), in that directory; only --set of "
+                        "periods, checkpoint_every, device or engine may go with it")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--chunk-steps", type=int, help="control steps per chunk (default about 1 s simulated)")
+    p.add_argument("--chunk-steps", type=int, help="control steps per chunk, >= 1 (default about 1 s simulated)")
     p.add_argument("--max-chunks", type=int, help=argparse.SUPPRESS)  # test hook: stop as if interrupted
     return p
 
@@ -106,14 +136,19 @@ def _train(argv) -> int:
     args = _train_parser().parse_args(argv)
     items = _items(args)
     if args.resume:
-        result = train(resume=args.resume, run_dir=args.out, overrides=parse_overrides(items),
-                       progress=not args.no_progress, chunk_steps=args.chunk_steps, max_chunks=args.max_chunks,
-                       echo=_echo)
+        clash = [flag for flag, value in (("--config", args.config), ("--out", args.out),
+                                          ("--runs-dir", args.runs_dir)) if value is not None]
+        if clash:
+            raise ConfigError(f"--resume continues {args.resume} as it was configured, in its own directory; it "
+                              f"cannot go with {' or '.join(clash)} (only --set periods=…, checkpoint_every=…, "
+                              f"device=… or engine=… may change)")
+        result = train(resume=args.resume, overrides=parse_overrides(items), progress=not args.no_progress,
+                       chunk_steps=args.chunk_steps, max_chunks=args.max_chunks, echo=_echo)
     else:
-        cfg = load_config(args.config)
+        cfg = load_config(args.config or "paper")
         defaults = [f"{k}={v}" for k, v in TRAIN_DEFAULTS.items()]
         cfg = apply_overrides(cfg, defaults + items)
-        result = train(cfg, run_dir=args.out, runs_dir=args.runs_dir, progress=not args.no_progress,
+        result = train(cfg, run_dir=args.out, runs_dir=args.runs_dir or "runs", progress=not args.no_progress,
                        chunk_steps=args.chunk_steps, max_chunks=args.max_chunks, echo=_echo)
     _train_summary(result)
     if result.interrupted is not None:
@@ -121,7 +156,7 @@ def _train(argv) -> int:
         print(f"stopped by {name} at control step {result.steps_done} of {result.total_steps}; "
               f"continue with: python -m train --resume {result.run_dir}", file=sys.stderr)
         return EXIT_SIGTERM if result.interrupted == signal.SIGTERM else EXIT_SIGINT
-    return 0
+    return EXIT_DIVERGED if bool(result.diverged.any()) else 0
 
 
 def _echo(msg: str) -> None:
@@ -129,8 +164,6 @@ def _echo(msg: str) -> None:
 
 
 def _train_summary(r) -> None:
-    from .metrics import last_period_rms
-
     d = r.run_dir
     print(f"run directory: {d}")
     print(f"  checkpoint:  {r.checkpoint}")
@@ -138,16 +171,55 @@ def _train_summary(r) -> None:
     for name, path in r.figures.items():
         print(f"  {name + ':':<12} {path}")
     print(f"  tensorboard: tensorboard --logdir {d.parent}")
-    h = r.history
-    if h.get("t") is not None and h["t"].numel():
-        rms = last_period_rms(h["e"], h["t"], 8.0)  # (B, n)
-        k = r.cfg.batch
-        for i, label in enumerate(r.labels):
-            vals = ", ".join(f"{v:.3e}" for v in rms[i * k:(i + 1) * k].mean(0).tolist())
-            print(f"  RMS e over the last period, {label}: [{vals}] rad")
+    groups = r.groups
+    if r.last_period_rms is not None:
+        for label, s in groups.items():
+            ok = ~r.diverged[s]
+            if not bool(ok.any()):
+                print(f"  RMS e over the last period, {label}: — (every robot diverged)")
+                continue
+            vals = ", ".join(f"{v:.3e}" for v in r.last_period_rms[s][ok].mean(0).tolist())
+            note = f" (mean of the {int(ok.sum())} robots that did not diverge)" if not bool(ok.all()) else ""
+            print(f"  RMS e over the last period, {label}: [{vals}] rad{note}")
     state = "complete" if r.done else "incomplete"
     per = f", {1e3 * r.wall_per_step:.3f} ms per control step" if r.wall_per_step == r.wall_per_step else ""
     print(f"{state}: {r.steps_done}/{r.total_steps} control steps; simulation wall time {r.elapsed:.1f} s{per}")
+    for line in divergence_lines(r):
+        print(line)
+
+
+def _reasons() -> dict[int, str]:
+    """What each ``Divergence`` code means, for the summary line (limits: ``simulate``'s defaults)."""
+    import inspect
+
+    from .simulation import Divergence, simulate
+
+    p = inspect.signature(simulate).parameters
+    return {int(Divergence.NONFINITE_STATE): "non-finite state",
+            int(Divergence.STATE_LIMIT): f"|q| > {p['q_limit'].default:g} rad or |q̇| > {p['qd_limit'].default:g} "
+                                         f"rad/s (state limit)",
+            int(Divergence.NONFINITE_TORQUE): "non-finite torque (singular gain D)",
+            int(Divergence.FROZEN_ON_ENTRY): "frozen on entry"}
+
+
+def divergence_lines(r) -> list[str]:
+    """One ``diverged: …`` line per variant with diverged robots: how many, when (control step and
+    time) and why."""
+    lines = []
+    cp, reasons = r.cfg.control_period, _reasons()
+    for label, s in r.groups.items():
+        div = r.diverged[s]
+        k = int(div.sum())
+        if not k:
+            continue
+        steps = r.diverged_step[s][div]
+        first, last = int(steps.min()), int(steps.max())
+        when = f"at control step {first} (t = {first * cp:.3f} s)" if first == last else \
+            f"at control steps {first} to {last} (t = {first * cp:.3f} to {last * cp:.3f} s)"
+        codes = r.diverged_reason[s][div].tolist()
+        why = ", ".join(f"{reasons.get(c, f'code {c}')} ({codes.count(c)})" for c in sorted(set(codes)))
+        lines.append(f"diverged: {k} of {div.numel()} robots of {label} {when}; why: {why}")
+    return lines
 
 
 def train_main(argv=None) -> int:

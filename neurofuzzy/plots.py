@@ -7,6 +7,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
+from ._files import atomic_write  # noqa: E402
+
 __all__ = ["figure4", "learning_curves", "save"]
 
 _STYLES = ["-", ":", "--", "-."]
@@ -67,6 +69,9 @@ def learning_curves(curves: dict[str, torch.Tensor], *, period: float = 8.0, tit
 
 
 def save(fig: plt.Figure, path) -> None:
-    """Write ``fig`` as PNG and close it."""
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    """Write ``fig`` as PNG, atomically (a full disk leaves the previous file or none, never a
+    truncated one), and close it."""
+    try:
+        atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
+    finally:
+        plt.close(fig)

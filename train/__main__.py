@@ -1,5 +1,9 @@
 import sys
 
-from neurofuzzy.cli import train_main
+try:  # a Ctrl-C while torch and the package are imported: one line, exit 130, no traceback
+    from neurofuzzy.cli import train_main
+except KeyboardInterrupt:
+    print("interrupted", file=sys.stderr)
+    sys.exit(130)
 
 sys.exit(train_main())
