@@ -23,6 +23,7 @@ symmetric law the ω blocks of all joints share the smallest joint's scale, so
 """
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import torch
@@ -136,6 +137,9 @@ class AdaptiveFuzzyController(nn.Module):
         factory = {"device": device, "dtype": dtype}
         if n < 1:
             raise ValueError(f"n (joints) must be >= 1, got {n}")
+        if not isinstance(batch_shape, Sequence) or any(
+                isinstance(b, bool) or not isinstance(b, int) or b < 1 for b in batch_shape):
+            raise ShapeError(f"batch_shape must be a tuple of positive ints, e.g. () or (B,), got {batch_shape!r}")
         if not d0 >= 0 or not radius > 0 or not eps_star > 0:
             raise ValueError(f"need d0 >= 0, radius > 0, eps_star > 0; got d0={d0}, radius={radius}, eps_star={eps_star}")
         self.n = n
@@ -273,8 +277,12 @@ class AdaptiveFuzzyController(nn.Module):
     # ------------------------------------------------------------------ control
     def _check(self, q, qd, ref) -> None:
         n = self.n
+        dtype = self.defuzzification.omega.dtype
         for name, v in (("q", q), ("qd", qd), ("ref.q", ref.q), ("ref.qd", ref.qd), ("ref.qdd", ref.qdd)):
             check_input(name, v, (n,), "(*batch, n)")
+            if v.dtype != dtype:
+                raise ValueError(f"{name} is {v.dtype} but this controller's parameters are {dtype}; convert the "
+                                 f"inputs (.to({dtype})) or the controller (.to({v.dtype}))")
         if self.batch_shape and tuple(q.shape[:-1]) != tuple(self.batch_shape):
             raise ShapeError(
                 f"q must have shape (*batch_shape, n) = {(*self.batch_shape, n)} for this batched controller, got {tuple(q.shape)}"
@@ -321,6 +329,10 @@ class AdaptiveFuzzyController(nn.Module):
         ``projecting`` (``d_M > 0`` on some joint), ``s_norm`` (``|s|``) and
         ``theta_norm`` (``max_i |θ_i|``).
         """
+        step = float(dt) if isinstance(dt, (int, float, torch.Tensor)) and not isinstance(dt, bool) else math.nan
+        if not (math.isfinite(step) and step > 0):
+            raise ValueError(f"dt (the control period the law integrates over) must be a finite positive number of "
+                             f"seconds, got {dt!r}")
         r = self.rates(q, qd, ref, u)
         theta = self.theta
         new = theta + dt * r["theta_dot"]

@@ -39,7 +39,7 @@ from typing import Callable, Iterable
 
 import torch
 
-from ._checks import check_input
+from ._checks import check_floating, check_trailing
 from .errors import ConfigError, ShapeError
 from .integrators import INTEGRATORS
 from .trajectories import Reference
@@ -150,8 +150,9 @@ def _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, reco
     n = robot.n
     if q0.dim() != 2:
         raise ShapeError(f"q0 must have shape (B, n) = (B, {n}), got {tuple(q0.shape)}")
-    check_input("q0", q0, (n,), "(B, n)")
-    check_input("qd0", qd0, (n,), "(B, n)")
+    for name, x in (("q0", q0), ("qd0", qd0)):  # non-finite rows are frozen per robot in simulate, not refused
+        check_trailing(name, x, (n,), "(B, n)")
+        check_floating(name, x)
     if qd0.shape != q0.shape:
         raise ShapeError(f"qd0 must have the shape of q0 {tuple(q0.shape)}, got {tuple(qd0.shape)}")
     batch_shape = tuple(getattr(robot, "batch_shape", ()))
@@ -165,8 +166,12 @@ def _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, reco
         )
     if integrator not in INTEGRATORS:
         raise ConfigError(f"unknown integrator {integrator!r}; choose one of {sorted(INTEGRATORS)}")
-    if not (dt > 0 and control_period > 0):
-        raise ConfigError(f"dt and control_period must be positive, got {dt}, {control_period}")
+    for name, v in (("dt", dt), ("control_period", control_period)):
+        if _real(v) is None or not _real(v) > 0:
+            raise ConfigError(f"{name} must be a finite positive number of seconds, got {v!r}")
+    for name, v in (("t0", t0), ("t_end", t_end)):
+        if _real(v) is None:
+            raise ConfigError(f"{name} must be a finite number of seconds, got {v!r}")
     n_sub = round(control_period / dt)
     if n_sub < 1 or abs(n_sub * dt - control_period) > 1e-9 * control_period:
         raise ConfigError(
@@ -178,6 +183,17 @@ def _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, reco
     if n_steps < 0:
         raise ConfigError(f"t_end ({t_end}) must not be before t0 ({t0})")
     return n_sub, n_steps
+
+
+def _real(v) -> float | None:
+    """``float(v)`` for a finite real number (a Python or NumPy number, a one-element tensor), else ``None``."""
+    if isinstance(v, bool):
+        return None
+    try:
+        f = float(v)
+    except (TypeError, ValueError, RuntimeError):
+        return None
+    return f if math.isfinite(f) else None
 
 
 @torch.no_grad()
@@ -224,8 +240,8 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
 
     Shape: ``q0, qd0: (B, n)`` -> ``SimulationResult`` with ``T = ceil(n_steps / record_every)``.
     """
-    t0, t_end = float(t0), float(t_end)
     n_sub, n_steps = _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, record_every)
+    t0, t_end = float(t0), float(t_end)
     step_fn = INTEGRATORS[integrator]
     B, n = q0.shape
     dev, dtype = q0.device, q0.dtype
@@ -239,6 +255,11 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
         raise ShapeError(f"frozen must have shape (B,) = ({B},), got {tuple(frozen.shape)}")
     reason = torch.where(frozen, int(Divergence.FROZEN_ON_ENTRY), int(Divergence.NONE))  # (B,)
     step_of = torch.where(frozen, 0, -1)  # (B,) int64
+    # A robot that starts at NaN/inf is isolated like one that starts past the limits: frozen at step 0.
+    bad_start = ~(torch.isfinite(q0).all(-1) & torch.isfinite(qd0).all(-1)) & ~frozen  # (B,), no host sync
+    reason = torch.where(bad_start, int(Divergence.NONFINITE_STATE), reason)
+    step_of = torch.where(bad_start, 0, step_of)
+    frozen = frozen | bad_start
     pending = sorted(((float(tm), fn) for tm, fn in events), key=lambda e: e[0])
     pending = [e for e in pending if e[0] >= t0 - control_period / 2]
 

@@ -1,4 +1,5 @@
-"""The training loop: interrupted + resumed = uninterrupted (bitwise, float64), signals, logs."""
+"""The training loop: interrupted + resumed = uninterrupted (bitwise, float64), signals, logs,
+run directories, history parts on disk and bounded memory."""
 import os
 import signal
 
@@ -7,7 +8,8 @@ import torch
 
 from neurofuzzy import experiments as ex
 from neurofuzzy import tb
-from neurofuzzy.checkpoint import load_checkpoint
+from neurofuzzy import history as hist_io
+from neurofuzzy.checkpoint import CHECKPOINT_NAME, load_checkpoint
 from neurofuzzy.config import apply_overrides, load_config
 from neurofuzzy.errors import ConfigError
 from neurofuzzy.training import resume_config, train
@@ -26,9 +28,10 @@ def uninterrupted(tmp_path_factory):
 
 
 def assert_same_run(a, b):
-    assert a.history.keys() == b.history.keys()
-    for key in a.history:
-        assert torch.equal(a.history[key], b.history[key]), key
+    ha, hb = a.load_history(), b.load_history()
+    assert ha.keys() == hb.keys()
+    for key in ha:
+        assert torch.equal(ha[key], hb[key]), key
     sa, sb = a.controller.state_dict(), b.controller.state_dict()
     assert sa.keys() == sb.keys()
     for key in sa:
@@ -42,14 +45,22 @@ def test_uninterrupted_run_records_everything(uninterrupted):
     assert r.done and r.interrupted is None and r.steps_done == r.total_steps == 320
     T = r.total_steps // r.cfg.record_every
     B = 2 * r.cfg.batch
-    assert r.history["e"].shape == (T, B, 2) and r.history["t"].shape == (T,)
-    assert r.history["e"].dtype == torch.float64
+    h = r.load_history()
+    assert h["e"].shape == (T, B, 2) and h["t"].shape == (T,)
+    assert h["e"].dtype == torch.float64
     for name in ("in_dead_zone", "projecting", "s_norm", "theta_norm"):
-        assert r.history[f"diag/{name}"].shape == (T, B)
+        assert h[f"diag/{name}"].shape == (T, B)
+    assert not r.diverged.any() and (r.diverged_step == -1).all()
+    from neurofuzzy.metrics import last_period_rms
+
+    torch.testing.assert_close(r.last_period_rms, last_period_rms(h["e"], h["t"], 8.0), rtol=1e-12, atol=0)
     assert (r.run_dir / "fig4.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (r.run_dir / "learning.png").is_file() and (r.run_dir / "config.json").is_file()
-    ckpt = torch.load(r.checkpoint, weights_only=True)
+    ckpt = load_checkpoint(r.checkpoint)
     assert ckpt["done"] and ckpt["plant"]["step"] == 320 and ckpt["config"] == r.cfg.to_dict()
+    # One history part per checkpoint interval (0.01 periods = 80 steps): 4 parts of 8 rows.
+    assert ckpt["history"] == {"parts": 4, "rows": T}
+    assert sorted(p.name for p in (r.run_dir / "history").iterdir()) == [f"part-{i:06d}.pt" for i in range(4)]
 
 
 def test_interrupted_and_resumed_equals_uninterrupted(uninterrupted, tmp_path):
@@ -106,7 +117,7 @@ def test_tensorboard_events_are_readable(uninterrupted):
     steps = [e.step for e in acc.Scalars("track/fuzzy_rho_0.5/e_joint1")]
     assert steps == sorted(steps) and steps[0] == 0 and steps[-1] < 320
     e_logged = acc.Scalars("track/fuzzy_rho_0.5/e_joint1")[0].value
-    assert e_logged == pytest.approx(float(uninterrupted.history["e"][0, 1, 0]), rel=1e-6)
+    assert e_logged == pytest.approx(float(uninterrupted.load_history()["e"][0, 1, 0]), rel=1e-6)
 
 
 def test_lyapunov_tracking_is_half_e_P_e():
@@ -137,3 +148,92 @@ def test_period_rms_is_logged_per_completed_period(tmp_path):
     acc.Reload()
     pts = [(s.step, s.value) for s in acc.Scalars("track/b/rms_period_joint2")]
     assert pts == [(8000, 4.0), (16000, 0.75)]
+
+
+def test_a_run_directory_is_never_reused(uninterrupted, tmp_path):
+    # Regression (issue 11, case 1): --out <existing run> overwrote its checkpoint and mixed event files.
+    before = {p.name: p.read_bytes() for p in uninterrupted.run_dir.iterdir() if p.is_file()}
+    with pytest.raises(ConfigError, match="already exists and is not empty.*--resume"):
+        train(short_cfg("periods=0.01"), run_dir=uninterrupted.run_dir)
+    assert {p.name: p.read_bytes() for p in uninterrupted.run_dir.iterdir() if p.is_file()} == before
+    with pytest.raises(ConfigError, match="continues in its own directory"):
+        train(resume=uninterrupted.run_dir, run_dir=tmp_path / "elsewhere")
+    assert not (tmp_path / "elsewhere").exists()
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["infeasible_rho=raise"], "infeasible"),  # raised while building, after the folder existed before
+    (["device=cuda"], "cuda"),
+])
+def test_errors_while_building_leave_no_directory(tmp_path, extra, match):
+    # Regression (issue 11, case 7): a stray directory holding only config.json was left.
+    if "device=cuda" in extra and torch.cuda.is_available():
+        pytest.skip("CUDA is present here")
+    with pytest.raises(ValueError, match=match):  # ConfigError, InfeasibleAttenuationError: ValueErrors
+        train(short_cfg(*extra), runs_dir=tmp_path / "runs")
+    with pytest.raises(ValueError, match=match):
+        train(short_cfg(*extra), run_dir=tmp_path / "out")
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "out").exists()
+
+
+def test_a_failure_before_the_first_checkpoint_removes_the_new_directory(tmp_path, monkeypatch):
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(hist_io, "write_part", full_disk)
+    with pytest.raises(OSError):
+        train(short_cfg(), run_dir=tmp_path / "new", figures=False)
+    assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("kwargs", [{"chunk_steps": 0}, {"chunk_steps": -5}, {"chunk_steps": 2.5},
+                                    {"max_chunks": -1}])
+def test_chunk_sizes_must_be_positive_integers(tmp_path, kwargs):
+    # Regression (issue 11, case 10): --chunk-steps 0 or negative ran.
+    with pytest.raises(ConfigError, match="must be an integer"):
+        train(short_cfg(), run_dir=tmp_path / "r", **kwargs)
+    assert not (tmp_path / "r").exists()
+
+
+def test_divergence_is_reported_per_robot_with_global_step_and_reason(tmp_path):
+    # Regression (issue 11, case 3): every robot frozen at step 0 and nothing said it.
+    from neurofuzzy.simulation import Divergence
+
+    r = train(short_cfg("q0=[1e6,0]", "periods=0.02"), run_dir=tmp_path / "r", chunk_steps=40, figures=False)
+    assert r.done and r.diverged.all()
+    assert (r.diverged_step == 0).all() and (r.diverged_reason == int(Divergence.STATE_LIMIT)).all()
+    # A robot that diverges in a later chunk gets the global step, and a resume keeps what was found.
+    part = train(short_cfg("q0=[1e6,0]", "periods=0.02"), run_dir=tmp_path / "p", chunk_steps=40, max_chunks=1,
+                 figures=False)
+    rest = train(resume=tmp_path / "p")
+    assert torch.equal(rest.diverged_step, r.diverged_step) and torch.equal(rest.diverged_reason, r.diverged_reason)
+    assert part.diverged.all()
+
+
+def test_memory_and_checkpoint_stay_flat_as_the_history_grows(tmp_path):
+    # Regression (issue 11, case 11): the whole history was kept in memory and in the checkpoint.
+    import resource  # noqa: F401  (POSIX: wait4 gives one child's peak RSS)
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+
+    def peak_rss_mib(periods: float, out: Path) -> float:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "train", "--config", "quick", "--no-progress", "--out", str(out),
+             "--set", f"periods={periods}", "--set", "batch=32", "--set", "record_every=1",
+             "--set", "checkpoint_every=0.125"], cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        assert proc.returncode == 0, proc.stderr.read().decode()
+        return usage.ru_maxrss / 1024  # KiB on Linux
+
+    # The first period settles the allocator's and matplotlib's caches; from then on RSS stays flat.
+    short, long = peak_rss_mib(1.0, tmp_path / "short"), peak_rss_mib(3.0, tmp_path / "long")
+    history_mib = lambda d: sum(p.stat().st_size for p in (d / "history").iterdir()) / 2**20  # noqa: E731
+    grown = history_mib(tmp_path / "long") - history_mib(tmp_path / "short")
+    assert grown > 40  # the long run wrote 3x the rows ...
+    assert long - short < 0.25 * grown, (short, long, grown)  # ... but its peak RSS did not follow
+    size = lambda d: (d / CHECKPOINT_NAME).stat().st_size  # noqa: E731
+    assert abs(size(tmp_path / "long") - size(tmp_path / "short")) < 4096
