@@ -1,16 +1,17 @@
 """End to end: ``python -m train`` and ``python -m eval`` in a subprocess, the files they write,
-SIGINT + ``--resume``, and one-line errors for bad input."""
+SIGINT + ``--resume``, exit codes, and one-line errors for bad input."""
 import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 import torch
 
-from neurofuzzy.checkpoint import CHECKPOINT_NAME
-from neurofuzzy.cli import eval_main, train_main
+from neurofuzzy.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
+from neurofuzzy.cli import EXIT_DIVERGED, divergence_lines, eval_main, train_main
 from neurofuzzy.config import ExperimentConfig
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -47,7 +48,7 @@ def test_train_writes_checkpoint_config_events_and_figures(trained):
     run_dir, proc = trained
     assert run_dir.name.startswith("quick__0__")  # runs/<experiment>__<seed>__<time>
     assert str(run_dir / CHECKPOINT_NAME) in proc.stdout and "tensorboard --logdir" in proc.stdout
-    ckpt = torch.load(run_dir / CHECKPOINT_NAME, weights_only=True)
+    ckpt = load_checkpoint(run_dir)
     assert ckpt["done"] and ckpt["version"] and "implication.theta_c" in ckpt["controller"]
     assert ExperimentConfig.from_dict(ckpt["config"]).periods == 0.03
     assert ExperimentConfig.from_dict(json.loads((run_dir / "config.json").read_text())).to_dict() == ckpt["config"]
@@ -88,33 +89,100 @@ def test_eval_writes_metrics_table_figures_and_events(trained, tmp_path):
     assert "old numbers" not in text and "**unseen**" in text and text.endswith("<!-- results:end -->\ntail\n")
 
 
+def wait_for_checkpoint(path: Path, proc, at_least: int = 1, timeout: float = 240.0) -> dict:
+    """Poll until ``path`` holds a checkpoint at control step >= ``at_least`` (a condition, not a delay)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            ckpt = load_checkpoint(path)
+            if ckpt["plant"]["step"] >= at_least:
+                return ckpt
+        except CheckpointError:
+            pass  # not written yet (the writes are atomic, so never half-written)
+        if proc.poll() is not None:
+            raise AssertionError(f"the run ended (exit {proc.returncode}) before a checkpoint at step {at_least}: "
+                                 + proc.stderr.read())
+        time.sleep(0.01)
+    raise AssertionError(f"no checkpoint at step >= {at_least} in {timeout} s")
+
+
 def test_sigint_then_resume_equals_uninterrupted(tmp_path):
+    # Regression (issue 11, case 4): SIGINT went out when "run directory:" was printed, which under load
+    # came before the first chunk. Now the test waits for the first checkpoint (step > 0) to appear.
     from neurofuzzy.config import apply_overrides, load_config
     from neurofuzzy.training import train
 
-    overrides = ["periods=0.06", "engine=eager"]
+    overrides = ["periods=0.25", "engine=eager", "checkpoint_every=0.005"]  # 2000 steps, a checkpoint per 40
     args = ["-m", "train", "--config", "quick", "--no-progress", "--chunk-steps", "40", *overrides]
     proc = subprocess.Popen([sys.executable, *args, "--out", str(tmp_path / "cut")], cwd=ROOT, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    first = proc.stdout.readline()  # printed once the signal handlers are in place
-    assert first.startswith("run directory:"), first + proc.stderr.read()
-    proc.send_signal(signal.SIGINT)
+    try:
+        wait_for_checkpoint(tmp_path / "cut", proc)
+    finally:
+        proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=240)
     assert proc.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
-    cut = torch.load(tmp_path / "cut" / CHECKPOINT_NAME, weights_only=True)
-    assert not cut["done"] and 0 < cut["plant"]["step"] < 480
+    cut = load_checkpoint(tmp_path / "cut")
+    assert not cut["done"] and 0 < cut["plant"]["step"] < 2000
     resumed = python("-m", "train", "--resume", str(tmp_path / "cut"), "--no-progress")
     assert resumed.returncode == 0, resumed.stderr
-    train(apply_overrides(load_config("quick"), overrides), run_dir=tmp_path / "full", figures=False)
-    a = torch.load(tmp_path / "full" / CHECKPOINT_NAME, weights_only=True)
-    b = torch.load(tmp_path / "cut" / CHECKPOINT_NAME, weights_only=True)
-    assert b["done"] and a["history"].keys() == b["history"].keys()
-    for key in a["history"]:
-        assert torch.equal(a["history"][key], b["history"][key]), key
+    full = train(apply_overrides(load_config("quick"), overrides), run_dir=tmp_path / "full", figures=False)
+    a, b = load_checkpoint(tmp_path / "full"), load_checkpoint(tmp_path / "cut")
+    assert b["done"]
+    ha, hb = full.load_history(), load_history(tmp_path / "cut")
+    assert ha.keys() == hb.keys()
+    for key in ha:
+        assert torch.equal(ha[key], hb[key]), key
     for key in a["controller"]:
         assert torch.equal(a["controller"][key], b["controller"][key]), key
     assert torch.equal(a["plant"]["q"], b["plant"]["q"]) and a["plant"]["t"] == b["plant"]["t"]
+
+
+def load_history(run_dir):
+    from neurofuzzy.history import read_history
+
+    return read_history(run_dir)
+
+
+def test_divergence_is_a_summary_line_and_exit_3(tmp_path):
+    # Regression (issue 11, case 3): q0 = [1e6, 0] froze every robot at step 0; the CLI said "complete", exit 0.
+    proc = python("-m", "train", *SHORT, "--set", "q0=[1e6,0]", "--out", str(tmp_path / "r"))
+    assert proc.returncode == EXIT_DIVERGED == 3, proc.stderr
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("diverged:")]
+    assert len(lines) == 2  # one per variant
+    assert all("1 of 1 robots" in line and "control step 0" in line and "state limit" in line for line in lines)
+    assert "every robot diverged" in proc.stdout and "complete:" in proc.stdout
+    assert load_checkpoint(tmp_path / "r")["done"] and (tmp_path / "r" / "fig4.png").is_file()
+
+
+def test_divergence_lines_count_per_variant_and_keep_the_others():
+    from types import SimpleNamespace
+
+    from neurofuzzy.config import ExperimentConfig
+
+    r = SimpleNamespace(cfg=ExperimentConfig(batch=3), groups={"a": slice(0, 3), "b": slice(3, 6)},
+                        diverged=torch.tensor([False, True, True, False, False, False]),
+                        diverged_step=torch.tensor([-1, 120, 4000, -1, -1, -1]),
+                        diverged_reason=torch.tensor([0, 3, 1, 0, 0, 0]))
+    (line,) = divergence_lines(r)
+    assert line.startswith("diverged: 2 of 3 robots of a at control steps 120 to 4000 (t = 0.120 to 4.000 s)")
+    assert "non-finite state (1)" in line and "non-finite torque (singular gain D) (1)" in line
+
+
+def test_ctrl_c_during_imports_is_one_line_and_exit_130(tmp_path):
+    # Regression (issue 11, case 8): a KeyboardInterrupt while torch was imported printed a traceback.
+    # The interrupt is delivered where a real Ctrl-C lands: inside the import of torch.
+    hook = ("import sys, runpy\n"
+            "class Interrupt:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'torch': raise KeyboardInterrupt\n"
+            "sys.meta_path.insert(0, Interrupt())\n"
+            "sys.argv = ['train', '--help']\n"
+            "runpy.run_module('train', run_name='__main__', alter_sys=True)\n")
+    proc = python("-c", hook)
+    assert proc.returncode == 130 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip() == "interrupted"
 
 
 def test_bad_input_in_a_subprocess_is_one_line_and_exit_2(tmp_path):
@@ -140,16 +208,23 @@ def _not_a_dir(tmp_path):
     (train_main, ["--set", "rhos=[0.5"], "rhos"),
     (train_main, ["--config", "no_such_preset"], "no_such_preset"),
     (train_main, ["--resume", "{tmp}/missing"], "no checkpoint"),
-    (train_main, ["--resume", "corrupt"], "cannot read checkpoint"),
+    (train_main, ["--resume", "corrupt"], "not a neurofuzzy data file"),
+    (train_main, ["--resume", "run", "--config", "physical"], "cannot go with --config"),  # case 5
+    (train_main, ["--resume", "run", "--out", "{tmp}/other"], "cannot go with --out"),
+    (train_main, ["--resume", "run", "--set", "rhos=[0.3]"], "cannot change when resuming"),
+    (train_main, ["--config", "quick", "--out", "run"], "never reused"),  # case 1
+    (train_main, ["--config", "quick", "--chunk-steps", "0", "--out", "{tmp}/n"], "chunk_steps"),  # case 10
+    (train_main, ["--config", "quick", "--chunk-steps", "-5", "--out", "{tmp}/n"], "chunk_steps"),
     (train_main, ["--config", "quick", "--runs-dir", "not_a_dir"], "Not a directory"),
     (train_main, ["--bogus-flag"], "bogus"),
-    (eval_main, ["--checkpoint", "corrupt"], "cannot read checkpoint"),
+    (eval_main, ["--checkpoint", "corrupt"], "not a neurofuzzy data file"),
     (eval_main, ["--scenarios", "nope", "--out", "{tmp}/e"], "nope"),
     (eval_main, ["--set", "batch=0", "--out", "{tmp}/e"], "batch"),
     (eval_main, ["--scenarios", "paper", "--out", "not_a_dir"], "Not a directory"),
 ])
-def test_bad_input_is_one_line_error_and_nonzero_exit(tmp_path, capsys, main, argv, needle):
-    special = {"corrupt": _corrupt, "not_a_dir": _not_a_dir}
+def test_bad_input_is_one_line_error_and_nonzero_exit(tmp_path, capsys, trained, main, argv, needle):
+    special = {"corrupt": _corrupt, "not_a_dir": _not_a_dir, "run": lambda _: str(trained[0])}
+    before = {p.name: p.stat().st_mtime_ns for p in trained[0].iterdir()}
     argv = [special[a](tmp_path) if a in special else a.format(tmp=tmp_path) for a in argv]
     with pytest.raises(SystemExit) if "--bogus-flag" in argv else _nothing() as exit_info:
         code = main(argv)
@@ -160,6 +235,8 @@ def test_bad_input_is_one_line_error_and_nonzero_exit(tmp_path, capsys, main, ar
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and needle in lines[0], err
     assert "Traceback" not in err
+    assert {p.name: p.stat().st_mtime_ns for p in trained[0].iterdir()} == before  # the run is untouched
+    assert not (tmp_path / "n").exists() and not (tmp_path / "other").exists()
 
 
 class _nothing:

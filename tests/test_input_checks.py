@@ -1,0 +1,94 @@
+"""Bad starts and bad arguments of ``simulate`` and the controller (issue 11, cases 9 and 10)."""
+import math
+
+import pytest
+import torch
+
+from neurofuzzy import experiments as ex
+from neurofuzzy.config import apply_overrides, load_config
+from neurofuzzy.controller import AdaptiveFuzzyController
+from neurofuzzy.errors import ConfigError, ShapeError
+from neurofuzzy.simulation import Divergence, simulate
+from neurofuzzy.trajectories import PaperTrajectory
+
+
+def setup_and_controller(engine):
+    cfg = apply_overrides(load_config("quick"), ["periods=0.01", f"engine={engine}", "batch=2"])
+    setup = ex.build_setup(cfg)
+    variants = ex.paper_variants(cfg)
+    return setup, variants
+
+
+@pytest.mark.parametrize("engine", ["eager", "fused", "native"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), 1e6])
+def test_bad_starts_are_isolated_per_robot(engine, bad):
+    # Regression (case 9): a batch with NaN starts was refused whole, naming only the first index,
+    # while huge finite starts were isolated per robot. Now both freeze only the robots concerned.
+    setup, variants = setup_and_controller(engine)
+    B = 4
+    q0, qd0 = setup.initial_state(B)
+    q0, qd0 = q0.clone(), qd0.clone()
+    q0[1, 0] = bad
+    qd0[2, 1] = bad if not math.isfinite(bad) else 0.0
+    ctrl = ex.build_fuzzy(setup, variants)
+    res = ex.run(setup, ctrl, B=B, state=dict(q0=q0, qd0=qd0, t0=0.0))
+    good = ex.run(setup, ex.build_fuzzy(setup, variants), B=B,
+                  state=dict(zip(("q0", "qd0"), setup.initial_state(B)), t0=0.0))
+    expect = [False, True, not math.isfinite(bad), False]
+    assert res.diverged.tolist() == expect
+    code = Divergence.NONFINITE_STATE if not math.isfinite(bad) else Divergence.STATE_LIMIT
+    assert res.diverged_reason[1] == code and res.diverged_step[1] == 0
+    keep = [b for b in range(B) if not expect[b]]
+    assert torch.equal(res.e[:, keep], good.e[:, keep])  # the others are unaffected, bit for bit
+    assert torch.isfinite(ctrl.theta).all()
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"t_end": float("nan")}, "t_end must be a finite number"),
+    ({"t_end": float("inf")}, "t_end must be a finite number"),
+    ({"t_end": 0.1, "t0": float("nan")}, "t0 must be a finite number"),
+    ({"t_end": 0.1, "dt": float("nan")}, "dt must be a finite positive"),
+    ({"t_end": 0.1, "control_period": float("inf")}, "control_period must be a finite positive"),
+    ({"t_end": "soon"}, "t_end must be a finite number"),
+])
+def test_simulate_time_arguments_get_clear_errors(kwargs, match):
+    # Regression (case 10): t_end=NaN said "cannot convert float NaN to integer".
+    setup, variants = setup_and_controller("eager")
+    q0, qd0 = setup.initial_state(2)
+    with pytest.raises(ConfigError, match=match):
+        simulate(setup.robot, ex.build_fuzzy(setup, variants[:1], 2), setup.trajectory, q0, qd0, **kwargs)
+
+
+def controller_and_inputs(dtype=torch.float64, B=2):
+    ctrl = AdaptiveFuzzyController(2, batch_shape=(B,), dtype=dtype)
+    ref = PaperTrajectory(dtype=dtype)(torch.tensor(0.0, dtype=dtype))
+    ref = type(ref)(*(x.expand(B, 2) for x in ref))
+    q = torch.zeros(B, 2, dtype=dtype)
+    return ctrl, q, ref
+
+
+@pytest.mark.parametrize("dt", [-1e-3, 0.0, float("nan"), float("inf"), None, True])
+def test_adapt_needs_a_finite_positive_dt(dt):
+    # Regression (case 10): adapt_ accepted a negative or NaN dt and changed θ.
+    ctrl, q, ref = controller_and_inputs()
+    theta = ctrl.theta.clone()
+    u = ctrl(0.0, q, q, ref)
+    with pytest.raises(ValueError, match="finite positive"):
+        ctrl.adapt_(0.0, q, q, ref, u, dt)
+    assert torch.equal(ctrl.theta, theta)
+    ctrl.adapt_(0.0, q, q, ref, u, 1e-3)  # a good dt works
+
+
+def test_float32_controller_refuses_float64_inputs():
+    # Regression (case 10): it silently returned float64 (simulate and ControlStep raise).
+    ctrl, q, ref = controller_and_inputs(torch.float32)
+    with pytest.raises(ValueError, match="float64 but this controller's parameters are torch.float32"):
+        ctrl(0.0, q.double(), q.double(), type(ref)(*(x.double() for x in ref)))
+    assert ctrl(0.0, q, q, ref).dtype == torch.float32
+
+
+@pytest.mark.parametrize("batch_shape", [(-1,), (0,), (2.5,), ("2",), 3])
+def test_batch_shape_must_be_positive_ints(batch_shape):
+    # Regression (case 10): batch_shape=(-1,) gave a raw torch error.
+    with pytest.raises(ShapeError, match="batch_shape must be a tuple of positive ints"):
+        AdaptiveFuzzyController(2, batch_shape=batch_shape)
