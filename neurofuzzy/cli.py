@@ -77,7 +77,7 @@ def _items(args) -> list[str]:
 
 def _one_line(err: BaseException) -> str:
     if isinstance(err, OSError) and err.strerror:
-        where = f" {err.filename}" if err.filename else ""
+        where = f" {err.filename}" if err.filename else " the run's files"
         return f"cannot write or read{where}: {err.strerror}"
     text = " ".join(str(err).split())
     return text or type(err).__name__

@@ -1,0 +1,274 @@
+"""Fault injection: ``python -m train`` as a subprocess through SIGKILL at random points (during a
+checkpoint or history write included), a full disk, a read-only directory and corrupted files.
+
+After every fault: what was committed before it is still there and verifies (checkpoint and
+history parts), the CLI said one ``error:`` line (no traceback) where it could still speak, and
+``--resume`` finishes the run bit for bit as a run that never saw the fault.
+
+Every wait is on a condition (a checkpoint at some step, a process exit), never on a delay
+or the first line of output. The full-disk and read-only cases mount a small tmpfs (root only;
+they are skipped where mounting is not allowed).
+"""
+import os
+import random
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from neurofuzzy.checkpoint import CHECKPOINT_NAME, MAGIC, CheckpointError, load_checkpoint
+from neurofuzzy.config import apply_overrides, load_config
+from neurofuzzy.history import HISTORY_DIR, part_path, read_history, verify_parts
+from neurofuzzy.training import train
+
+ROOT = Path(__file__).resolve().parent.parent
+PNG_END = b"IEND\xaeB`\x82"
+# 400 control steps in chunks of 40, a checkpoint (and a history part) after every chunk.
+OVERRIDES = ["periods=0.05", "engine=eager", "checkpoint_every=0.005"]
+TRAIN = ["-m", "train", "--config", "quick", "--no-progress", "--chunk-steps", "40",
+         *[a for o in OVERRIDES for a in ("--set", o)]]
+TOTAL = 400
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The same run, never interrupted (in-process)."""
+    r = train(apply_overrides(load_config("quick"), OVERRIDES), run_dir=tmp_path_factory.mktemp("ref") / "run",
+              chunk_steps=40, figures=False)
+    return {"history": r.load_history(), "checkpoint": load_checkpoint(r.run_dir)}
+
+
+def python(*args, **kwargs):
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=300, **kwargs)
+
+
+def start(*args):
+    return subprocess.Popen([sys.executable, *args], cwd=ROOT, text=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+
+
+def committed_step(run_dir: Path) -> int:
+    """The checkpoint's step, after checking it and every history part it counts (-1: no checkpoint)."""
+    if not (run_dir / CHECKPOINT_NAME).exists():
+        return -1
+    ckpt = load_checkpoint(run_dir)
+    verify_parts(run_dir, ckpt["history"]["parts"], ckpt["history"]["rows"])
+    return ckpt["plant"]["step"]
+
+
+def wait_for_step(run_dir: Path, proc, at_least: int, timeout: float = 300.0) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            step = committed_step(run_dir)
+        except CheckpointError:
+            step = -1  # a part the checkpoint counts may be read while the next one is replaced: retry
+        if step >= at_least:
+            return step
+        if proc.poll() is not None:
+            raise AssertionError(f"run ended (exit {proc.returncode}) before step {at_least}: {proc.stderr.read()}")
+        time.sleep(0.005)
+    raise AssertionError(f"no checkpoint at step >= {at_least} within {timeout} s")
+
+
+def assert_resumes_to_reference(run_dir: Path, reference, *extra):
+    proc = python("-m", "train", "--resume", str(run_dir), "--no-progress", *extra)
+    assert proc.returncode == 0, proc.stderr
+    ckpt = load_checkpoint(run_dir)
+    assert ckpt["done"]
+    history = read_history(run_dir)
+    assert history.keys() == reference["history"].keys()
+    for key, v in reference["history"].items():
+        assert torch.equal(history[key], v), key
+    for key, v in reference["checkpoint"]["controller"].items():
+        assert torch.equal(ckpt["controller"][key], v), key
+    assert torch.equal(ckpt["plant"]["q"], reference["checkpoint"]["plant"]["q"])
+    stale = [p.name for p in run_dir.rglob(".*.tmp")]
+    assert stale == [], stale
+
+
+def snapshot(run_dir: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_sigkill_at_a_random_point_loses_nothing_committed(tmp_path, reference, seed):
+    rng = random.Random(seed)
+    target = 40 * rng.randint(1, 5)  # a checkpoint in the first half, then a random moment after it
+    run_dir = tmp_path / "run"
+    proc = start(*TRAIN, "--out", str(run_dir))
+    try:
+        seen = wait_for_step(run_dir, proc, target)
+        time.sleep(rng.uniform(0.0, 0.03))  # the random point: inside a chunk, a write, or between
+    finally:
+        proc.kill()
+    proc.communicate(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, f"the run ended by itself before the kill (seed {seed})"
+    after = committed_step(run_dir)  # readable, verified, and not older than what was seen committed
+    assert seen <= after < TOTAL, (seed, seen, after)
+    assert_resumes_to_reference(run_dir, reference)
+
+
+KILL_DURING_WRITE = """
+import io, os, runpy, signal, sys
+import neurofuzzy.checkpoint as ck
+
+name, nth = sys.argv[1], int(sys.argv[2])
+real, count = ck.atomic_write, [0]
+
+def dying(path, write):
+    if path.name.startswith(name):
+        count[0] += 1
+        if count[0] == nth:  # write half of the file, make it reach the disk, then die
+            def half(f):
+                buf = io.BytesIO()
+                write(buf)
+                f.write(buf.getvalue()[: len(buf.getvalue()) // 2])
+                f.flush()
+                os.fsync(f.fileno())
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(path, half)
+    return real(path, write)
+
+ck.atomic_write = dying
+sys.argv = ["train", *sys.argv[3:]]
+runpy.run_module("train", run_name="__main__", alter_sys=True)
+"""
+
+
+@pytest.mark.parametrize("name", [CHECKPOINT_NAME, "part-"])
+def test_sigkill_while_writing_keeps_the_previous_checkpoint(tmp_path, reference, name):
+    run_dir = tmp_path / "run"
+    nth = 4  # the 4th checkpoint (or history part) of the run: three are committed before it
+    proc = python("-c", KILL_DURING_WRITE, name, str(nth), *TRAIN[2:], "--out", str(run_dir))
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert list(run_dir.rglob(".*.tmp")), "the half-written temporary file should be there"
+    assert committed_step(run_dir) == 40 * (nth - 1)  # the previous checkpoint survived intact
+    if name == "part-":
+        assert not part_path(run_dir, nth - 1).exists()
+    else:  # the 4th part was written, but no checkpoint counts it: the resume drops and redoes it
+        assert part_path(run_dir, nth - 1).exists()
+    assert_resumes_to_reference(run_dir, reference)
+
+
+@pytest.fixture(scope="module")
+def stopped_run(tmp_path_factory):
+    """A run stopped after 5 chunks (by the CLI's test hook, as if interrupted)."""
+    run_dir = tmp_path_factory.mktemp("stopped") / "run"
+    proc = python(*TRAIN, "--max-chunks", "5", "--out", str(run_dir))
+    assert proc.returncode == 130, proc.stderr
+    return run_dir
+
+
+@pytest.mark.parametrize("damage, match", [
+    ("flip-checkpoint", "checkpoint .* is corrupt: the SHA-256 digest"),
+    ("truncate-checkpoint", "truncated"),
+    ("flip-part", "history part .* is corrupt"),
+    ("delete-part", "history part .* is missing"),
+    ("old-format", "format 1"),
+])
+def test_corrupted_files_are_refused_before_anything_is_used(tmp_path, stopped_run, damage, match):
+    # Regression (issue 11, case 2): 64 flipped bytes mid-checkpoint resumed with exit 0.
+    run_dir = tmp_path / "run"
+    shutil.copytree(stopped_run, run_dir)
+    target = run_dir / CHECKPOINT_NAME if "checkpoint" in damage or damage == "old-format" else part_path(run_dir, 2)
+    raw = bytearray(target.read_bytes())
+    if damage.startswith("flip"):
+        mid = len(raw) // 2
+        raw[mid:mid + 64] = bytes(b ^ 0xFF for b in raw[mid:mid + 64])
+        target.write_bytes(bytes(raw))
+    elif damage.startswith("truncate"):
+        target.write_bytes(bytes(raw[: len(raw) - 100]))
+    elif damage == "delete-part":
+        target.unlink()
+    else:  # a format-1 file: what the previous version wrote, a plain torch.save
+        torch.save({"format": 1}, target)
+    before = snapshot(run_dir)
+    proc = python("-m", "train", "--resume", str(run_dir), "--no-progress")
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("error:"), proc.stderr
+    assert re.search(match, proc.stderr), proc.stderr
+    assert snapshot(run_dir) == before  # nothing was written, nothing was trained on
+
+
+# ------------------------------------------------------------------------------ a real small disk
+class SmallDisk:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def mount(self, size: str) -> None:
+        subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size},mode=0755", "tmpfs", str(self.path)],
+                       check=True, capture_output=True)
+
+    def remount(self, options: str) -> None:
+        subprocess.run(["mount", "-o", f"remount,{options}", str(self.path)], check=True, capture_output=True)
+
+
+@pytest.fixture
+def disk(tmp_path):
+    d = SmallDisk(tmp_path / "disk")
+    d.path.mkdir()
+    try:
+        d.mount("16m")
+    except (OSError, subprocess.CalledProcessError) as err:
+        pytest.skip(f"cannot mount a tmpfs here (needs root): {getattr(err, 'stderr', err)!r}")
+    try:
+        yield d
+    finally:
+        subprocess.run(["umount", "-l", str(d.path)], capture_output=True)
+
+
+def assert_complete_pngs(run_dir: Path):
+    for png in run_dir.glob("*.png"):
+        data = png.read_bytes()
+        assert data.startswith(b"\x89PNG") and data.endswith(PNG_END), f"{png} is partial ({len(data)} bytes)"
+
+
+@pytest.mark.parametrize("size", ["160k", "480k"])
+def test_full_disk_is_one_error_line_and_loses_nothing(disk, reference, size):
+    # Regression (issue 11, case 6): a TensorBoard-thread traceback and a 0-byte learning.png.
+    disk.remount(f"size={size}")
+    run_dir = disk.path / "run"
+    proc = python(*TRAIN, "--out", str(run_dir))
+    assert proc.returncode == 2, (size, proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr and "Exception in thread" not in proc.stderr, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert errors == [proc.stderr.strip().splitlines()[-1]] and "No space left on device" in errors[0], proc.stderr
+    if not run_dir.exists():  # the disk was full before the first checkpoint: no stray directory
+        return
+    step = committed_step(run_dir)  # what was committed verifies
+    assert 0 < step <= TOTAL
+    assert_complete_pngs(run_dir)
+    disk.remount("size=64m")
+    assert_resumes_to_reference(run_dir, reference)
+    assert_complete_pngs(run_dir)
+
+
+def test_read_only_directory_is_one_error_line_and_changes_nothing(disk, reference):
+    run_dir = disk.path / "run"
+    proc = python(*TRAIN, "--max-chunks", "3", "--out", str(run_dir))
+    assert proc.returncode == 130, proc.stderr
+    before = snapshot(run_dir)
+    disk.remount("ro")
+    for args in (["--resume", str(run_dir)], ["--config", "quick", "--runs-dir", str(disk.path / "runs")]):
+        proc = python("-m", "train", "--no-progress", *args)
+        assert proc.returncode == 2 and proc.stdout == "", proc.stderr
+        assert proc.stderr.count("\n") == 1 and "Read-only file system" in proc.stderr, proc.stderr
+    assert snapshot(run_dir) == before and not (disk.path / "runs").exists()
+    disk.remount("rw")
+    assert_resumes_to_reference(run_dir, reference)
+
+
+def test_magic_marks_every_data_file(reference, tmp_path):
+    """Every file under history/ and the checkpoint is a verified data file (the fault tests rely on it)."""
+    r = train(apply_overrides(load_config("quick"), OVERRIDES), run_dir=tmp_path / "run", chunk_steps=400,
+              max_chunks=1, figures=False)
+    files = [r.checkpoint, *sorted((r.run_dir / HISTORY_DIR).iterdir())]
+    assert len(files) == 2 and all(p.read_bytes().startswith(MAGIC) for p in files)
+    assert os.stat(r.checkpoint).st_mode & 0o777 == os.stat(r.run_dir / "config.json").st_mode & 0o777
