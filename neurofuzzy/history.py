@@ -19,8 +19,8 @@ from typing import Iterator
 
 import torch
 
-from .checkpoint import CheckpointError, read_data, write_data
 from ._files import remove_stale_temporaries
+from .checkpoint import CheckpointError, load_checkpoint, read_data, write_data
 
 __all__ = ["HISTORY_DIR", "part_path", "write_part", "read_part", "iter_parts", "read_history", "verify_parts",
            "discard_uncommitted"]
@@ -71,8 +71,6 @@ def read_history(run_dir, count: int | None = None) -> dict[str, torch.Tensor]:
     ``count`` defaults to the parts the run's checkpoint counts.
     """
     if count is None:
-        from .checkpoint import load_checkpoint
-
         count = int(load_checkpoint(run_dir)["history"]["parts"])
     parts: dict[str, list[torch.Tensor]] = {}
     for part in iter_parts(run_dir, count):
