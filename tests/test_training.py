@@ -212,7 +212,6 @@ def test_divergence_is_reported_per_robot_with_global_step_and_reason(tmp_path):
 
 def test_memory_and_checkpoint_stay_flat_as_the_history_grows(tmp_path):
     # Regression (issue 11, case 11): the whole history was kept in memory and in the checkpoint.
-    import resource  # noqa: F401  (POSIX: wait4 gives one child's peak RSS)
     import subprocess
     import sys
     from pathlib import Path
@@ -220,13 +219,14 @@ def test_memory_and_checkpoint_stay_flat_as_the_history_grows(tmp_path):
     root = Path(__file__).resolve().parent.parent
 
     def peak_rss_mib(periods: float, out: Path) -> float:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "train", "--config", "quick", "--no-progress", "--out", str(out),
-             "--set", f"periods={periods}", "--set", "batch=32", "--set", "record_every=1",
-             "--set", "checkpoint_every=0.125"], cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        _, status, usage = os.wait4(proc.pid, 0)
-        proc.returncode = os.waitstatus_to_exitcode(status)
-        assert proc.returncode == 0, proc.stderr.read().decode()
+        with open(tmp_path / "stderr.txt", "wb") as err:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "train", "--config", "quick", "--no-progress", "--out", str(out),
+                 "--set", f"periods={periods}", "--set", "batch=32", "--set", "record_every=1",
+                 "--set", "checkpoint_every=0.125"], cwd=root, stdout=subprocess.DEVNULL, stderr=err)
+            _, status, usage = os.wait4(proc.pid, 0)  # this child's own peak RSS
+            proc.returncode = os.waitstatus_to_exitcode(status)
+        assert proc.returncode == 0, (tmp_path / "stderr.txt").read_text()
         return usage.ru_maxrss / 1024  # KiB on Linux
 
     # The first period settles the allocator's and matplotlib's caches; from then on RSS stays flat.
