@@ -172,6 +172,7 @@ def _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, reco
     for name, v in (("t0", t0), ("t_end", t_end)):
         if _real(v) is None:
             raise ConfigError(f"{name} must be a finite number of seconds, got {v!r}")
+    t0, t_end = float(t0), float(t_end)
     n_sub = round(control_period / dt)
     if n_sub < 1 or abs(n_sub * dt - control_period) > 1e-9 * control_period:
         raise ConfigError(
