@@ -211,9 +211,10 @@ def test_train_with_a_sweep_is_the_same_run(tmp_path):
     a = train(cfg, run_dir=tmp_path / "a", chunk_steps=60, figures=False)
     b = train(cfg, run_dir=tmp_path / "b", chunk_steps=60, figures=False, sweep=Sweep(shards=4))
     assert a.steps_done == b.steps_done == 200
-    assert a.history.keys() == b.history.keys()
-    for key in a.history:
-        assert torch.equal(a.history[key], b.history[key]), key
+    ha, hb = a.load_history(), b.load_history()
+    assert ha.keys() == hb.keys()
+    for key in ha:
+        assert torch.equal(ha[key], hb[key]), key
     assert_same_modules(a.controller, b.controller)
     assert list((tmp_path / "b").glob("events.out.tfevents.*"))  # TensorBoard, written on the driver
 
@@ -352,6 +353,8 @@ def test_ray_train_is_the_same_run(ray_backend, tmp_path):
     cfg = _cfg(batch=3)
     a = train(cfg, run_dir=tmp_path / "a", chunk_steps=100, figures=False)
     b = train(cfg, run_dir=tmp_path / "b", chunk_steps=100, figures=False, sweep=Sweep(ray_backend))
-    for key in a.history:
-        assert torch.equal(a.history[key], b.history[key]), key
+    ha, hb = a.load_history(), b.load_history()
+    assert ha.keys() == hb.keys() and ha
+    for key in ha:
+        assert torch.equal(ha[key], hb[key]), key
     assert_same_modules(a.controller, b.controller)
