@@ -66,8 +66,6 @@ class ExperimentConfig:
     symmetric: bool = True
     #: Normalised fuzzy basis functions ĝ/Σĝ (default) or the paper's raw products (literal).
     normalize: bool = True
-    #: Initial parameters: ``"ls"`` (ω from eq. 28, random c_u as in Sec. 6) or ``"ls+f"`` (also θ_c from the nominal −f0).
-    init: str = "ls"
     #: Bias matrix C: ``"mean"`` (mean nominal G0 over the samples, default) or ``"paper"`` (c_ij = 1).
     bias: str = "mean"
     #: Samples on the desired trajectory for eq. (28) (Sec. 6: 32 over one period).
@@ -130,7 +128,6 @@ class ExperimentConfig:
             "trajectory": ("paper", "unseen"),
             "integrator": ("rk4", "semi_implicit", "euler"),
             "infeasible_rho": ("nearest", "raise"),
-            "init": ("ls", "ls+f"),
             "bias": ("mean", "paper"),
             "dtype": ("float64", "float32"),
             "device": ("cpu", "cuda", "auto"),

@@ -25,7 +25,7 @@ from pathlib import Path
 import torch
 
 __all__ = ["slug", "slugs", "open_writer", "lyapunov_tracking", "log_settings", "log_chunk", "log_parameters",
-           "log_period_rms", "log_figure", "log_png", "log_eval"]
+           "log_period_rms", "log_png", "log_eval"]
 
 
 def slug(label: str) -> str:
@@ -139,11 +139,6 @@ def log_period_rms(writer, groups: dict[str, slice], rms: torch.Tensor, steps: l
         for p in range(first, rms.shape[0]):
             for j in range(rms.shape[-1]):
                 writer.add_scalar(f"track/{tag}/rms_period_joint{j + 1}", float(rms[p, s, j].mean()), steps[p])
-
-
-def log_figure(writer, tag: str, fig, step: int) -> None:
-    """A matplotlib figure as an image (the figure is not closed)."""
-    writer.add_figure(tag, fig, step, close=False)
 
 
 def log_png(writer, tag: str, path, step: int) -> None:

@@ -524,9 +524,10 @@ def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw,
         wk[W_BC, i] = -cp * wm[M_C, i, 0]
         wk[W_BA, i] = cp * wm[M_C, i, 1] if alpha_live else zero
         # |θ_c + α part|² after the step; Sc holds |θ_c|² + |α|² (the α cross terms below)
-        wk[W_NSQ, i] = wk[W_A, i] * wk[W_A, i] * Sc[i] + two * wk[W_A, i] * wk[W_BC, i] * Gc[i] + wk[W_BC, i] * wk[W_BC, i] * gg
+        a_i, bc_i, ba_i = wk[W_A, i], wk[W_BC, i], wk[W_BA, i]
+        wk[W_NSQ, i] = a_i * a_i * Sc[i] + two * a_i * bc_i * Gc[i] + bc_i * bc_i * gg
         if alpha_live:
-            wk[W_NSQ, i] = wk[W_NSQ, i] + two * wk[W_A, i] * wk[W_BA, i] * Aa[i] + wk[W_BA, i] * wk[W_BA, i] * ff
+            wk[W_NSQ, i] = wk[W_NSQ, i] + two * a_i * ba_i * Aa[i] + ba_i * ba_i * ff
     for i in range(n):
         wk[W_SQ_W, i] = zero
     for i in range(n):
@@ -535,14 +536,15 @@ def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw,
                 wm[M_P, i, kk] = one - half * cp * wk[W_COEF, i]
                 wm[M_R, i, kk] = -half * cp * wk[W_COEF, kk]
                 wm[M_BW, i, kk] = half * cp * (wm[M_CU, i, kk] + wm[M_CU, kk, i])
-                nw = (wm[M_P, i, kk] * wm[M_P, i, kk] * Sw[i, kk] + wm[M_R, i, kk] * wm[M_R, i, kk] * Sw[kk, i] + wm[M_BW, i, kk] * wm[M_BW, i, kk] * gg
-                      + two * wm[M_P, i, kk] * wm[M_R, i, kk] * X[i, kk] + two * wm[M_P, i, kk] * wm[M_BW, i, kk] * Gw[i, kk]
-                      + two * wm[M_R, i, kk] * wm[M_BW, i, kk] * Gw[kk, i])
+                p_, r_, b_ = wm[M_P, i, kk], wm[M_R, i, kk], wm[M_BW, i, kk]
+                nw = (p_ * p_ * Sw[i, kk] + r_ * r_ * Sw[kk, i] + b_ * b_ * gg + two * p_ * r_ * X[i, kk]
+                      + two * p_ * b_ * Gw[i, kk] + two * r_ * b_ * Gw[kk, i])
             else:
                 wm[M_P, i, kk] = wk[W_A, i]
                 wm[M_R, i, kk] = zero
                 wm[M_BW, i, kk] = cp * wm[M_CU, i, kk]
-                nw = wm[M_P, i, kk] * wm[M_P, i, kk] * Sw[i, kk] + two * wm[M_P, i, kk] * wm[M_BW, i, kk] * Gw[i, kk] + wm[M_BW, i, kk] * wm[M_BW, i, kk] * gg
+                p_, b_ = wm[M_P, i, kk], wm[M_BW, i, kk]
+                nw = p_ * p_ * Sw[i, kk] + two * p_ * b_ * Gw[i, kk] + b_ * b_ * gg
             wk[W_SQ_W, i] += nw
     keep = active
     smin = one
@@ -553,7 +555,8 @@ def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw,
         nn = np.sqrt(ns)
         cap = clamp_lo(wk[W_NORM, i], cap0)
         wk[W_SCALE, i] = cap / clamp_lo(nn, tiny) if nn > cap else one  # discrete projection rescale
-        smin = wk[W_SCALE, 0] if i == 0 else (wk[W_SCALE, i] if (wk[W_SCALE, i] < smin or wk[W_SCALE, i] != wk[W_SCALE, i]) else smin)
+        sc = wk[W_SCALE, i]
+        smin = sc if (i == 0 or sc < smin or sc != sc) else smin  # torch's amin: NaN propagates
     if keep:
         for i in range(n):
             Ai, bb = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BC, i]
@@ -788,8 +791,9 @@ def _make_segment(n, kind, pk, L):
                      cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat):
         """:func:`robot_segment` for robots ``b0 .. b1 − 1``, spread over numba's threads."""
         for b in prange(b0, b1):
-            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
-                          cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat)
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant,
+                          dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model,
+                          a_hat)
 
     @njit(**_JIT)
     def run_serial(b0, b1, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
@@ -809,8 +813,9 @@ def _make_segment(n, kind, pk, L):
             if bad:
                 return bad
         for b in range(b0, b1):
-            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
-                          cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat)
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant,
+                          dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model,
+                          a_hat)
         return 0
 
     return run_parallel, run_serial
