@@ -83,67 +83,64 @@ class ControlStep:
         self._setup()
 
     def _setup(self) -> None:
-        """(Re)read the controller: its constants and the kernel's arguments, packed into three
-        flat buffers once (a call from Python pays about 0.15 µs per array argument)."""
+        """(Re)read the controller: copies of its constants and the kernel's address table, once
+        (a call from Python pays about 0.1 µs per array argument; this one passes two)."""
         self.call = KernelCall(self.controller, None, n=self.n, dtype=self.dtype, integrator="euler",
                                dt=self.control_period, control_period=self.control_period, n_sub=0,
                                adapt=self._adapt, q_limit=math.inf, qd_limit=math.inf)
-        self._args, views = self.call.packed(self.B)
+        self._args, self._views = self.call.packed(self.B)
         self._kernel = self.call.kernels[2]  # kernels.run_packed
-        self._u = torch.from_numpy(views["rec"])[:, RECORD.index("u"), 0]  # (B, n) view of the record
-        self._diag = torch.from_numpy(views["diag"])[:, :, 0]  # (B, 4)
-        self._frozen = views["frozen"]  # (B,) uint8: a frozen row gets u = 0 and keeps its state
+        self._u = self._views["rec"][:, RECORD.index("u"), 0]  # (B, n) view of the record
+        self._diag = torch.from_numpy(self._views["diag"])[:, :, 0]  # (B, 4)
+        self._frozen = self._views["frozen"]  # (B,) uint8: a frozen row gets u = 0 and keeps its state
         self._written = self.call.written() if self._adapt else []
-        self._bumped = [i for i, x in enumerate(self._sources) if any(x is w for w in self._written)]
+        # the kernel reads copies of everything but the tensors it updates in place: a change of
+        # those copies' sources from outside is what makes the next call read them again
+        self._watched = [x for x in self._sources if not any(x is w for w in self._written)]
         self._versions = self._signature()
 
     def _signature(self) -> list[int]:
-        return [x._version for x in self._sources]  # noqa: SLF001 - autograd's in-place counters
+        return [x._version for x in self._watched]  # noqa: SLF001 - autograd's in-place counters
 
     def __call__(self, q, qd, q_ref, qd_ref, qdd_ref, active: torch.Tensor | None = None) -> torch.Tensor:
         args = (q, qd, q_ref, qd_ref, qdd_ref)
         dtype = self.dtype
+        ptrs = []
         for x, shape in zip(args, self._shapes):  # attribute checks only: no tensor op
-            if not isinstance(x, torch.Tensor) or x.shape != shape or x.dtype != dtype:
+            if not isinstance(x, torch.Tensor) or x.shape != shape or x.dtype != dtype or not x.is_cpu:
                 self._refuse(args)
+            ptrs.append(x.data_ptr() if x.is_contiguous() else None)
+        if None in ptrs:  # the kernel reads C-contiguous inputs: copies of the others
+            args = tuple(x.contiguous() for x in args)
+            ptrs = [x.data_ptr() for x in args]
         if active is not None and (not isinstance(active, torch.Tensor) or active.shape != (self.B,)
                                    or active.dtype != torch.bool):
             got = f"{tuple(active.shape)} {active.dtype}" if isinstance(active, torch.Tensor) else type(active).__name__
             raise ShapeError(f"active must be a bool tensor of shape ({self.B},), got {got}")
-        try:
-            arrays = q.numpy(), qd.numpy(), q_ref.numpy(), qd_ref.numpy(), qdd_ref.numpy()
-        except (TypeError, RuntimeError):  # requires grad, or not on the CPU
-            arrays = tuple(self._cpu_data(name, x) for name, x in zip(_NAMES, args))
         if self._signature() != self._versions:  # changed from outside since the last call
             self._setup()
         if active is not None:
             self._frozen[:] = ~active.cpu().numpy()
-        refused = self._kernel(*self._args, *arrays)
+        refused = self._kernel(*self._args, *ptrs)
         if active is not None:
             self._frozen[:] = 0
         if refused:
             for name, x in zip(_NAMES, args):  # refused: nothing changed
                 check_finite(name, x)
-        u = self._u.clone()  # NaN in the rows whose gain D was singular (the kernel's record)
+        u = torch.from_numpy(self._u.copy())  # NaN in the rows whose gain D was singular (the kernel's record)
         if self._written:
             torch.autograd.graph.increment_version(self._written)  # one bump each
-            for i in self._bumped:  # our own update is not a change from outside
-                self._versions[i] += 1
         return u
 
     def _refuse(self, args) -> None:
         for name, x, shape in zip(_NAMES, args, self._shapes):
+            if isinstance(x, torch.Tensor) and not x.is_cpu:
+                raise ShapeError(f"{name} must be on the CPU, got a tensor on {x.device}")
             if not isinstance(x, torch.Tensor) or x.shape != shape or x.dtype != self.dtype:
                 got = f"{tuple(x.shape)} {x.dtype}" if isinstance(x, torch.Tensor) else type(x).__name__
                 raise ShapeError(f"{name} must be a {self.dtype} tensor of shape {tuple(shape)} "
                                  f"({'(B, n)' if shape == self._state_shape else 'one reference for the batch'}), "
                                  f"got {got}")
-
-    @staticmethod
-    def _cpu_data(name: str, x: torch.Tensor):
-        if x.device.type != "cpu":
-            raise ShapeError(f"{name} must be on the CPU, got a tensor on {x.device}")
-        return x.detach().numpy()
 
     @property
     def diagnostics(self) -> dict[str, torch.Tensor]:

@@ -35,6 +35,23 @@ def test_control_step_replays_an_eager_closed_loop():
     torch.testing.assert_close(step_c.theta, c.theta, rtol=0, atol=1e-9 * float(c.theta.abs().max()))
 
 
+def test_strided_and_grad_requiring_inputs_give_what_contiguous_ones_give():
+    """The kernel reads the inputs' memory directly: a strided view (copied first) or a tensor that
+    requires grad must give the same torque and θ as a plain contiguous one."""
+    c = make_controller(2, d0=0.05, radius=470.0)
+    c2 = copy.deepcopy(c)
+    traj = PaperTrajectory(dtype=F64)
+    state = torch.tensor([[0.1, -0.2], [0.3, 0.05]], dtype=F64)
+    q_t, qd_t = state.t(), (2 * state).t()  # (2, 2) views with swapped strides
+    assert not q_t.is_contiguous()
+    ref = traj(torch.tensor(0.5, dtype=F64))
+    qr = torch.stack((ref.q, ref.q))[:, 0]  # a strided (n,) view of the reference
+    assert not qr.is_contiguous()
+    u1 = ControlStep(c)(q_t, qd_t.requires_grad_(), qr, ref.qd, ref.qdd)
+    u2 = ControlStep(c2)(q_t.contiguous(), qd_t.detach().contiguous(), qr.contiguous(), ref.qd, ref.qdd)
+    assert torch.equal(u1, u2) and torch.equal(c.theta, c2.theta) and not torch.equal(c.theta, make_controller(2).theta)
+
+
 def test_torque_only_leaves_theta_alone_and_matches_forward():
     c = make_controller(1)
     before = c.theta.clone()

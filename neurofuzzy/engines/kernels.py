@@ -25,7 +25,8 @@ rules, ``K = 2 + n`` parameter blocks per joint, ``S`` control periods in a segm
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import carray, njit, prange, types
+from numba.extending import intrinsic
 
 from ..measurement import measure_robot
 
@@ -667,41 +668,62 @@ def add_step_stats(sf, si, sc, b, p, n, q, rf, u, sat, law, inside, wk):
                 sf[b, SF_THETA, p, i] = th
 
 
-# ---------------------------------------------------------------------------- packed arguments
-#: The arrays of :func:`robot_segment` that ``run_packed`` takes as views of three flat buffers:
-#: ``(name, ndim, buffer)`` with buffer ``"f"`` (the dtype), ``"i"`` (int64) or ``"u"`` (uint8).
-#: ``numba_engine.pack`` lays them out and writes ``lay: (len(PACK), 5)`` (offset, shape).
-PACK = (("xs", 1, "f"), ("cen", 3, "f"), ("slo", 3, "f"), ("wid", 3, "f"), ("gains", 3, "f"), ("bias", 3, "f"),
-        ("P1", 3, "f"), ("ri", 3, "f"), ("kgain", 3, "f"), ("model", 2, "f"), ("plant", 2, "f"), ("dK", 2, "f"),
-        ("dkt", 1, "f"), ("q", 2, "f"), ("qd", 2, "f"), ("ref", 3, "f"), ("sint", 3, "f"), ("rec", 4, "f"),
-        ("diag", 3, "f"), ("w", 1, "f"), ("reason", 1, "i"), ("step_of", 1, "i"), ("wi", 1, "i"), ("pidx", 1, "i"),
-        ("si", 4, "i"), ("sc", 3, "i"), ("frozen", 1, "u"), ("is_sig", 2, "u"), ("mkeys", 1, "i"), ("dline", 4, "f"),
-        ("umax", 2, "f"))
-(S_XS, S_CEN, S_SLO, S_WID, S_GAINS, S_BIAS, S_P1, S_RI, S_KGAIN, S_MODEL, S_PLANT, S_DK, S_DKT, S_Q, S_QD, S_REF,
- S_SINT, S_REC, S_DIAG, S_W, S_REASON, S_STEP_OF, S_WI, S_PIDX, S_SI, S_SC, S_FROZEN, S_IS_SIG, S_MKEYS, S_DLINE,
- S_UMAX) = range(len(PACK))
+# ---------------------------------------------------------------------------- the address table
+#: The arrays of ``run_packed`` (``ControlStep``'s entry), each given by one row of its address
+#: table ``tab: (len(PACK), 5)`` int64: the address of its first element, then its shape (C order).
+#: ``(name, ndim, dtype)``, dtype ``"f"`` the working one, ``"d"`` float64, ``"i"`` int64, ``"u"``
+#: uint8. ``numba_engine.KernelCall.packed`` writes the table; the arrays it names must outlive
+#: every call.
+PACK = (("iv", 1, "i"), ("xs", 1, "f"), ("cen", 3, "f"), ("slo", 3, "f"), ("wid", 3, "f"), ("gains", 3, "f"),
+        ("bias", 3, "f"), ("P1", 3, "f"), ("ri", 3, "f"), ("kgain", 3, "f"), ("model", 2, "f"), ("plant", 2, "f"),
+        ("dK", 2, "f"), ("dkt", 1, "f"), ("q", 2, "f"), ("qd", 2, "f"), ("ref", 3, "f"), ("sint", 3, "f"),
+        ("rec", 4, "f"), ("diag", 3, "f"), ("w", 1, "f"), ("reason", 1, "i"), ("step_of", 1, "i"), ("wi", 1, "i"),
+        ("pidx", 1, "i"), ("sf", 4, "d"), ("si", 4, "i"), ("sc", 3, "i"), ("frozen", 1, "u"), ("is_sig", 2, "u"),
+        ("mkeys", 1, "i"), ("msig", 2, "d"), ("dline", 4, "f"), ("umax", 2, "f"), ("thc", 3, "f"), ("al", 3, "f"),
+        ("om", 4, "f"), ("integ", 2, "f"), ("a_hat", 2, "f"))
+(S_IV, S_XS, S_CEN, S_SLO, S_WID, S_GAINS, S_BIAS, S_P1, S_RI, S_KGAIN, S_MODEL, S_PLANT, S_DK, S_DKT, S_Q, S_QD,
+ S_REF, S_SINT, S_REC, S_DIAG, S_W, S_REASON, S_STEP_OF, S_WI, S_PIDX, S_SF, S_SI, S_SC, S_FROZEN, S_IS_SIG,
+ S_MKEYS, S_MSIG, S_DLINE, S_UMAX, S_THC, S_AL, S_OM, S_INTEG, S_A_HAT) = range(len(PACK))
 
 
-@njit(**_INLINE)
-def packed1(buf, lay, k):
-    """Slot ``k`` of :data:`PACK` as a view of ``buf`` (``packed2`` … ``packed4``: of that many dimensions)."""
-    return buf[lay[k, 0]:lay[k, 0] + lay[k, 1]]
+@intrinsic
+def _pointer(typingctx, addr, like):
+    """The int64 ``addr`` as a pointer to elements of ``like``'s dtype (``like``: an array, or a
+    NumPy scalar type such as ``np.uint8``)."""
+    dtype = like.dtype if isinstance(like, types.Array) else like.instance_type
+    sig = types.CPointer(dtype)(addr, like)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return sig, codegen
 
 
-@njit(**_INLINE)
-def packed2(buf, lay, k):
-    return buf[lay[k, 0]:lay[k, 0] + lay[k, 1] * lay[k, 2]].reshape((lay[k, 1], lay[k, 2]))
+# The views are made where reference counting is on (``run_packed``): ``carray`` is not
+# compiled without it. They own nothing; the table's arrays do.
+_VIEW = dict(_DRIVER, inline="always")
 
 
-@njit(**_INLINE)
-def packed3(buf, lay, k):
-    return buf[lay[k, 0]:lay[k, 0] + lay[k, 1] * lay[k, 2] * lay[k, 3]].reshape((lay[k, 1], lay[k, 2], lay[k, 3]))
+@njit(**_VIEW)
+def view1(tab, k, like):
+    """Row ``k`` of the address table as an array of ``like``'s dtype (``view2`` … ``view4``: of
+    that many dimensions)."""
+    return carray(_pointer(tab[k, 0], like), (tab[k, 1],))
 
 
-@njit(**_INLINE)
-def packed4(buf, lay, k):
-    size = lay[k, 1] * lay[k, 2] * lay[k, 3] * lay[k, 4]
-    return buf[lay[k, 0]:lay[k, 0] + size].reshape((lay[k, 1], lay[k, 2], lay[k, 3], lay[k, 4]))
+@njit(**_VIEW)
+def view2(tab, k, like):
+    return carray(_pointer(tab[k, 0], like), (tab[k, 1], tab[k, 2]))
+
+
+@njit(**_VIEW)
+def view3(tab, k, like):
+    return carray(_pointer(tab[k, 0], like), (tab[k, 1], tab[k, 2], tab[k, 3]))
+
+
+@njit(**_VIEW)
+def view4(tab, k, like):
+    return carray(_pointer(tab[k, 0], like), (tab[k, 1], tab[k, 2], tab[k, 3], tab[k, 4]))
 
 
 # ---------------------------------------------------------------------------- one robot, one segment
@@ -960,45 +982,51 @@ def _make_segment(n, kind, pk, L, extras):
                           plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ,
                           model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi)
 
-    @njit(**_JIT)
-    def run_packed(iv, dv, F, I8, U8, lay, sf, msig, thc, al, om, integ, a_hat, q_in, qd_in, q_ref, qd_ref, qdd_ref):
+    @njit(**_DRIVER)
+    def run_packed(dv, tab, q_in, qd_in, q_ref, qd_ref, qdd_ref):
         """One control period of every robot with no plant (``ControlStep``), on the calling
         thread, from few arguments (each array argument of a call from Python costs about
-        0.15 µs to unbox): the other arrays are views of ``F`` (the dtype), ``I8`` (int64) and
-        ``U8`` (uint8) at the places ``lay`` gives (:data:`PACK`, :func:`packed1`).
+        0.1 µs to unbox): ``dv`` (the working dtype's scalars), the address table ``tab``
+        (:data:`PACK`) of every other array, and the addresses of the state ``q, q̇: (B, n)`` and
+        of the reference ``(n,)`` each (C-contiguous, of the working dtype: the caller checks).
 
-        The state ``q, q̇: (B, n)`` and the reference ``(n,)`` each are copied in; a NaN or
-        infinite entry among them makes it return their count before anything is changed.
-        Else it runs :func:`robot_segment` (the same compiled code as :func:`run_serial`)
-        and returns 0; a robot whose torque came out non-finite gets ``u = NaN`` in the record
-        and is not frozen (the next call starts afresh)."""
-        q, qd, ref = packed2(F, lay, S_Q), packed2(F, lay, S_QD), packed3(F, lay, S_REF)
+        The state and the reference are copied in; a NaN or infinite entry among them makes it
+        return their count before anything is changed. Else it runs :func:`robot_segment` (the
+        same compiled code as :func:`run_serial`) and returns 0; a robot whose torque came out
+        non-finite gets ``u = NaN`` in the record and is not frozen (the next call starts
+        afresh)."""
+        q, qd, ref = view2(tab, S_Q, dv), view2(tab, S_QD, dv), view3(tab, S_REF, dv)
+        B = q.shape[0]
+        qi, qdi = carray(_pointer(q_in, dv), (B, n)), carray(_pointer(qd_in, dv), (B, n))
+        r0, r1, r2 = carray(_pointer(q_ref, dv), (n,)), carray(_pointer(qd_ref, dv), (n,)), carray(_pointer(qdd_ref, dv), (n,))
         bad = 0
-        for b in range(q.shape[0]):
+        for b in range(B):
             for i in range(n):
-                bad += (not np.isfinite(q_in[b, i])) + (not np.isfinite(qd_in[b, i]))
+                bad += (not np.isfinite(qi[b, i])) + (not np.isfinite(qdi[b, i]))
         for i in range(n):
-            bad += (not np.isfinite(q_ref[i])) + (not np.isfinite(qd_ref[i])) + (not np.isfinite(qdd_ref[i]))
+            bad += (not np.isfinite(r0[i])) + (not np.isfinite(r1[i])) + (not np.isfinite(r2[i]))
         if bad:
             return bad
-        for b in range(q.shape[0]):
+        for b in range(B):
             for i in range(n):
-                q[b, i], qd[b, i] = q_in[b, i], qd_in[b, i]
+                q[b, i], qd[b, i] = qi[b, i], qdi[b, i]
         for i in range(n):
-            ref[0, 0, i], ref[0, 1, i], ref[0, 2, i] = q_ref[i], qd_ref[i], qdd_ref[i]
-        frozen, reason, step_of = packed1(U8, lay, S_FROZEN), packed1(I8, lay, S_REASON), packed1(I8, lay, S_STEP_OF)
-        rec = packed4(F, lay, S_REC)
-        for b in range(q.shape[0]):
+            ref[0, 0, i], ref[0, 1, i], ref[0, 2, i] = r0[i], r1[i], r2[i]
+        iv = view1(tab, S_IV, tab)
+        frozen, reason, step_of = view1(tab, S_FROZEN, np.uint8), view1(tab, S_REASON, tab), view1(tab, S_STEP_OF, tab)
+        rec = view4(tab, S_REC, dv)
+        for b in range(B):
             robot_segment(n, kind, pk, L, extras, b, iv, dv, q, qd, frozen, reason, step_of, ref,
-                          packed3(F, lay, S_SINT), rec, packed3(F, lay, S_DIAG), packed2(F, lay, S_PLANT),
-                          packed2(F, lay, S_DK), packed1(F, lay, S_DKT), packed1(F, lay, S_XS),
-                          packed3(F, lay, S_CEN), packed3(F, lay, S_SLO), packed3(F, lay, S_WID),
-                          packed2(U8, lay, S_IS_SIG), packed3(F, lay, S_GAINS), packed3(F, lay, S_BIAS),
-                          packed3(F, lay, S_P1), packed3(F, lay, S_RI), thc, al, om, packed3(F, lay, S_KGAIN),
-                          integ, packed2(F, lay, S_MODEL), a_hat, packed1(I8, lay, S_PIDX), sf,
-                          packed4(I8, lay, S_SI), packed3(I8, lay, S_SC), packed1(I8, lay, S_MKEYS), msig,
-                          packed4(F, lay, S_DLINE), packed2(F, lay, S_UMAX), packed1(F, lay, S_W),
-                          packed1(I8, lay, S_WI))
+                          view3(tab, S_SINT, dv), rec, view3(tab, S_DIAG, dv), view2(tab, S_PLANT, dv),
+                          view2(tab, S_DK, dv), view1(tab, S_DKT, dv), view1(tab, S_XS, dv),
+                          view3(tab, S_CEN, dv), view3(tab, S_SLO, dv), view3(tab, S_WID, dv),
+                          view2(tab, S_IS_SIG, np.uint8), view3(tab, S_GAINS, dv), view3(tab, S_BIAS, dv),
+                          view3(tab, S_P1, dv), view3(tab, S_RI, dv), view3(tab, S_THC, dv), view3(tab, S_AL, dv),
+                          view4(tab, S_OM, dv), view3(tab, S_KGAIN, dv), view2(tab, S_INTEG, dv),
+                          view2(tab, S_MODEL, dv), view2(tab, S_A_HAT, dv), view1(tab, S_PIDX, tab),
+                          view4(tab, S_SF, np.float64), view4(tab, S_SI, tab), view3(tab, S_SC, tab),
+                          view1(tab, S_MKEYS, tab), view2(tab, S_MSIG, np.float64), view4(tab, S_DLINE, dv),
+                          view2(tab, S_UMAX, dv), view1(tab, S_W, dv), view1(tab, S_WI, tab))
             if reason[b] == DIV_NONFINITE_TORQUE:  # a singular gain: u = NaN, as on_singular="nan"
                 for i in range(n):
                     rec[b, 4, 0, i] = dv[D_NAN]

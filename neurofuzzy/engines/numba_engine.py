@@ -319,36 +319,32 @@ class KernelCall:
             run_serial(0, B, *args)
 
     def packed(self, B: int) -> tuple[tuple, dict]:
-        """``ControlStep``'s arguments of ``kernels.run_packed`` for ``B`` robots, one control
-        period and no plant: ``(args, views)``, ``args`` the leading arguments (the state and
-        reference follow), ``views`` NumPy views of the packed arrays by name (``kernels.PACK``:
-        ``q``, ``rec``, ``diag``, …)."""
+        """``ControlStep``'s leading arguments of ``kernels.run_packed`` for ``B`` robots, one
+        control period and no plant: ``(args, views)``, ``args = (dv, tab)`` with the address
+        table ``tab`` (``kernels.PACK``), ``views`` every array the table points at, by name
+        (``q``, ``rec``, ``diag``, …; the caller keeps them alive). The controller's constants
+        are copies; θ, the integral and the estimates its own storage."""
         a, i, n, real = self.arrays, self.ints, self.ints["n"], self.np_dtype
         L = i["L"] if i["kind"] == K.ADAPTIVE else 1
-        parts = dict(a, plant=self.plant, dK=self.dK, dkt=self.dkt, q=np.zeros((B, n), real), qd=np.zeros((B, n), real),
-                     ref=np.zeros((1, 3, n), real), sint=np.zeros((1, 1, 1), real),
+        iv, dv = self.iv_dv(k0=0, nsteps=1, rec_every=1, T_rec=1)
+        views = {name: (x if name in ("thc", "al", "om", "integ", "a_hat") else x.copy()) for name, x in a.items()}
+        views.update(iv=iv, plant=self.plant.copy(), dK=self.dK.copy(), dkt=self.dkt.copy(), q=np.zeros((B, n), real),
+                     qd=np.zeros((B, n), real), ref=np.zeros((1, 3, n), real), sint=np.zeros((1, 1, 1), real),
                      rec=np.zeros((B, len(RECORD), 1, n), real), diag=np.zeros((B, len(DIAGNOSTICS), 1), real),
                      w=np.zeros(K.work_len(n, i["m"], L, i["kind"], i["alpha_live"]), real),
                      reason=np.zeros(B, np.int64), step_of=np.full(B, -1, np.int64), wi=np.zeros(n, np.int64),
-                     pidx=self.no_stats[0], si=self.no_stats[2], sc=self.no_stats[3], frozen=np.zeros(B, np.uint8),
-                     mkeys=self.no_loop[0], dline=self.no_loop[2], umax=self.no_loop[3])
-        lay = np.zeros((len(K.PACK), 5), np.int64)
-        sizes = {"f": 0, "i": 0, "u": 0}
-        for k, (name, ndim, buf) in enumerate(K.PACK):
-            x = parts[name]
-            assert x.ndim == ndim, (name, x.shape)
-            lay[k, 0], lay[k, 1:1 + ndim] = sizes[buf], x.shape
-            sizes[buf] += x.size
-        bufs = {"f": np.zeros(sizes["f"], real), "i": np.zeros(sizes["i"], np.int64), "u": np.zeros(sizes["u"], np.uint8)}
-        views = {}
-        for k, (name, ndim, buf) in enumerate(K.PACK):
-            v = bufs[buf][lay[k, 0]:lay[k, 0] + parts[name].size].reshape(parts[name].shape)
-            v[...] = parts[name]
-            views[name] = v
-        iv, dv = self.iv_dv(k0=0, nsteps=1, rec_every=1, T_rec=1)
-        args = (iv, dv, bufs["f"], bufs["i"], bufs["u"], lay, self.no_stats[1], self.no_loop[1], a["thc"], a["al"],
-                a["om"], a["integ"], a["a_hat"])
-        return args, views
+                     pidx=self.no_stats[0], sf=self.no_stats[1], si=self.no_stats[2], sc=self.no_stats[3],
+                     frozen=np.zeros(B, np.uint8), mkeys=self.no_loop[0], msig=self.no_loop[1], dline=self.no_loop[2],
+                     umax=self.no_loop[3])
+        dtypes = {"f": real, "d": np.float64, "i": np.int64, "u": np.uint8}
+        tab = np.zeros((len(K.PACK), 5), np.int64)
+        for k, (name, ndim, kind) in enumerate(K.PACK):
+            x = views[name]
+            if x.ndim != ndim or x.dtype != dtypes[kind] or not x.flags.c_contiguous:  # the kernel would misread it
+                raise AssertionError(f"run_packed's {name}: got {x.dtype} {x.shape}, contiguous={x.flags.c_contiguous}")
+            tab[k, 0], tab[k, 1:1 + ndim] = x.ctypes.data, x.shape
+        views["tab"] = tab
+        return (dv, tab), views
 
 
 def _threads(B: int) -> int:
