@@ -15,3 +15,13 @@ def test_bad_benchmark_arguments_are_one_line_and_exit_2(args, what):
     assert proc.returncode == 2
     errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
     assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("args, what", [(["--commit", "no-such-revision-xyz"], "no-such-revision-xyz"),
+                                        (["--commit", "HEAD", "--rounds", "0"], "--rounds")])
+def test_commit_comparison_refuses_a_bad_revision_or_round_count_in_one_line(args, what):
+    script = SCRIPT.parent / "against_commit.py"
+    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
+    assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr

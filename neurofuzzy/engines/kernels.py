@@ -8,7 +8,7 @@ hold them to the torch engines at ~1e-12 in float64.
 
 Layout: robots are independent, so the drivers made by :func:`segment_kernels` (``prange``
 over robots, or one thread for small batches, or :class:`~neurofuzzy.realtime.ControlStep`'s
-packed entry) run each robot through a whole segment of control periods before the next
+address-table entry) run each robot through a whole segment of control periods before the next
 robot, and its adapted parameters stay in cache. All call :func:`robot_segment`, which runs
 without numba's reference counting (see ``_JIT``) on work buffers its driver allocates.
 
@@ -254,6 +254,23 @@ def plant_step(kind, k, paper, dist, dK, dkt, n, integrator, q, qd, u, sint, s, 
 
 # ---------------------------------------------------------------------------- rule firing
 @njit(**_INLINE)
+def grid_product(mu, a0, a1, L, tmin, out):
+    """The rule grid of inputs ``a0 .. a1 − 1`` (the outer product of their labels ``mu[a]``,
+    product or minimum) into ``out[:L**(a1 − a0)]``; returns its length. Built in place from the
+    last entry back, so every entry is read before anything overwrites it."""
+    for l in range(L):
+        out[l] = mu[a0, l]
+    P = L
+    for a in range(a0 + 1, a1):
+        for i in range(P - 1, -1, -1):
+            xa = out[i]
+            for l in range(L - 1, -1, -1):
+                out[i * L + l] = min(xa, mu[a, l]) if tmin else xa * mu[a, l]
+        P *= L
+    return P
+
+
+@njit(**_INLINE)
 def firing(x, cen, slo, wid, is_sig, d, L, m, normalize, tmin, prod_sums, norm_eps, mu, g, stage, dv):
     """ĝ of eqs. (8)–(9) into ``g: (m,)``: labels (sigmoid ``1/(1+e^{−s z})`` or Gaussian
     ``e^{−(z/w)²}``, ``z = x − c``), grid rule ``j = ((l_1 L + l_2) L + …)``, product or
@@ -282,26 +299,25 @@ def firing(x, cen, slo, wid, is_sig, d, L, m, normalize, tmin, prod_sums, norm_e
                 inv = one / s
                 for l in range(L):
                     mu[a, l] = mu[a, l] * inv
-    # outer products, alternating between the two staging rows; the last one writes g
+    # the rule grid as the outer product of two halves' grids: an inner loop over the second
+    # half's L**(d − d//2) rules, which vectorises (one pass of L over each rule did not)
     if d == 1:
         for l in range(L):
             g[l] = mu[0, l]
-    for l in range(L):
-        stage[0, l] = mu[0, l]
-    prev_len = L
-    src = 0
-    for a in range(1, d):
-        last = a == d - 1
-        for i in range(prev_len):
-            xa = stage[src, i]
-            for l in range(L):
-                v = min(xa, mu[a, l]) if tmin else xa * mu[a, l]
-                if last:
-                    g[i * L + l] = v
-                else:
-                    stage[1 - src, i * L + l] = v
-        prev_len *= L
-        src = 1 - src
+    else:
+        head, tail = stage[0], stage[1]
+        nh = grid_product(mu, 0, d // 2, L, tmin, head)
+        nt = grid_product(mu, d // 2, d, L, tmin, tail)
+        if tmin:
+            for i in range(nh):
+                hi = head[i]
+                for j in range(nt):
+                    g[i * nt + j] = min(hi, tail[j])
+        else:
+            for i in range(nh):
+                hi = head[i]
+                for j in range(nt):
+                    g[i * nt + j] = hi * tail[j]
     if not normalize:
         return
     if prod_sums:
@@ -460,45 +476,6 @@ def gain_solve(D, r, u, n, rcond, tiny, A, dv):
         u[:] = dv[D_NAN]
     else:
         solve_small(D, r, u, n)
-
-
-@njit(**_JIT)
-def adaptive_torque(q, qd, rf, n, d, L, m, iv, dv, xs, cen, slo, wid, is_sig, gains, bias,
-                    thc, al, om, u, g, ft, stage, mu, x, e, Gc, Gw, Sc, Sw, X, Aa, D, A, r, adapt):
-    """Layers 1–4 (eqs. 8–12): ĝ into ``g``, the dot products, ``u = D⁻¹(F + h)``.
-    Returns ``(ĝ·ĝ, f̃·f̃)`` for the law (``f̃ = √(ĝ(1 − ĝ))`` into ``ft`` when α is live)."""
-    for i in range(n):
-        x[i] = q[i] * xs[i]
-        x[n + i] = qd[i] * xs[n + i]
-    firing(x, cen, slo, wid, is_sig, d, L, m, iv[I_NORMALIZE], iv[I_TNORM_MIN], iv[I_PROD_SUMS],
-           dv[D_NORM_EPS], mu, g, stage, dv)
-    if n == 2:
-        gg = dots_two(thc, om, g, m, adapt, Gc, Gw, Sc, Sw, X)
-    else:
-        gg = dots_generic(thc, om, g, n, m, adapt, Gc, Gw, Sc, Sw, X)
-    ff = dv[D_ZERO]
-    alpha_live = iv[I_ALPHA_LIVE]
-    if alpha_live:
-        for j in range(m):
-            ft[j] = np.sqrt(clamp_lo(g[j] * (dv[D_ONE] - g[j]), dv[D_ZERO]))
-            ff += ft[j] * ft[j]
-        for i in range(n):
-            Aa[i] = _dot(al[i], ft, m)
-            if adapt:
-                Sa = dv[D_ZERO]
-                for j in range(m):
-                    Sa += al[i, j] * al[i, j]
-                Sc[i] += Sa  # |θ_c|² + |α|²: the law only needs their sum
-    for i in range(n):
-        e[i, 0] = q[i] - rf[0, i]
-        e[i, 1] = qd[i] - rf[1, i]
-        h = rf[2, i] - (gains[i, 0] * e[i, 0] + gains[i, 1] * e[i, 1])
-        F = Gc[i] - Aa[i] if alpha_live else Gc[i]
-        r[i] = F + h
-        for kk in range(n):
-            D[i, kk] = Gw[i, kk] + bias[i, kk]
-    gain_solve(D, r, u, n, dv[D_RCOND], dv[D_TINY], A, dv)
-    return gg, ff
 
 
 @njit(**dict(_JIT, inline='always'))
@@ -828,6 +805,7 @@ def robot_segment(n, kind, pk, L, extras, b, iv, dv, q_all, qd_all, frozen_all, 
     stats_on, meas, sat_on = extras and iv[I_STATS] != 0, extras and iv[I_MEAS] != 0, extras and iv[I_SAT] != 0
     delay, j0 = iv[I_DELAY], iv[I_J0]
     umax_b = umax[b if iv[I_UMAX_BATCHED] else 0]
+    alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
     mk = model[b if iv[I_MODEL_BATCHED] else 0]
     ab = cb if kind == ADAPTIVE else 0  # the adaptive controller's arrays are placeholders otherwise
     cen_b, slo_b, wid_b = cen[lb], slo[lb], wid[lb]
@@ -843,10 +821,37 @@ def robot_segment(n, kind, pk, L, extras, b, iv, dv, q_all, qd_all, frozen_all, 
             measure_robot(q, qd, mkeys[b], j0 + k, msig, delay, dline[b], ym)
             qc, qdc = ym[0], ym[1]
         # ---- torque
-        if kind == ADAPTIVE:
-            gg, ff = adaptive_torque(qc, qdc, rf, n, d, L, m, iv, dv, xs, cen_b, slo_b, wid_b, is_sig,
-                                     gains_b, bias_b, thc, al, om, u, g, ft, stage, mu, x, e, Gc, Gw, Sc, Sw,
-                                     X, Aa, D, A, rv, adapt)
+        if kind == ADAPTIVE:  # layers 1–4 (eqs. 8–12): ĝ, the dot products, u = D⁻¹(F + h); here, not in a
+            # function of its own: a call with its forty array arguments cost ~6 % of the step (numba's
+            # inliner does not take this body)
+            for i in range(n):
+                x[i] = qc[i] * xs[i]
+                x[n + i] = qdc[i] * xs[n + i]
+            firing(x, cen_b, slo_b, wid_b, is_sig, d, L, m, iv[I_NORMALIZE], iv[I_TNORM_MIN], iv[I_PROD_SUMS],
+                   dv[D_NORM_EPS], mu, g, stage, dv)
+            if n == 2:
+                gg = dots_two(thc, om, g, m, adapt, Gc, Gw, Sc, Sw, X)
+            else:
+                gg = dots_generic(thc, om, g, n, m, adapt, Gc, Gw, Sc, Sw, X)
+            if alpha_live:  # f̃ = √(ĝ(1 − ĝ)) into ft, for the law too
+                for j in range(m):
+                    ft[j] = np.sqrt(clamp_lo(g[j] * (dv[D_ONE] - g[j]), zero))
+                    ff += ft[j] * ft[j]
+                for i in range(n):
+                    Aa[i] = _dot(al[i], ft, m)
+                    if adapt:
+                        Sa = zero
+                        for j in range(m):
+                            Sa += al[i, j] * al[i, j]
+                        Sc[i] += Sa  # |θ_c|² + |α|²: the law only needs their sum
+            for i in range(n):
+                e[i, 0] = qc[i] - rf[0, i]
+                e[i, 1] = qdc[i] - rf[1, i]
+                h = rf[2, i] - (gains_b[i, 0] * e[i, 0] + gains_b[i, 1] * e[i, 1])
+                rv[i] = (Gc[i] - Aa[i] if alpha_live else Gc[i]) + h
+                for kk in range(n):
+                    D[i, kk] = Gw[i, kk] + bias_b[i, kk]
+            gain_solve(D, rv, u, n, dv[D_RCOND], dv[D_TINY], A, dv)
         elif kind == PID:  # u = −K_p e − K_v ė − K_i ∫e
             for i in range(n):
                 u[i] = (-kgain[cb, 0, i] * (qc[i] - rf[0, i]) - kgain[cb, 1, i] * (qdc[i] - rf[1, i])
