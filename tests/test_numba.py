@@ -347,3 +347,18 @@ def test_a_per_element_gain_batch_is_one_call_and_each_row_is_its_own_controller
         one = simulate(robot, PDController(2, kp=kp[b], kv=300.0, dtype=F64), PaperTrajectory(dtype=F64), q0[b:b + 1],
                        qd0[b:b + 1], t_end=0.2, engine="numba")
         assert torch.equal(one.q[:, 0], res.q[:, b])
+
+
+def test_the_tables_run_torch_on_one_thread_and_restore_the_count_even_on_error():
+    from neurofuzzy.engines.numba_engine import one_torch_thread
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        with pytest.raises(ValueError, match="from the trajectory"):
+            with one_torch_thread():
+                assert torch.get_num_threads() == 1
+                raise ValueError("from the trajectory")
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

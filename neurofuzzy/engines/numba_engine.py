@@ -32,6 +32,8 @@ recorded samples, ``S`` control periods in a segment.
 """
 from __future__ import annotations
 
+import contextlib
+
 import itertools
 import math
 
@@ -460,18 +462,21 @@ class NumbaEngine(Engine):
 
     @staticmethod
     def _tables(p: Problem, times: list[float], stages: int) -> tuple[np.ndarray, np.ndarray]:
-        """Reference ``(S, 3, n)`` and the sines of the plant's stage times ``(S, n_sub, stages)``."""
+        """Reference ``(S, 3, n)`` and the sines of the plant's stage times ``(S, n_sub, stages)``
+        (torch on one thread: see :func:`one_torch_thread`)."""
         dtype, S, n = p.dtype, len(times), p.n
-        t = torch.tensor(times, dtype=torch.float64)
-        if isinstance(p.trajectory, (SinusoidTrajectory, QuinticTrajectory)):  # documented to take a vector of times
-            ref = torch.stack([x.to(dtype).expand(S, n) for x in p.trajectory(t.to(dtype))], 1)
-        else:  # any other callable is called per step with a 0-dim time, as the torch engines do
-            ref = torch.stack([torch.stack([x.to(dtype).reshape(n) for x in p.trajectory(tk)]) for tk in t.to(dtype)])
-        ref = ref.contiguous()
-        tj = (t[:, None] + torch.arange(p.n_sub, dtype=torch.float64) * p.dt).to(dtype)  # (S, n_sub)
-        h = 0.5 * p.dt
-        st = [tj] if stages == 1 else [tj, tj + h, tj + p.dt]
-        sint = torch.sin(torch.stack(st, -1)).contiguous()
+        with one_torch_thread():
+            t = torch.tensor(times, dtype=torch.float64)
+            if isinstance(p.trajectory, (SinusoidTrajectory, QuinticTrajectory)):  # documented to take a vector of times
+                ref = torch.stack([x.to(dtype).expand(S, n) for x in p.trajectory(t.to(dtype))], 1)
+            else:  # any other callable is called per step with a 0-dim time, as the torch engines do
+                ref = torch.stack([torch.stack([x.to(dtype).reshape(n) for x in p.trajectory(tk)])
+                                   for tk in t.to(dtype)])
+            ref = ref.contiguous()
+            tj = (t[:, None] + torch.arange(p.n_sub, dtype=torch.float64) * p.dt).to(dtype)  # (S, n_sub)
+            h = 0.5 * p.dt
+            st = [tj] if stages == 1 else [tj, tj + h, tj + p.dt]
+            sint = torch.sin(torch.stack(st, -1)).contiguous()
         return ref.numpy(), sint.numpy()
 
 
@@ -480,6 +485,27 @@ def written_by_kernel(c) -> list[torch.Tensor]:
     if type(c) is AdaptiveFuzzyController:
         return [c.implication.theta_c, c.implication.alpha, c.defuzzification.omega]
     return [getattr(c, name) for name in ("integral", "a_hat") if hasattr(c, name)]
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """torch's operations on one thread inside the block (the thread count restored after).
+
+    The per-segment tables are torch operations on a few thousand elements, which torch
+    spreads over its OpenMP threads; on a machine whose other cores are busy each of them
+    waits for a descheduled thread. Measured on the 2-core development machine with one core
+    busy: ``torch.sin`` of 2500 float32 values took 6 µs on one thread and 1.2 to 7 ms on two,
+    which made a one-robot ``simulate`` cost 18 µs per step of which the kernel took 1.3.
+    """
+    n = torch.get_num_threads()
+    if n == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
 
 
 def _bump_versions(controller) -> None:
