@@ -11,6 +11,7 @@ Usage::
 
     python benchmarks/against_commit.py --commit 9749070 --their-engine native --batches 1 16 256 4096 --rounds 3
     python benchmarks/against_commit.py --commit 9749070 --their-engine native --dtype float64
+    python benchmarks/against_commit.py --commit 9749070 --their-engine native --threads 1   # one core each
 
 Prints one markdown table (B, ours, theirs in robot-steps/s and µs per step, ours/theirs);
 ``--json`` adds one JSON line last.
@@ -33,10 +34,10 @@ class BenchmarkFailed(RuntimeError):
     pass
 
 
-def run_side(root: str, engine: str, batches: list[int], dtype: str) -> dict[int, dict]:
+def run_side(root: str, engine: str, batches: list[int], dtype: str, threads: int | None) -> dict[int, dict]:
     """One ``throughput.py --json`` run of the checkout at ``root``: ``{B: {robot_steps_per_s, us_per_step}}``."""
     cmd = [sys.executable, os.path.join(root, "benchmarks", "throughput.py"), "--engines", engine, "--dtype", dtype,
-           "--batches", *map(str, batches), "--json", "--no-control-step"]
+           "--batches", *map(str, batches), "--json", "--no-control-step"] + (["--threads", str(threads)] if threads else [])
     done = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
     if done.returncode != 0:
         tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
@@ -53,10 +54,12 @@ def main(argv=None) -> int:
     p.add_argument("--batches", nargs="+", type=int, default=[1, 16, 256, 4096])
     p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
     p.add_argument("--rounds", type=int, default=3, help="runs of each side, alternating (default 3)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch's and the kernels' threads on both sides (default: throughput.py's own default)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    if args.rounds < 1 or any(b < 1 for b in args.batches):
-        p.error("--rounds and every --batches value must be positive whole numbers")
+    if args.rounds < 1 or any(b < 1 for b in args.batches) or (args.threads is not None and args.threads < 1):
+        p.error("--rounds, --threads and every --batches value must be positive whole numbers")
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="nf_commit_") as tmp:
         theirs_root = os.path.join(tmp, "checkout")
@@ -74,7 +77,7 @@ def main(argv=None) -> int:
             best: dict[str, dict[int, dict]] = {"ours": {}, "theirs": {}}
             for r in range(args.rounds):
                 for side, root, eng in (("ours", ROOT, args.our_engine), ("theirs", theirs_root, args.their_engine)):
-                    res = run_side(root, eng, args.batches, args.dtype)
+                    res = run_side(root, eng, args.batches, args.dtype, args.threads)
                     for B, v in res.items():
                         if B not in best[side] or v["us_per_step"] < best[side][B]["us_per_step"]:
                             best[side][B] = v
@@ -87,7 +90,8 @@ def main(argv=None) -> int:
         finally:
             subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", theirs_root], capture_output=True)
     print()
-    print(f"{args.dtype}, best of {args.rounds} alternating runs each; ours: this checkout, engine={args.our_engine}; "
+    threads = f"threads={args.threads}" if args.threads else "default threads"
+    print(f"{args.dtype}, {threads}, best of {args.rounds} alternating runs each; ours: this checkout, engine={args.our_engine}; "
           f"theirs: commit {args.commit}, engine={args.their_engine} (took {time.perf_counter() - t0:.0f} s)")
     print()
     print("| B | ours robot-steps/s | theirs robot-steps/s | ours µs / step | theirs µs / step | ours / theirs |")
