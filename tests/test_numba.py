@@ -16,7 +16,7 @@ from neurofuzzy import (AdaptiveFuzzyController, ComputedTorqueController, Contr
 from neurofuzzy.disturbances import NoDisturbance
 from neurofuzzy.engines import numba_engine
 from neurofuzzy.errors import ConfigError
-from neurofuzzy.membership import Gaussian, Sigmoid, paper_labels
+from neurofuzzy.membership import Gaussian, paper_labels
 from neurofuzzy.simulation import Divergence
 from tests.test_engines import FIELDS, assert_runs_close, both, initial_state, make_controller
 
@@ -196,16 +196,17 @@ def _sampled_chain(n, B):
     return robot.sample_uncertain(B, generator=torch.Generator().manual_seed(2))
 
 
-@pytest.mark.parametrize("n, symmetric", [(2, True), (3, True), (3, False), (4, True)])
+@pytest.mark.parametrize("n, symmetric", [(2, True), (3, True), (3, False)])
 def test_planar_chains_match_eager_with_projection(n, symmetric):
     """The chain dynamics and the n-joint law (n × n solve with σ_min/σ_max, the symmetric
     ω update) against the eager loop, on sampled robots, with the projection active.
-    n = 3 uses the paper's four labels (4096 rules); n = 2 and 4 two sigmoid labels."""
+    The paper's four labels (256 rules for n = 2, 4096 for n = 3). The kernels special-case
+    n = 2 only, so n = 3 runs the code every larger chain runs; each (n, labels) is a kernel
+    compiled for the suite (~35 s on CI), and these two are the ones other tests compile too."""
     B = 3
-    membership = None if n == 3 else Sigmoid(2 * n, centres=[-1.0, 1.0], slopes=[-3.0, 3.0], dtype=F64)
     w = [[0.005, float("inf")] + [3000.0 if k == i else 2000.0 for k in range(n)] for i in range(n)]
     c = AdaptiveFuzzyController(n, batch_shape=(B,), dtype=F64, d0=1e-4, adaptation_weights=w, validate=False,
-                                symmetric=symmetric, membership=membership)
+                                symmetric=symmetric)
     c.randomize_consequents_(generator=torch.Generator().manual_seed(0))
     c.radius = 0.999 * float(c.theta.flatten(-2).norm(dim=-1).min())  # every joint at the ball's edge
     traj = SinusoidTrajectory([[0.3]] * n, [[1.5]] * n, dtype=F64)
@@ -223,10 +224,10 @@ def test_planar_chains_match_eager_with_projection(n, symmetric):
 def test_the_conditioning_test_of_a_large_nearly_singular_gain_matches_svdvals():
     """σ_min/σ_max of D = bias (ω = 0) with entries near 1e100: a nearly rank-1 upper block, so
     σ_min/σ_max ≈ 2.5e-11 < rcond. The one-sided Jacobi must not overflow (al·be) and call
-    it conditioned: like the eager loop, the robot is frozen with a non-finite torque."""
+    it conditioned: like the eager loop, the robot is frozen with a non-finite torque. (With
+    ω = 0 the labels do not enter D; the paper's share the kernel of the n = 3 tests.)"""
     n = 3
     c = AdaptiveFuzzyController(n, batch_shape=(1,), dtype=F64, validate=False,
-                                membership=Sigmoid(2 * n, centres=[-1.0, 1.0], slopes=[-3.0, 3.0], dtype=F64),
                                 adaptation_weights=[[0.005, float("inf")] + [1.0] * n for _ in range(n)])
     with torch.no_grad():
         c.defuzzification.omega.zero_()
@@ -298,7 +299,7 @@ def test_every_baseline_matches_eager_in_one_bank(preset, integrator):
     assert not torch.equal(bb.members[5].a_hat, bank.members[5].a_hat)  # adapted
 
 
-@pytest.mark.parametrize("n", [2, 3, 5])
+@pytest.mark.parametrize("n", [2, 3])  # n = 2 special-cased in the kernels, n = 3 the code of every larger n
 def test_chains_with_friction_under_every_baseline_but_slotine_li_match_eager(n):
     robot = PlanarArm(n, masses=[1.0 + 0.3 * i for i in range(n)], lengths=[0.9 - 0.1 * i for i in range(n)],
                       armature=[1.0] * n, dtype=F64,
