@@ -140,7 +140,8 @@ def test_three_joints_replay_an_eager_closed_loop():
     step_c = copy.deepcopy(c)
     traj = SinusoidTrajectory([[0.3], [0.3], [0.2]], [[1.5], [1.5], [1.5]], dtype=F64)
     q0 = torch.tensor([[-0.5, 0.4, 0.3]] * B, dtype=F64)
-    res = simulate(make_robot("planar3", dtype=F64), c, traj, q0, torch.zeros_like(q0), t_end=0.05, engine="eager")
+    # 20 steps: each eager step evaluates 4096 rules (the law leaves the dead zone within 4, see test_engines)
+    res = simulate(make_robot("planar3", dtype=F64), c, traj, q0, torch.zeros_like(q0), t_end=0.02, engine="eager")
     assert not res.diagnostics["in_dead_zone"].all()
     step = ControlStep(step_c)
     for k in range(res.n_steps):

@@ -153,7 +153,7 @@ def test_membership_shapes_and_values():
 
 @pytest.mark.parametrize("algo", [kmeans, fuzzy_cmeans])
 def test_cluster_init_reproducible_with_seed(algo):
-    x, _ = _data(200, 4)
+    x, _ = _data(60, 4)  # unclustered data: fuzzy c-means runs all its iterations, each O(N)
     a, b = algo(x, 6, (3,), seed=7), algo(x, 6, (3,), seed=7)
     assert torch.equal(a.centres, b.centres) and torch.equal(a.spreads, b.spreads)
     c = algo(x, 6, (3,), seed=8)
