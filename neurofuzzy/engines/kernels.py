@@ -717,7 +717,7 @@ def work_len(n, m, L, kind, alpha_live):
 
 
 @njit(**_JIT)
-def robot_segment(n, kind, pk, L, extras, b, iv, dv, q_all, qd_all, frozen_all, reason_all, step_all, ref, sint, rec,
+def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_all, step_all, ref, sint, rec,
                   diag_rec, plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc_all, al_all, om_all,
                   kgain, integ, model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi):
     """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints, controller
@@ -727,7 +727,8 @@ def robot_segment(n, kind, pk, L, extras, b, iv, dv, q_all, qd_all, frozen_all, 
     torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and is
     not adapted).
 
-    ``extras`` (a compile-time constant; off, none of this is compiled in): with ``iv[I_STATS]``
+    The loop's optional parts, switched at run time (one compiled variant serves runs with and
+    without them; a loop-invariant test per step, no measurable cost): with ``iv[I_STATS]``
     the per-period statistics of every step into ``sf, si, sc`` (:func:`add_step_stats`; ``pidx[s]`` is the
     period column of step ``s``); with ``iv[I_MEAS]`` the controller sees the measured state
     (:func:`neurofuzzy.measurement.measure_robot`: keys ``mkeys (B,)``, settings
@@ -802,7 +803,7 @@ def robot_segment(n, kind, pk, L, extras, b, iv, dv, q_all, qd_all, frozen_all, 
         thc, al, om = thc_all[cb], al_all[cb], om_all[cb]
     else:
         thc, al, om = thc_all[0], al_all[0], om_all[0]
-    stats_on, meas, sat_on = extras and iv[I_STATS] != 0, extras and iv[I_MEAS] != 0, extras and iv[I_SAT] != 0
+    stats_on, meas, sat_on = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0
     delay, j0 = iv[I_DELAY], iv[I_J0]
     umax_b = umax[b if iv[I_UMAX_BATCHED] else 0]
     alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
@@ -957,10 +958,10 @@ def robot_segment(n, kind, pk, L, extras, b, iv, dv, q_all, qd_all, frozen_all, 
     reason_all[b], step_all[b] = reason, step_of
 
 
-def _make_segment(n, kind, pk, L, extras):
-    """The drivers of one (joints, controller kind, plant kind, labels, extras):
+def _make_segment(n, kind, pk, L):
+    """The drivers of one (joints, controller kind, plant kind, labels):
     :func:`robot_segment` is compiled with them as constants, so loops over joints unroll
-    and the branches of the other kinds (and of the extras when off) fold away."""
+    and the branches of the other kinds fold away."""
 
     @njit(parallel=True, **_DRIVER)
     def run_parallel(b0, b1, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
@@ -971,7 +972,7 @@ def _make_segment(n, kind, pk, L, extras):
         for b in prange(b0, b1):
             w = np.empty(nw, q.dtype)
             wi = np.empty(n, np.int64)
-            robot_segment(n, kind, pk, L, extras, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec,
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec,
                           plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ,
                           model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi)
 
@@ -983,7 +984,7 @@ def _make_segment(n, kind, pk, L, extras):
         w = np.empty(work_len(n, iv[I_M], L, kind, iv[I_ALPHA_LIVE]), q.dtype)
         wi = np.empty(n, np.int64)
         for b in range(b0, b1):
-            robot_segment(n, kind, pk, L, extras, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec,
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec,
                           plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ,
                           model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi)
 
@@ -1021,7 +1022,7 @@ def _make_segment(n, kind, pk, L, extras):
         frozen, reason, step_of = view1(tab, S_FROZEN, np.uint8), view1(tab, S_REASON, tab), view1(tab, S_STEP_OF, tab)
         rec = view4(tab, S_REC, dv)
         for b in range(B):
-            robot_segment(n, kind, pk, L, extras, b, iv, dv, q, qd, frozen, reason, step_of, ref,
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref,
                           view3(tab, S_SINT, dv), rec, view3(tab, S_DIAG, dv), view2(tab, S_PLANT, dv),
                           view2(tab, S_DK, dv), view1(tab, S_DKT, dv), view1(tab, S_XS, dv),
                           view3(tab, S_CEN, dv), view3(tab, S_SLO, dv), view3(tab, S_WID, dv),
@@ -1041,19 +1042,18 @@ def _make_segment(n, kind, pk, L, extras):
     return run_parallel, run_serial, run_packed
 
 
-_made: dict[tuple[int, int, int, int, int], tuple] = {}
+_made: dict[tuple[int, int, int, int], tuple] = {}
 
 
-def segment_kernels(n: int, kind: int, plant_kind: int, L: int = 1, extras: int = 0) -> tuple:
-    """``(run_parallel, run_serial, run_packed)`` for ``n`` joints, a controller kind, a plant kind, ``L``
-    labels per input (the adaptive controller's; 1 for the others) and ``extras`` (1: the
-    loop's optional parts, see :func:`robot_segment`, are compiled in).
+def segment_kernels(n: int, kind: int, plant_kind: int, L: int = 1) -> tuple:
+    """``(run_parallel, run_serial, run_packed)`` for ``n`` joints, a controller kind, a plant kind and ``L``
+    labels per input (the adaptive controller's; 1 for the others).
 
     ``run_parallel(b0, b1, iv, dv, …)`` runs :func:`robot_segment` for robots ``b0 .. b1 − 1``
     spread over numba's threads; ``run_serial`` on the calling thread; ``run_packed`` is
     ``ControlStep``'s entry (compiled on its first call only). Each combination is
     compiled on first use (numba caches it on disk: about 10–30 s once per machine)."""
-    key = (int(n), int(kind), int(plant_kind), int(L), int(extras))
+    key = (int(n), int(kind), int(plant_kind), int(L))
     if key not in _made:
         _made[key] = _make_segment(*key)
     return _made[key]

@@ -21,8 +21,8 @@ Scope (:meth:`NumbaEngine.unsupported_reason` names what is outside it):
   among them);
 - every integrator; float32 and float64; a reference shared by all robots; the CPU;
 - the per-period statistics (``stats_period``), the measurement model (``measurement``) and
-  torque saturation (``u_max``), in a second compiled variant of the kernels (``extras``), so
-  that runs without them execute exactly the code they did before.
+  torque saturation (``u_max``), switched at run time in the same compiled kernels (``extras``
+  only says whether their arrays are passed; placeholders otherwise).
 
 Agreement: float64 runs agree with the eager engine to ~1e-12 (the summation order differs,
 and ``ĝ`` is normalised by the product of the per-input label sums).
@@ -208,7 +208,7 @@ class KernelCall:
         self._controller_arrays(controller)
         self.set_robot(robot)
         self.kernels = K.segment_kernels(n, self.ints["kind"], self.ints["plant_kind"],
-                                         self.ints["L"] if self.ints["kind"] == K.ADAPTIVE else 1, int(extras))
+                                         self.ints["L"] if self.ints["kind"] == K.ADAPTIVE else 1)
         # placeholders of the statistics when they are off (never written)
         self.no_stats = (np.zeros(1, np.int64), np.zeros((1, 5, 1, n)), np.zeros((1, 3, 1, n), np.int64),
                          np.zeros((1, 3, 1), np.int64))
