@@ -15,6 +15,7 @@ Usage::
     python benchmarks/throughput.py --scaling             # markdown cost-growth tables (n = 2, 3, 4)
     python benchmarks/throughput.py --baselines           # PD, PID, computed torque, Slotine-Li against the fuzzy controller
     python benchmarks/throughput.py --roofline            # fraction of the machine's float32 matmul rate reached
+    python benchmarks/throughput.py --law-cost --engines numba --batches 256 --threads 1   # share of a step that is the law
     python benchmarks/throughput.py --device cuda --batches 1 4096 65536 1000000   # fused + compile
 
 Engines are names of ``neurofuzzy.engines.ENGINES``.
@@ -25,7 +26,8 @@ recording of every step) divided by their control steps; each run is sized to ab
 and each keeps its best round). ``--record-cost`` compares recording every step with
 recording only the first: the median ratio over seven back-to-back pairs of runs;
 ``--stats-cost`` compares the same way a run with the per-period step statistics
-(``stats_period``, one period of the trajectory) with one without.
+(``stats_period``, one period of the trajectory) with one without; ``--law-cost`` a run
+without the adaptation law (``adapt=False``: torque and plant only) with one with it.
 
 ``--json`` prints one line as the last output:
 ``{"numpy_loop_steps_per_s": …, "batched": {"<B>": {"robot_steps_per_s": …, "us_per_step": …}},
@@ -228,8 +230,11 @@ def run_table(args):
             torch.cuda.reset_peak_memory_stats()
             base = torch.cuda.memory_allocated()
         recs = (1, 10**9) if args.record_cost and engine != "eager" else (1,)
-        variants = {1: {}, "stats": {"stats_period": PaperTrajectory.period}} \
-            if args.stats_cost and engine in ("eager", "numba") else None
+        variants = None
+        if args.stats_cost and engine in ("eager", "numba"):
+            variants = {1: {}, "stats": {"stats_period": PaperTrajectory.period}}
+        elif args.law_cost:
+            variants = {1: {}, "no law": {"adapt": False}}
         pairs = len(recs) > 1 or variants is not None
         runs, warm, ctrl, robot = time_config(B, args.n, dtype, device, engine, args.steps, record_every=recs,
                                               target_s=args.seconds / (2 if pairs else 1),
@@ -241,8 +246,9 @@ def run_table(args):
         # record cost: median over back-to-back pairs (robust to the machine's drifts)
         rec = f"{100 * (statistics.median(a / b for a, b in zip(runs[1], runs[10**9])) - 1):+.1f}%" \
             if len(recs) > 1 else ""
-        if variants is not None:  # the statistics' cost: median over back-to-back pairs, as the record's
-            rec = f"stats {100 * (statistics.median(a / b for a, b in zip(runs['stats'], runs[1])) - 1):+.1f}%"
+        if variants is not None:  # the statistics' or the law's cost: median over back-to-back pairs, as the record's
+            other = next(k for k in variants if k != 1)
+            rec = f"{other} {100 * (statistics.median(a / b for a, b in zip(runs[other], runs[1])) - 1):+.1f}%"
         sb = state_bytes_per_robot(robot, ctrl, B, engine)
         r = {"B": B, "engine": engine, "us_per_step": sec * 1e6, "robot_steps_per_s": B / sec,
              "x_numpy": B / sec / np_sps, "warmup_s": warm, "state_bytes_per_robot": sb,
@@ -409,6 +415,8 @@ def main(argv=None):
                    help="measure float32 matmul GFLOP/s and the fraction of it the adaptive controller reaches")
     p.add_argument("--stats-cost", action="store_true",
                    help="compare runs with the per-period step statistics (stats_period) with runs without")
+    p.add_argument("--law-cost", action="store_true",
+                   help="compare runs with the adaptation law (adapt=True) with runs without it (adapt=False)")
     p.add_argument("--no-control-step", action="store_true", help="skip the ControlStep latency line")
     args = p.parse_args(argv)
     if args.seconds is None:
