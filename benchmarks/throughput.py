@@ -357,7 +357,8 @@ def run_roofline(args):
     out = {}
     for eng in args.engines:
         for B in args.batches:
-            runs, _, _, _ = time_config(B, 2, torch.float32, "cpu", eng, args.steps, target_s=args.seconds)
+            runs, _, _, _ = time_config(B, 2, torch.float32, "cpu", eng, args.steps, target_s=args.seconds,
+                                        reps=2 * args.rounds)  # the best of 2 × --rounds runs
             rate = B / min(runs[1])
             out[f"{eng}/{B}"] = rate / bound
             print(f"| {eng} | {B} | {rate:.3g} | {rate / bound:.2f} |", flush=True)

@@ -363,3 +363,38 @@ def test_the_tables_run_torch_on_one_thread_and_restore_the_count_even_on_error(
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("d, L", [(2, 2), (4, 2), (6, 2), (2, 3), (4, 3), (4, 4), (6, 4), (8, 2)])
+def test_the_kernels_rule_grid_is_the_brute_force_grid_for_any_inputs_labels_and_t_norm(d, L):
+    """``kernels.firing`` builds ĝ as the outer product of two halves' grids: it must equal the
+    grid computed rule by rule (eqs. 8–9), with the product or minimum t-norm, normalised or not
+    (with the product t-norm also through the product of the label sums)."""
+    import itertools
+
+    import numba
+    import numpy as np
+
+    from neurofuzzy.engines import kernels as K
+
+    @numba.njit
+    def fire(x, cen, slo, wid, is_sig, d, L, normalize, tmin, prod_sums, mu, g, stage, dv):
+        K.firing(x, cen, slo, wid, is_sig, d, L, L ** d, normalize, tmin, prod_sums, dv[K.D_NORM_EPS], mu, g, stage, dv)
+
+    dv = np.zeros(K.N_DBLS)
+    dv[K.D_ONE], dv[K.D_NORM_EPS] = 1.0, 1e-300
+    rng = np.random.default_rng(d * 10 + L)
+    x, cen = rng.standard_normal(d), np.tile(np.linspace(-1.0, 1.0, L), (d, 1))
+    slo, wid = np.full((d, L), 3.0), np.full((d, L), 0.7)
+    is_sig = np.zeros((d, L), np.uint8)
+    is_sig[:, 0] = is_sig[:, -1] = 1
+    z = x[:, None] - cen
+    labels = np.where(is_sig == 1, 1 / (1 + np.exp(-slo * z)), np.exp(-(z / wid) ** 2))
+    for tmin, prod_sums, normalize in ((0, 1, 1), (0, 0, 1), (1, 0, 1), (0, 0, 0), (1, 0, 0)):
+        tnorm = np.min if tmin else np.prod
+        expect = np.array([tnorm(labels[np.arange(d), ix]) for ix in itertools.product(range(L), repeat=d)])
+        if normalize:
+            expect = expect / expect.sum()
+        mu, g, stage = np.zeros((d, L)), np.full(L ** d, np.nan), np.zeros((2, L ** (d - 1)))
+        fire(x, cen, slo, wid, is_sig, d, L, normalize, tmin, prod_sums, mu, g, stage, dv)
+        np.testing.assert_allclose(g, expect, rtol=1e-12, atol=0)
