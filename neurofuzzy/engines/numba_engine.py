@@ -33,7 +33,6 @@ recorded samples, ``S`` control periods in a segment.
 from __future__ import annotations
 
 import contextlib
-
 import itertools
 import math
 
