@@ -35,6 +35,13 @@ def _f(v, spec=".2e") -> str:
     return fmt(v, spec, inf="never")
 
 
+def _from_period(median) -> str:
+    """``from period k on``, or ``never`` where the median seed never gets there: +∞ in a fresh
+    summary, ``None`` once it has been through ``metrics.json`` (JSON has no infinity)."""
+    never = median is None or (isinstance(median, float) and (math.isinf(median) or math.isnan(median)))
+    return "never" if never else f"from period {_f(median, '.0f')} on"
+
+
 def _ivs(iv: dict, spec=".2e") -> str:
     return f"{_f(iv['median'], spec)} [{_f(iv['lo'], spec)}, {_f(iv['hi'], spec)}]"
 
@@ -63,12 +70,12 @@ def _long_horizon(data: dict) -> list[str]:
     for label in rhos + [label for label in lh if label not in rhos]:
         e = lh[label]
         band = e["periods_to_band"]
-        text = (f"`paper_long`, **{label}**: max abs e stays below {cfg['tolerance']:g} rad from period "
-                f"{_f(band['median'], '.0f')} on (median; range {_f(band['min'], '.0f')}–{_f(band['max'], '.0f')}, "
+        text = (f"`paper_long`, **{label}**: max abs e stays below {cfg['tolerance']:g} rad "
+                f"{_from_period(band['median'])} (median; range {_f(band['min'], '.0f')}–{_f(band['max'], '.0f')}, "
                 f"{band['reached']}/{band['seeds']} seeds reach it within {cfg['periods']:g} periods)")
         if "overtakes_ablation" in e:
             o = e["overtakes_ablation"]
-            text += (f"; it stays below the no-learning ablation from period {_f(o['median'], '.0f')} on (median; "
+            text += (f"; it stays below the no-learning ablation {_from_period(o['median'])} (median; "
                      f"range {_f(o['min'], '.0f')}–{_f(o['max'], '.0f')}, {o['reached']}/{o['seeds']} seeds)")
         out.append(text + ".")
     if len(rhos) >= 2:
