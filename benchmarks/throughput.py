@@ -420,6 +420,8 @@ def main(argv=None):
                    help="compare runs with the adaptation law (adapt=True) with runs without it (adapt=False)")
     p.add_argument("--no-control-step", action="store_true", help="skip the ControlStep latency line")
     args = p.parse_args(argv)
+    if args.stats_cost and args.law_cost:
+        p.error("--stats-cost and --law-cost are one comparison each: give one of them")
     if args.seconds is None:
         args.seconds = 0.05 if args.quick else 0.25
     if args.threads:

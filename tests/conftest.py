@@ -5,7 +5,8 @@ by every engine-comparison test without editing them, and a missing one is a vis
 from a cold cache (a clean checkout, as on CI, or ``NUMBA_CACHE_DIR`` set to an empty
 directory) each kernel variant the suite uses compiles once, ~30 s, and most of the suite's
 time goes there; a new test should reuse a listed variant where its point allows.
-(Subprocesses, such as the CLI tests', compile in their own process and are not listed.)"""
+(Subprocesses, such as the CLI tests' and pytest-xdist's workers, compile in their own process
+and are not listed: run with ``-n 0``.)"""
 import os
 import time
 

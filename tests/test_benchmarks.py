@@ -9,7 +9,8 @@ SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "throughput.py"
 
 
 @pytest.mark.parametrize("args, what", [(["--batches", "0"], "--batches"), (["--steps", "-5"], "--steps"),
-                                        (["--seconds", "nan"], "--seconds"), (["--engines", "jit"], "--engines")])
+                                        (["--seconds", "nan"], "--seconds"), (["--engines", "jit"], "--engines"),
+                                        (["--stats-cost", "--law-cost"], "--law-cost")])
 def test_bad_benchmark_arguments_are_one_line_and_exit_2(args, what):
     proc = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
