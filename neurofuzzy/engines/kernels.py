@@ -342,21 +342,18 @@ def dots_two(thc, om, g, m, adapt, Gc, Gw, Sc, Sw, X):
     θ of one robot, 6 KiB in float32, sits in L1). Returns ĝ·ĝ."""
     z = g.dtype.type(0)
     gc0, gc1, g00, g01, g10, g11, s_gg = z, z, z, z, z, z, z
-    for j in range(m):
-        gj = g[j]
-        gc0 += thc[0, j] * gj
-        gc1 += thc[1, j] * gj
-        g00 += om[0, 0, j] * gj
-        g01 += om[0, 1, j] * gj
-        g10 += om[1, 0, j] * gj
-        g11 += om[1, 1, j] * gj
-        s_gg += gj * gj
-    Gc[0], Gc[1] = gc0, gc1
-    Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
     if adapt:
         sc0, sc1, s00, s01, s10, s11, x01 = z, z, z, z, z, z, z
         for j in range(m):
+            gj = g[j]
             a0, a1, b00, b01, b10, b11 = thc[0, j], thc[1, j], om[0, 0, j], om[0, 1, j], om[1, 0, j], om[1, 1, j]
+            gc0 += a0 * gj
+            gc1 += a1 * gj
+            g00 += b00 * gj
+            g01 += b01 * gj
+            g10 += b10 * gj
+            g11 += b11 * gj
+            s_gg += gj * gj
             sc0 += a0 * a0
             sc1 += a1 * a1
             s00 += b00 * b00
@@ -367,6 +364,18 @@ def dots_two(thc, om, g, m, adapt, Gc, Gw, Sc, Sw, X):
         Sc[0], Sc[1] = sc0, sc1
         Sw[0, 0], Sw[0, 1], Sw[1, 0], Sw[1, 1] = s00, s01, s10, s11
         X[0, 0], X[1, 1], X[0, 1], X[1, 0] = s00, s11, x01, x01
+    else:
+        for j in range(m):
+            gj = g[j]
+            gc0 += thc[0, j] * gj
+            gc1 += thc[1, j] * gj
+            g00 += om[0, 0, j] * gj
+            g01 += om[0, 1, j] * gj
+            g10 += om[1, 0, j] * gj
+            g11 += om[1, 1, j] * gj
+            s_gg += gj * gj
+    Gc[0], Gc[1] = gc0, gc1
+    Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
     return s_gg
 
 
@@ -549,7 +558,31 @@ def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw,
         wk[W_SCALE, i] = cap / clamp_lo(nn, tiny) if nn > cap else one  # discrete projection rescale
         sc = wk[W_SCALE, i]
         smin = sc if (i == 0 or sc < smin or sc != sc) else smin  # torch's amin: NaN propagates
-    if keep:
+    if keep and n == 2 and sym:  # one pass over the rules for the six rows of θ_c and ω
+        si = smin
+        A0, b0 = wk[W_SCALE, 0] * wk[W_A, 0], wk[W_SCALE, 0] * wk[W_BC, 0]
+        A1, b1 = wk[W_SCALE, 1] * wk[W_A, 1], wk[W_SCALE, 1] * wk[W_BC, 1]
+        P00, R00, B00 = si * wm[M_P, 0, 0], si * wm[M_R, 0, 0], si * wm[M_BW, 0, 0]
+        P11, R11, B11 = si * wm[M_P, 1, 1], si * wm[M_R, 1, 1], si * wm[M_BW, 1, 1]
+        P01, R01, B01 = si * wm[M_P, 0, 1], si * wm[M_R, 0, 1], si * wm[M_BW, 0, 1]
+        P10, R10, B10 = si * wm[M_P, 1, 0], si * wm[M_R, 1, 0], si * wm[M_BW, 1, 0]
+        for j in range(m):
+            gj = g[j]
+            thc[0, j] = thc[0, j] * A0 + b0 * gj
+            thc[1, j] = thc[1, j] * A1 + b1 * gj
+            x = om[0, 0, j]
+            om[0, 0, j] = x * P00 + R00 * x + B00 * gj
+            x = om[1, 1, j]
+            om[1, 1, j] = x * P11 + R11 * x + B11 * gj
+            x_ik, x_ki = om[0, 1, j], om[1, 0, j]
+            om[0, 1, j] = x_ik * P01 + R01 * x_ki + B01 * gj
+            om[1, 0, j] = x_ki * P10 + R10 * x_ik + B10 * gj
+        if alpha_live:
+            for i in range(n):
+                ab, Ai = wk[W_SCALE, i] * wk[W_BA, i], wk[W_SCALE, i] * wk[W_A, i]
+                for j in range(m):
+                    al[i, j] = al[i, j] * Ai + ab * ft[j]
+    elif keep:
         for i in range(n):
             Ai, bb = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BC, i]
             for j in range(m):
@@ -761,16 +794,12 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
     o += d + 6 * n
     diag = w[o:o + 4]
     o += 4
-    g, ft = w[o:o + mg], w[o + mg:o + mg + mf]
-    o += mg + mf
     ws = w[o:o + (PLANT_ROWS + 2 * n) * n].reshape((PLANT_ROWS + 2 * n, n))
     o += (PLANT_ROWS + 2 * n) * n
     wk = w[o:o + WORK_ROWS * n].reshape((WORK_ROWS, n))
     o += WORK_ROWS * n
     wm = w[o:o + 5 * n * (2 + n)].reshape((5, n, 2 + n))
     o += 5 * n * (2 + n)
-    stage = w[o:o + 2 * ms].reshape((2, ms))
-    o += 2 * ms
     mu = w[o:o + d * L].reshape((d, L))
     o += d * L
     e = w[o:o + 2 * n].reshape((n, 2))
@@ -784,6 +813,11 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
     ym = w[o:o + 2 * n].reshape((2, n))  # the measured state
     o += 2 * n
     dvr = w[o:o + N_DBLS]  # this robot's copy of ``dv`` where a row has scalars of its own
+    o += N_DBLS
+    # last, the rule-sized arrays: every array above sits at an offset known at compile time
+    g, ft = w[o:o + mg], w[o + mg:o + mg + mf]
+    o += mg + mf
+    stage = w[o:o + 2 * ms].reshape((2, ms))
     for i in range(n):
         q[i], qd[i] = q_all[b, i], qd_all[b, i]
     fz = frozen_all[b] != 0
