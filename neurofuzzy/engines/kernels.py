@@ -307,7 +307,10 @@ def firing(x, cen, slo, wid, is_sig, d, L, m, normalize, tmin, prod_sums, norm_e
     else:
         head, tail = stage[0], stage[1]
         nh = grid_product(mu, 0, d // 2, L, tmin, head)
-        nt = grid_product(mu, d // 2, d, L, tmin, tail)
+        grid_product(mu, d // 2, d, L, tmin, tail)
+        # the second half's length from m (known at run time only): with it known at compile time
+        # LLVM unrolled the inner loop and vectorised the outer one, with scatter stores
+        nt = m // nh
         if tmin:
             for i in range(nh):
                 hi = head[i]
