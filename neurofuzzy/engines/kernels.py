@@ -308,8 +308,8 @@ def firing(x, cen, slo, wid, is_sig, d, L, m, normalize, tmin, prod_sums, norm_e
         head, tail = stage[0], stage[1]
         nh = grid_product(mu, 0, d // 2, L, tmin, head)
         grid_product(mu, d // 2, d, L, tmin, tail)
-        # the second half's length from m (known at run time only): with it known at compile time
-        # LLVM unrolled the inner loop and vectorised the outer one, with scatter stores
+        # the second half's length from m = L**d, known at run time only: when it was known at compile
+        # time, LLVM unrolled the inner loop and vectorised the outer one with scatter stores (5 % of a step)
         nt = m // nh
         if tmin:
             for i in range(nh):
@@ -341,8 +341,9 @@ def firing(x, cen, slo, wid, is_sig, d, L, m, normalize, tmin, prod_sums, norm_e
 @njit(**_INLINE)
 def dots_two(thc, om, g, m, adapt, Gc, Gw, Sc, Sw, X):
     """n = 2: the 14 dot products of the step, ``θ_c·ĝ``, ``ω_ik·ĝ``, ``|θ_c|²``, ``|ω_ik|²``,
-    ``ω_12·ω_21`` and ``ĝ·ĝ``, in two loops of 7 accumulators each (LLVM vectorises those;
-    θ of one robot, 6 KiB in float32, sits in L1). Returns ĝ·ĝ."""
+    ``ω_12·ω_21`` and ``ĝ·ĝ``, in one pass over θ with 14 accumulators (LLVM vectorises it; θ of
+    one robot, 6 KiB in float32, sits in L1; two passes of 7 each were 5 % slower per step);
+    without adaptation only the seven products with ĝ. Returns ĝ·ĝ."""
     z = g.dtype.type(0)
     gc0, gc1, g00, g01, g10, g11, s_gg = z, z, z, z, z, z, z
     if adapt:
@@ -561,7 +562,7 @@ def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw,
         wk[W_SCALE, i] = cap / clamp_lo(nn, tiny) if nn > cap else one  # discrete projection rescale
         sc = wk[W_SCALE, i]
         smin = sc if (i == 0 or sc < smin or sc != sc) else smin  # torch's amin: NaN propagates
-    if keep and n == 2 and sym:  # one pass over the rules for the six rows of θ_c and ω
+    if keep and n == 2 and sym:  # the general loops below for n = 2, in one pass over the rules (fewer loads of ĝ)
         si = smin
         A0, b0 = wk[W_SCALE, 0] * wk[W_A, 0], wk[W_SCALE, 0] * wk[W_BC, 0]
         A1, b1 = wk[W_SCALE, 1] * wk[W_A, 1], wk[W_SCALE, 1] * wk[W_BC, 1]
