@@ -16,11 +16,13 @@ import json
 
 import torch
 
+from neurofuzzy.evaluation import from_strict_json
+
 
 def load(source: str) -> tuple[str, dict]:
     label, _, rest = source.rpartition("=")
     path, _, scenario = rest.rpartition(":")
-    data = json.loads(open(path).read())
+    data = from_strict_json(json.loads(open(path).read()))  # "inf" (a diverged seed) back to a float
     if scenario not in data:
         raise SystemExit(f"error: {path} has no scenario {scenario!r}; it has {sorted(data)}")
     return label or scenario, data[scenario]["metrics"]

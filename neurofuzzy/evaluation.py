@@ -5,8 +5,8 @@
 
 * ``metrics.json`` — ``{scenario: {"config": {...}, "metrics": {controller: row}, "long_horizon": …}}``,
   rows from :func:`neurofuzzy.results.row_of`: every metric per seed, its median and interval,
-  the seed count (``"seeds"``) and the learning curve; strict JSON (NaN and ±inf → ``null``),
-  written atomically;
+  the seed count (``"seeds"``) and the learning curve; strict JSON (±inf as the strings
+  ``"inf"`` / ``"-inf"``, NaN as ``null``), written atomically;
 * ``results.md`` — one markdown table per scenario (:func:`markdown_tables`);
 * ``fig4_paper.png`` — Fig. 4 of the paper scenario's two fuzzy ρ variants (seed 0);
 * ``learning_<scenario>.png`` — median RMS error per period over the seeds, interval as a band;
@@ -37,7 +37,7 @@ from .controller import AdaptiveFuzzyController
 from .sweep import using
 
 __all__ = ["QUICK", "EvalReport", "evaluate_to", "quick_overrides", "trained_from_checkpoint", "strict_json",
-           "markdown_tables", "update_readme", "README_START", "README_END"]
+           "from_strict_json", "markdown_tables", "update_readme", "README_START", "README_END"]
 
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
 #: ``--quick``: this many periods, and at most ``batch`` seeds per entry.
@@ -115,15 +115,30 @@ def checkpoint_mismatch(path, overrides: dict | None = None) -> str | None:
 
 
 def strict_json(x):
-    """``x`` with NaN / ±inf replaced by ``None`` (so ``json.dumps(allow_nan=False)`` accepts it)."""
+    """``x`` in strict JSON (``json.dumps(allow_nan=False)`` accepts it): ±inf as the strings
+    ``"inf"`` / ``"-inf"``, NaN as ``None``. The infinities stay apart from a missing value: a
+    diverged seed's cost and "never" are +inf. :func:`from_strict_json` reads them back."""
     if isinstance(x, float):
-        return x if math.isfinite(x) else None
+        if math.isfinite(x):
+            return x
+        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
     if isinstance(x, dict):
         return {str(k): strict_json(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [strict_json(v) for v in x]
     if isinstance(x, torch.Tensor):
         return strict_json(x.tolist())
+    return x
+
+
+def from_strict_json(x):
+    """``x`` read from :func:`strict_json`'s output: ``"inf"`` / ``"-inf"`` back to ±inf."""
+    if isinstance(x, str) and x in ("inf", "-inf"):
+        return math.inf if x == "inf" else -math.inf
+    if isinstance(x, dict):
+        return {k: from_strict_json(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [from_strict_json(v) for v in x]
     return x
 
 
@@ -299,7 +314,7 @@ def _kept(path: Path, names) -> dict:
     if not path.is_file():
         return {}
     try:
-        old = json.loads(path.read_text())
+        old = from_strict_json(json.loads(path.read_text()))
     except (OSError, ValueError) as err:
         raise ValueError(f"--keep-others: {path} is not a readable metrics file ({err})") from None
     return {k: v for k, v in old.items() if k not in names and k in ex.SCENARIOS}

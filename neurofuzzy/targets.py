@@ -36,8 +36,8 @@ def _f(v, spec=".2e") -> str:
 
 
 def _from_period(median) -> str:
-    """``from period k on``, or ``never`` where the median seed never gets there: +∞ in a fresh
-    summary, ``None`` once it has been through ``metrics.json`` (JSON has no infinity)."""
+    """``from period k on``, or ``never`` where the median seed never gets there (+∞; ``None`` in a
+    ``metrics.json`` written before infinities were kept apart from missing values)."""
     never = median is None or (isinstance(median, float) and (math.isinf(median) or math.isnan(median)))
     return "never" if never else f"from period {_f(median, '.0f')} on"
 

@@ -5,6 +5,7 @@ import math
 import pytest
 import torch
 
+from neurofuzzy import evaluation as ev
 from neurofuzzy import experiments as ex
 from neurofuzzy.targets import targets_markdown
 
@@ -66,3 +67,16 @@ def test_evaluation_seeds_stay_below_the_tuning_seeds():
         ex.check_evaluation_seeds(ex.scenario_config("payload", {"seed": ex.EVAL_SEED_LIMIT - 31, "batch": 32}))
     # the tuner builds its training set from the same scenarios, with seeds from the limit on
     assert ex.scenario_config("montecarlo", {"seed": ex.EVAL_SEED_LIMIT}).seed == ex.EVAL_SEED_LIMIT
+
+
+def test_metrics_json_keeps_infinities_apart_from_missing_values(tmp_path):
+    """+inf (a diverged seed's cost, "never") survives metrics.json, so a table re-rendered from the
+    file says what the fresh one said; NaN is written as null."""
+    assert ev.strict_json([math.nan, math.inf, -math.inf, 1.5]) == [None, "inf", "-inf", 1.5]
+    cfg = {"periods": 10.0, "tolerance": 0.05}
+    data = {"payload": {"config": cfg, "metrics": {"fuzzy (tuned)": _row(1e-3, 100.0, "fuzzy"),
+                                                   "PD (tuned)": _row(math.inf, 120.0, "pd")}}}
+    ev._write_json(tmp_path / "metrics.json", data)
+    back = ev._kept(tmp_path / "metrics.json", [])
+    assert back == data and back["payload"]["metrics"]["PD (tuned)"]["summary"]["rms_last_period"][0]["median"] == math.inf
+    assert targets_markdown(back) == targets_markdown(data)
