@@ -491,6 +491,19 @@ def gain_solve(D, r, u, n, rcond, tiny, A, dv):
         solve_small(D, r, u, n)
 
 
+@njit(**_INLINE)
+def _scale_add(x, a, b, gj):
+    """One rule's entry of a θ row after the law's step: ``a x + b ĝ_j``."""
+    return x * a + b * gj
+
+
+@njit(**_INLINE)
+def _mix(x, y, p, r, b, gj):
+    """One rule's entry of ω_ik after the symmetric step, ``y`` the same entry of ω_ki (the
+    diagonal: ``y = x``): ``p x + r y + b ĝ_j``."""
+    return x * p + r * y + b * gj
+
+
 @njit(**dict(_JIT, inline='always'))
 def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, ff, active, diag, wk, wm):
     """One discrete step of the law (21)–(25) with the discrete projection rescale, in closed
@@ -572,48 +585,44 @@ def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw,
         P10, R10, B10 = si * wm[M_P, 1, 0], si * wm[M_R, 1, 0], si * wm[M_BW, 1, 0]
         for j in range(m):
             gj = g[j]
-            thc[0, j] = thc[0, j] * A0 + b0 * gj
-            thc[1, j] = thc[1, j] * A1 + b1 * gj
+            thc[0, j] = _scale_add(thc[0, j], A0, b0, gj)
+            thc[1, j] = _scale_add(thc[1, j], A1, b1, gj)
             x = om[0, 0, j]
-            om[0, 0, j] = x * P00 + R00 * x + B00 * gj
+            om[0, 0, j] = _mix(x, x, P00, R00, B00, gj)
             x = om[1, 1, j]
-            om[1, 1, j] = x * P11 + R11 * x + B11 * gj
+            om[1, 1, j] = _mix(x, x, P11, R11, B11, gj)
             x_ik, x_ki = om[0, 1, j], om[1, 0, j]
-            om[0, 1, j] = x_ik * P01 + R01 * x_ki + B01 * gj
-            om[1, 0, j] = x_ki * P10 + R10 * x_ik + B10 * gj
-        if alpha_live:
-            for i in range(n):
-                ab, Ai = wk[W_SCALE, i] * wk[W_BA, i], wk[W_SCALE, i] * wk[W_A, i]
-                for j in range(m):
-                    al[i, j] = al[i, j] * Ai + ab * ft[j]
+            om[0, 1, j] = _mix(x_ik, x_ki, P01, R01, B01, gj)
+            om[1, 0, j] = _mix(x_ki, x_ik, P10, R10, B10, gj)
     elif keep:
         for i in range(n):
             Ai, bb = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BC, i]
             for j in range(m):
-                thc[i, j] = thc[i, j] * Ai + bb * g[j]
-            if alpha_live:
-                ab = wk[W_SCALE, i] * wk[W_BA, i]
-                for j in range(m):
-                    al[i, j] = al[i, j] * Ai + ab * ft[j]
+                thc[i, j] = _scale_add(thc[i, j], Ai, bb, g[j])
         for i in range(n):
             si = smin if sym else wk[W_SCALE, i]
             for kk in range(i if sym else 0, n):
                 Pk, Bk = si * wm[M_P, i, kk], si * wm[M_BW, i, kk]
                 if not sym:
                     for j in range(m):
-                        om[i, kk, j] = om[i, kk, j] * Pk + Bk * g[j]
+                        om[i, kk, j] = _scale_add(om[i, kk, j], Pk, Bk, g[j])
                 elif kk == i:
                     Rk = si * wm[M_R, i, i]
                     for j in range(m):
                         x = om[i, i, j]
-                        om[i, i, j] = x * Pk + Rk * x + Bk * g[j]
+                        om[i, i, j] = _mix(x, x, Pk, Rk, Bk, g[j])
                 else:  # ω_ik and ω_ki together: each reads the other's old value
                     Rk = si * wm[M_R, i, kk]
                     Pt, Rt, Bt = si * wm[M_P, kk, i], si * wm[M_R, kk, i], si * wm[M_BW, kk, i]
                     for j in range(m):
                         x_ik, x_ki, gj = om[i, kk, j], om[kk, i, j], g[j]
-                        om[i, kk, j] = x_ik * Pk + Rk * x_ki + Bk * gj
-                        om[kk, i, j] = x_ki * Pt + Rt * x_ik + Bt * gj
+                        om[i, kk, j] = _mix(x_ik, x_ki, Pk, Rk, Bk, gj)
+                        om[kk, i, j] = _mix(x_ki, x_ik, Pt, Rt, Bt, gj)
+    if keep and alpha_live:
+        for i in range(n):
+            Ai, ab = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BA, i]
+            for j in range(m):
+                al[i, j] = _scale_add(al[i, j], Ai, ab, ft[j])
     tmax = zero
     proj = False
     for i in range(n):
@@ -743,8 +752,7 @@ def view4(tab, k, like):
 # ---------------------------------------------------------------------------- one robot, one segment
 @njit(**_JIT)
 def work_len(n, m, L, kind, alpha_live):
-    """Length of :func:`robot_segment`'s work buffer ``w`` (the sum of the arrays it carves, in
-    its order)."""
+    """Length of :func:`robot_segment`'s work buffer ``w`` (the sum of the arrays it carves)."""
     mg = m if kind == ADAPTIVE else 1
     mf = m if kind == ADAPTIVE and alpha_live else 1
     ms = m // L if kind == ADAPTIVE and m >= L else 1
