@@ -337,62 +337,122 @@ def firing(x, cen, slo, wid, is_sig, d, L, m, normalize, tmin, prod_sums, norm_e
             g[j] = g[j] / s
 
 
-# ---------------------------------------------------------------------------- dot products
+# ---------------------------------------------------------------------------- passes over θ
+# The law's step of θ at control step k is rank one in the rules (``a θ + b ĝ_k`` per row, see
+# :func:`adaptive_law`); the dot products of step k + 1 need the stepped θ and ĝ_{k+1}. Both
+# happen in one pass over θ: :func:`adaptive_law` leaves the step's coefficients in
+# ``cf: (1 + n, n, 3)`` (``cf[0, i] = (a, b, ·)`` for θ_c,i; ``cf[1 + i, k] = (p, r, b)`` for
+# ω_ik, see :func:`_mix`) and the next step's pass applies them with the ĝ they were made
+# with (``hp``) before it reads the row (``upd``); the segment's last step is applied by one
+# more pass at its end. Each entry of θ is computed as a separate update loop would.
 @njit(**_INLINE)
-def dots_two(thc, om, g, m, adapt, Gc, Gw, Sc, Sw, X):
-    """n = 2: the 14 dot products of the step, ``θ_c·ĝ``, ``ω_ik·ĝ``, ``|θ_c|²``, ``|ω_ik|²``,
-    ``ω_12·ω_21`` and ``ĝ·ĝ``, in one pass over θ with 14 accumulators (LLVM vectorises it; θ of
-    one robot, 6 KiB in float32, sits in L1; two passes of 7 each were 5 % slower per step);
-    without adaptation only the seven products with ĝ. Returns ĝ·ĝ."""
+def _scale_add(x, a, b, gj):
+    """One rule's entry of a θ row after the law's step: ``a x + b ĝ_j``."""
+    return x * a + b * gj
+
+
+@njit(**_INLINE)
+def _mix(x, y, p, r, b, gj):
+    """One rule's entry of ω_ik after the symmetric step, ``y`` the same entry of ω_ki (the
+    diagonal: ``y = x``): ``p x + r y + b ĝ_j``."""
+    return x * p + r * y + b * gj
+
+
+@njit(**_INLINE)
+def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
+    """n = 2, symmetric law (25): the pending step of θ (``upd``), then the 14 dot products
+    ``θ_c·ĝ``, ``ω_ik·ĝ``, ``|θ_c|²``, ``|ω_ik|²``, ``ω_12·ω_21`` and ``ĝ·ĝ``, in one pass with
+    14 accumulators (LLVM vectorises it; θ of one robot, 6 KiB in float32, sits in L1).
+    Returns ĝ·ĝ."""
+    A0, b0, A1, b1 = cf[0, 0, 0], cf[0, 0, 1], cf[0, 1, 0], cf[0, 1, 1]
+    P00, R00, B00 = cf[1, 0, 0], cf[1, 0, 1], cf[1, 0, 2]
+    P01, R01, B01 = cf[1, 1, 0], cf[1, 1, 1], cf[1, 1, 2]
+    P10, R10, B10 = cf[2, 0, 0], cf[2, 0, 1], cf[2, 0, 2]
+    P11, R11, B11 = cf[2, 1, 0], cf[2, 1, 1], cf[2, 1, 2]
     z = g.dtype.type(0)
     gc0, gc1, g00, g01, g10, g11, s_gg = z, z, z, z, z, z, z
-    if adapt:
-        sc0, sc1, s00, s01, s10, s11, x01 = z, z, z, z, z, z, z
-        for j in range(m):
-            gj = g[j]
-            a0, a1, b00, b01, b10, b11 = thc[0, j], thc[1, j], om[0, 0, j], om[0, 1, j], om[1, 0, j], om[1, 1, j]
-            gc0 += a0 * gj
-            gc1 += a1 * gj
-            g00 += b00 * gj
-            g01 += b01 * gj
-            g10 += b10 * gj
-            g11 += b11 * gj
-            s_gg += gj * gj
-            sc0 += a0 * a0
-            sc1 += a1 * a1
-            s00 += b00 * b00
-            s01 += b01 * b01
-            s10 += b10 * b10
-            s11 += b11 * b11
-            x01 += b01 * b10
-        Sc[0], Sc[1] = sc0, sc1
-        Sw[0, 0], Sw[0, 1], Sw[1, 0], Sw[1, 1] = s00, s01, s10, s11
-        X[0, 0], X[1, 1], X[0, 1], X[1, 0] = s00, s11, x01, x01
-    else:
-        for j in range(m):
-            gj = g[j]
-            gc0 += thc[0, j] * gj
-            gc1 += thc[1, j] * gj
-            g00 += om[0, 0, j] * gj
-            g01 += om[0, 1, j] * gj
-            g10 += om[1, 0, j] * gj
-            g11 += om[1, 1, j] * gj
-            s_gg += gj * gj
+    sc0, sc1, s00, s01, s10, s11, x01 = z, z, z, z, z, z, z
+    for j in range(m):
+        a0, a1, b00, b01, b10, b11 = thc[0, j], thc[1, j], om[0, 0, j], om[0, 1, j], om[1, 0, j], om[1, 1, j]
+        if upd:
+            hj = hp[j]
+            a0, a1 = _scale_add(a0, A0, b0, hj), _scale_add(a1, A1, b1, hj)
+            b00, b11 = _mix(b00, b00, P00, R00, B00, hj), _mix(b11, b11, P11, R11, B11, hj)
+            b01, b10 = _mix(b01, b10, P01, R01, B01, hj), _mix(b10, b01, P10, R10, B10, hj)
+            thc[0, j], thc[1, j], om[0, 0, j], om[0, 1, j], om[1, 0, j], om[1, 1, j] = a0, a1, b00, b01, b10, b11
+        gj = g[j]
+        gc0 += a0 * gj
+        gc1 += a1 * gj
+        g00 += b00 * gj
+        g01 += b01 * gj
+        g10 += b10 * gj
+        g11 += b11 * gj
+        s_gg += gj * gj
+        sc0 += a0 * a0
+        sc1 += a1 * a1
+        s00 += b00 * b00
+        s01 += b01 * b01
+        s10 += b10 * b10
+        s11 += b11 * b11
+        x01 += b01 * b10
     Gc[0], Gc[1] = gc0, gc1
     Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
+    Sc[0], Sc[1] = sc0, sc1
+    Sw[0, 0], Sw[0, 1], Sw[1, 0], Sw[1, 1] = s00, s01, s10, s11
+    X[0, 0], X[1, 1], X[0, 1], X[1, 0] = s00, s11, x01, x01
     return s_gg
 
 
 @njit(**_JIT)
-def _dot_sq(row, g, m):
-    """``(row·ĝ, |row|²)`` in one pass."""
+def _pass_row(row, a, bb, hp, g, m, upd):
+    """One row: its pending step ``a x + b ĝ_prev`` (``upd``), then ``(row·ĝ, |row|²)``."""
     z = g.dtype.type(0)
     dg, sq = z, z
     for j in range(m):
         v = row[j]
+        if upd:
+            v = _scale_add(v, a, bb, hp[j])
+            row[j] = v
         dg += v * g[j]
         sq += v * v
     return dg, sq
+
+
+@njit(**_JIT)
+def _pass_diag(row, p, r, bb, hp, g, m, upd):
+    """ω_ii: its pending symmetric step (:func:`_mix` with ``y = x``), then ``(row·ĝ, |row|²)``."""
+    z = g.dtype.type(0)
+    dg, sq = z, z
+    for j in range(m):
+        v = row[j]
+        if upd:
+            v = _mix(v, v, p, r, bb, hp[j])
+            row[j] = v
+        dg += v * g[j]
+        sq += v * v
+    return dg, sq
+
+
+@njit(**_JIT)
+def _pass_pair(x, y, cx, cy, hp, g, m, upd):
+    """ω_ik and ω_ki (i < k): their pending symmetric step, each reading the other's old
+    value (coefficients ``cx``, ``cy: (3,)``), then ``(x·ĝ, |x|², y·ĝ, |y|², x·y)``."""
+    px, rx, bx, py, ry, by = cx[0], cx[1], cx[2], cy[0], cy[1], cy[2]
+    z = g.dtype.type(0)
+    dx, sx, dy, sy, xy = z, z, z, z, z
+    for j in range(m):
+        u, v = x[j], y[j]
+        if upd:
+            hj = hp[j]
+            u, v = _mix(u, v, px, rx, bx, hj), _mix(v, u, py, ry, by, hj)
+            x[j], y[j] = u, v
+        gj = g[j]
+        dx += u * gj
+        sx += u * u
+        dy += v * gj
+        sy += v * v
+        xy += u * v
+    return dx, sx, dy, sy, xy
 
 
 @njit(**_JIT)
@@ -404,19 +464,49 @@ def _dot(a, b, m):
 
 
 @njit(**_JIT)
-def dots_generic(thc, om, g, n, m, adapt, Gc, Gw, Sc, Sw, X):
-    """Any n: every row of θ is read once for its two dot products (``·ĝ`` and ``|·|²``);
-    the cross products ``ω_ik·ω_ki`` (i < k) read the ω pairs once more. Returns ĝ·ĝ."""
+def theta_pass(thc, om, hp, g, n, m, sym, upd, cf, Gc, Gw, Sc, Sw, X):
+    """Any n, either law: each row of θ read once, for its pending step (``upd``) and its
+    two dot products (``·ĝ``, ``|·|²``); with the symmetric law (25) the ω pairs are read
+    together, which also gives the cross products ``X[i, k] = ω_ik·ω_ki`` (``X`` is only
+    filled, and only read, for that law). Returns ĝ·ĝ."""
     for i in range(n):
-        Gc[i], Sc[i] = _dot_sq(thc[i], g, m)
-        for kk in range(n):
-            Gw[i, kk], Sw[i, kk] = _dot_sq(om[i, kk], g, m)
-    if adapt:
-        for i in range(n):
-            X[i, i] = Sw[i, i]
-            for kk in range(i + 1, n):
-                X[i, kk] = X[kk, i] = _dot(om[i, kk], om[kk, i], m)
+        Gc[i], Sc[i] = _pass_row(thc[i], cf[0, i, 0], cf[0, i, 1], hp, g, m, upd)
+    for i in range(n):
+        if not sym:
+            for kk in range(n):
+                Gw[i, kk], Sw[i, kk] = _pass_row(om[i, kk], cf[1 + i, kk, 0], cf[1 + i, kk, 2], hp, g, m, upd)
+            continue
+        Gw[i, i], Sw[i, i] = _pass_diag(om[i, i], cf[1 + i, i, 0], cf[1 + i, i, 1], cf[1 + i, i, 2], hp, g, m, upd)
+        X[i, i] = Sw[i, i]
+        for kk in range(i + 1, n):
+            Gw[i, kk], Sw[i, kk], Gw[kk, i], Sw[kk, i], X[i, kk] = _pass_pair(
+                om[i, kk], om[kk, i], cf[1 + i, kk], cf[1 + kk, i], hp, g, m, upd)
+            X[kk, i] = X[i, kk]
     return _dot(g, g, m)
+
+
+@njit(**_INLINE)
+def dots_fixed(thc, om, g, n, m, Gc, Gw):
+    """No adaptation: only the products with ĝ, ``θ_c·ĝ`` and ``ω_ik·ĝ`` (for n = 2 in one pass
+    with 6 accumulators)."""
+    if n == 2:
+        z = g.dtype.type(0)
+        gc0, gc1, g00, g01, g10, g11 = z, z, z, z, z, z
+        for j in range(m):
+            gj = g[j]
+            gc0 += thc[0, j] * gj
+            gc1 += thc[1, j] * gj
+            g00 += om[0, 0, j] * gj
+            g01 += om[0, 1, j] * gj
+            g10 += om[1, 0, j] * gj
+            g11 += om[1, 1, j] * gj
+        Gc[0], Gc[1] = gc0, gc1
+        Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
+        return
+    for i in range(n):
+        Gc[i] = _dot(thc[i], g, m)
+        for kk in range(n):
+            Gw[i, kk] = _dot(om[i, kk], g, m)
 
 
 # ---------------------------------------------------------------------------- adaptive controller
@@ -491,26 +581,15 @@ def gain_solve(D, r, u, n, rcond, tiny, A, dv):
         solve_small(D, r, u, n)
 
 
-@njit(**_INLINE)
-def _scale_add(x, a, b, gj):
-    """One rule's entry of a θ row after the law's step: ``a x + b ĝ_j``."""
-    return x * a + b * gj
-
-
-@njit(**_INLINE)
-def _mix(x, y, p, r, b, gj):
-    """One rule's entry of ω_ik after the symmetric step, ``y`` the same entry of ω_ki (the
-    diagonal: ``y = x``): ``p x + r y + b ĝ_j``."""
-    return x * p + r * y + b * gj
-
-
 @njit(**dict(_JIT, inline='always'))
-def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, ff, active, diag, wk, wm):
+def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, ff, active, diag, wk, wm, cf):
     """One discrete step of the law (21)–(25) with the discrete projection rescale, in closed
-    form over the dot products (``θ̇_i = R_i⁻¹ w s_i − coef_i θ_i`` is rank-one in the rules),
-    θ updated in place when ``active``. ``diag``: in_dead_zone, projecting, |s|, max_i |θ_i|;
-    ``wk: (WORK_ROWS, n)``, ``wm: (5, n, 2 + n)`` work rows (``wk[W_D_M]``, ``wk[W_SCALE]`` and
-    ``wk[W_THETA]`` hold each joint's ``d_M``, rescale factor and ``|θ_i|`` afterwards)."""
+    form over the dot products (``θ̇_i = R_i⁻¹ w s_i − coef_i θ_i`` is rank-one in the rules).
+    When ``active`` and the stepped θ is finite, α is updated in place and the step of θ_c and
+    ω is left in ``cf`` for the next pass over θ (:func:`theta_pass`); returns whether it was.
+    ``diag``: in_dead_zone, projecting, |s|, max_i |θ_i|; ``wk: (WORK_ROWS, n)``,
+    ``wm: (5, n, 2 + n)`` work rows (``wk[W_D_M]``, ``wk[W_SCALE]`` and ``wk[W_THETA]`` hold
+    each joint's ``d_M``, rescale factor and ``|θ_i|`` afterwards)."""
     zero, one, half, two = dv[D_ZERO], dv[D_ONE], dv[D_HALF], dv[D_TWO]
     cp, tiny, radius, eps_star, cap0 = dv[D_CP], dv[D_TINY], dv[D_RADIUS], dv[D_EPS_STAR], dv[D_CAP]
     alpha_live, sym = iv[I_ALPHA_LIVE], iv[I_SYMMETRIC]
@@ -575,49 +654,13 @@ def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw,
         wk[W_SCALE, i] = cap / clamp_lo(nn, tiny) if nn > cap else one  # discrete projection rescale
         sc = wk[W_SCALE, i]
         smin = sc if (i == 0 or sc < smin or sc != sc) else smin  # torch's amin: NaN propagates
-    if keep and n == 2 and sym:  # the general loops below for n = 2, in one pass over the rules (fewer loads of ĝ)
-        si = smin
-        A0, b0 = wk[W_SCALE, 0] * wk[W_A, 0], wk[W_SCALE, 0] * wk[W_BC, 0]
-        A1, b1 = wk[W_SCALE, 1] * wk[W_A, 1], wk[W_SCALE, 1] * wk[W_BC, 1]
-        P00, R00, B00 = si * wm[M_P, 0, 0], si * wm[M_R, 0, 0], si * wm[M_BW, 0, 0]
-        P11, R11, B11 = si * wm[M_P, 1, 1], si * wm[M_R, 1, 1], si * wm[M_BW, 1, 1]
-        P01, R01, B01 = si * wm[M_P, 0, 1], si * wm[M_R, 0, 1], si * wm[M_BW, 0, 1]
-        P10, R10, B10 = si * wm[M_P, 1, 0], si * wm[M_R, 1, 0], si * wm[M_BW, 1, 0]
-        for j in range(m):
-            gj = g[j]
-            thc[0, j] = _scale_add(thc[0, j], A0, b0, gj)
-            thc[1, j] = _scale_add(thc[1, j], A1, b1, gj)
-            x = om[0, 0, j]
-            om[0, 0, j] = _mix(x, x, P00, R00, B00, gj)
-            x = om[1, 1, j]
-            om[1, 1, j] = _mix(x, x, P11, R11, B11, gj)
-            x_ik, x_ki = om[0, 1, j], om[1, 0, j]
-            om[0, 1, j] = _mix(x_ik, x_ki, P01, R01, B01, gj)
-            om[1, 0, j] = _mix(x_ki, x_ik, P10, R10, B10, gj)
-    elif keep:
+    if keep:  # the step of θ_c and ω, applied by the next pass over θ (theta_pass)
         for i in range(n):
-            Ai, bb = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BC, i]
-            for j in range(m):
-                thc[i, j] = _scale_add(thc[i, j], Ai, bb, g[j])
-        for i in range(n):
+            cf[0, i, 0], cf[0, i, 1] = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BC, i]
             si = smin if sym else wk[W_SCALE, i]
-            for kk in range(i if sym else 0, n):
-                Pk, Bk = si * wm[M_P, i, kk], si * wm[M_BW, i, kk]
-                if not sym:
-                    for j in range(m):
-                        om[i, kk, j] = _scale_add(om[i, kk, j], Pk, Bk, g[j])
-                elif kk == i:
-                    Rk = si * wm[M_R, i, i]
-                    for j in range(m):
-                        x = om[i, i, j]
-                        om[i, i, j] = _mix(x, x, Pk, Rk, Bk, g[j])
-                else:  # ω_ik and ω_ki together: each reads the other's old value
-                    Rk = si * wm[M_R, i, kk]
-                    Pt, Rt, Bt = si * wm[M_P, kk, i], si * wm[M_R, kk, i], si * wm[M_BW, kk, i]
-                    for j in range(m):
-                        x_ik, x_ki, gj = om[i, kk, j], om[kk, i, j], g[j]
-                        om[i, kk, j] = _mix(x_ik, x_ki, Pk, Rk, Bk, gj)
-                        om[kk, i, j] = _mix(x_ki, x_ik, Pt, Rt, Bt, gj)
+            for kk in range(n):
+                cf[1 + i, kk, 0], cf[1 + i, kk, 1] = si * wm[M_P, i, kk], si * wm[M_R, i, kk]
+                cf[1 + i, kk, 2] = si * wm[M_BW, i, kk]
     if keep and alpha_live:
         for i in range(n):
             Ai, ab = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BA, i]
@@ -636,6 +679,7 @@ def adaptive_law(n, m, iv, dv, P1, ri, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw,
     diag[1] = one if proj else zero
     diag[2] = np.sqrt(ss)
     diag[3] = tmax
+    return keep
 
 
 # ---------------------------------------------------------------------------- baselines
@@ -757,8 +801,8 @@ def work_len(n, m, L, kind, alpha_live):
     mf = m if kind == ADAPTIVE and alpha_live else 1
     ms = m // L if kind == ADAPTIVE and m >= L else 1
     d = 2 * n
-    return (5 * n + d + 6 * n + 4 + mg + mf + (PLANT_ROWS + 2 * n) * n + WORK_ROWS * n + 5 * n * (2 + n) + 2 * ms
-            + d * L + 2 * n + 5 * n * n + 12 + 2 * n + N_DBLS)
+    return (5 * n + d + 6 * n + 4 + 2 * mg + mf + (PLANT_ROWS + 2 * n) * n + WORK_ROWS * n + 5 * n * (2 + n) + 2 * ms
+            + d * L + 2 * n + 5 * n * n + 3 * n * (1 + n) + 12 + 2 * n + N_DBLS)
 
 
 @njit(**_JIT)
@@ -820,6 +864,8 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
                        w[o + 2 * n * n:o + 3 * n * n].reshape((n, n)), w[o + 3 * n * n:o + 4 * n * n].reshape((n, n)),
                        w[o + 4 * n * n:o + 5 * n * n].reshape((n, n)))
     o += 5 * n * n
+    cf = w[o:o + 3 * n * (1 + n)].reshape((1 + n, n, 3))  # the law's pending step of θ (theta_pass)
+    o += 3 * n * (1 + n)
     Y = w[o:o + 12].reshape((2, 6))
     o += 12
     ym = w[o:o + 2 * n].reshape((2, n))  # the measured state
@@ -827,8 +873,8 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
     dvr = w[o:o + N_DBLS]  # this robot's copy of ``dv`` where a row has scalars of its own
     o += N_DBLS
     # last, the rule-sized arrays: every array above sits at an offset known at compile time
-    g, ft = w[o:o + mg], w[o + mg:o + mg + mf]
-    o += mg + mf
+    g, hp, ft = w[o:o + mg], w[o + mg:o + 2 * mg], w[o + 2 * mg:o + 2 * mg + mf]  # ĝ now, ĝ of the pending step
+    o += 2 * mg + mf
     stage = w[o:o + 2 * ms].reshape((2, ms))
     for i in range(n):
         q[i], qd[i] = q_all[b, i], qd_all[b, i]
@@ -857,6 +903,8 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
     ab = cb if kind == ADAPTIVE else 0  # the adaptive controller's arrays are placeholders otherwise
     cen_b, slo_b, wid_b = cen[lb], slo[lb], wid[lb]
     gains_b, bias_b, P1_b, ri_b = gains[ab], bias[ab], P1[ab], ri[ab]
+    sym = iv[I_SYMMETRIC] != 0
+    pend = False  # a step of θ_c, ω left in cf by the law (made with ĝ = hp)
     for s in range(nsteps):
         k = k0 + s
         rf = ref[s]  # (3, n): q_d, q̇_d, q̈_d
@@ -876,10 +924,13 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
                 x[n + i] = qdc[i] * xs[n + i]
             firing(x, cen_b, slo_b, wid_b, is_sig, d, L, m, iv[I_NORMALIZE], iv[I_TNORM_MIN], iv[I_PROD_SUMS],
                    dv[D_NORM_EPS], mu, g, stage, dv)
-            if n == 2:
-                gg = dots_two(thc, om, g, m, adapt, Gc, Gw, Sc, Sw, X)
+            if not adapt:
+                dots_fixed(thc, om, g, n, m, Gc, Gw)
+            elif n == 2 and sym:
+                gg = theta_pass_two(thc, om, hp, g, m, pend, cf, Gc, Gw, Sc, Sw, X)
             else:
-                gg = dots_generic(thc, om, g, n, m, adapt, Gc, Gw, Sc, Sw, X)
+                gg = theta_pass(thc, om, hp, g, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
+            pend = False
             if alpha_live:  # f̃ = √(ĝ(1 − ĝ)) into ft, for the law too
                 for j in range(m):
                     ft[j] = np.sqrt(clamp_lo(g[j] * (dv[D_ONE] - g[j]), zero))
@@ -955,8 +1006,9 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
         # ---- the controller's state update over the control period
         if adapt:
             if kind == ADAPTIVE:
-                adaptive_law(n, m, iv, dv, P1_b, ri_b, thc, al, om, u, g, ft, e, Gc, Gw, Sc, Sw, X, Aa,
-                             gg, ff, active, diag, wk, wm)
+                pend = adaptive_law(n, m, iv, dv, P1_b, ri_b, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa,
+                                    gg, ff, active, diag, wk, wm, cf)
+                g, hp = hp, g
                 if rec_now:
                     for j in range(4):
                         diag_rec[b, j, at] = diag[j]
@@ -998,6 +1050,11 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
         elif not fz:
             for i in range(n):
                 q[i], qd[i] = q1[i], qd1[i]
+    if pend:  # the last step of θ (its dot products are not needed)
+        if n == 2 and sym:
+            theta_pass_two(thc, om, hp, hp, m, True, cf, Gc, Gw, Sc, Sw, X)
+        else:
+            theta_pass(thc, om, hp, hp, n, m, sym, True, cf, Gc, Gw, Sc, Sw, X)
     for i in range(n):
         q_all[b, i], qd_all[b, i] = q[i], qd[i]
     frozen_all[b] = 1 if fz else 0
