@@ -363,7 +363,8 @@ def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
     """n = 2, symmetric law (25): the pending step of θ (``upd``), then the 14 dot products
     ``θ_c·ĝ``, ``ω_ik·ĝ``, ``|θ_c|²``, ``|ω_ik|²``, ``ω_12·ω_21`` and ``ĝ·ĝ``, in one pass with
     14 accumulators (LLVM vectorises it; θ of one robot, 6 KiB in float32, sits in L1).
-    Returns ĝ·ĝ."""
+    Inlined; each call passes ``upd`` as a constant, so neither loop has a branch (a branch
+    in the loop cost about 5 % of a float64 step). Returns ĝ·ĝ."""
     A0, b0, A1, b1 = cf[0, 0, 0], cf[0, 0, 1], cf[0, 1, 0], cf[0, 1, 1]
     P00, R00, B00 = cf[1, 0, 0], cf[1, 0, 1], cf[1, 0, 2]
     P01, R01, B01 = cf[1, 1, 0], cf[1, 1, 1], cf[1, 1, 2]
@@ -406,13 +407,13 @@ def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
 @njit(**_JIT)
 def _pass_row(row, a, bb, hp, g, m, upd):
     """One row: its pending step ``a x + b ĝ_prev`` (``upd``), then ``(row·ĝ, |row|²)``."""
+    if not upd:
+        return _dot_sq(row, g, m)
     z = g.dtype.type(0)
     dg, sq = z, z
     for j in range(m):
-        v = row[j]
-        if upd:
-            v = _scale_add(v, a, bb, hp[j])
-            row[j] = v
+        v = _scale_add(row[j], a, bb, hp[j])
+        row[j] = v
         dg += v * g[j]
         sq += v * v
     return dg, sq
@@ -421,13 +422,14 @@ def _pass_row(row, a, bb, hp, g, m, upd):
 @njit(**_JIT)
 def _pass_diag(row, p, r, bb, hp, g, m, upd):
     """ω_ii: its pending symmetric step (:func:`_mix` with ``y = x``), then ``(row·ĝ, |row|²)``."""
+    if not upd:
+        return _dot_sq(row, g, m)
     z = g.dtype.type(0)
     dg, sq = z, z
     for j in range(m):
         v = row[j]
-        if upd:
-            v = _mix(v, v, p, r, bb, hp[j])
-            row[j] = v
+        v = _mix(v, v, p, r, bb, hp[j])
+        row[j] = v
         dg += v * g[j]
         sq += v * v
     return dg, sq
@@ -440,12 +442,15 @@ def _pass_pair(x, y, cx, cy, hp, g, m, upd):
     px, rx, bx, py, ry, by = cx[0], cx[1], cx[2], cy[0], cy[1], cy[2]
     z = g.dtype.type(0)
     dx, sx, dy, sy, xy = z, z, z, z, z
+    if not upd:
+        dx, sx = _dot_sq(x, g, m)
+        dy, sy = _dot_sq(y, g, m)
+        return dx, sx, dy, sy, _dot(x, y, m)
     for j in range(m):
         u, v = x[j], y[j]
-        if upd:
-            hj = hp[j]
-            u, v = _mix(u, v, px, rx, bx, hj), _mix(v, u, py, ry, by, hj)
-            x[j], y[j] = u, v
+        hj = hp[j]
+        u, v = _mix(u, v, px, rx, bx, hj), _mix(v, u, py, ry, by, hj)
+        x[j], y[j] = u, v
         gj = g[j]
         dx += u * gj
         sx += u * u
@@ -453,6 +458,18 @@ def _pass_pair(x, y, cx, cy, hp, g, m, upd):
         sy += v * v
         xy += u * v
     return dx, sx, dy, sy, xy
+
+
+@njit(**_JIT)
+def _dot_sq(row, g, m):
+    """``(row·ĝ, |row|²)`` in one pass."""
+    z = g.dtype.type(0)
+    dg, sq = z, z
+    for j in range(m):
+        v = row[j]
+        dg += v * g[j]
+        sq += v * v
+    return dg, sq
 
 
 @njit(**_JIT)
@@ -926,8 +943,11 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
                    dv[D_NORM_EPS], mu, g, stage, dv)
             if not adapt:
                 dots_fixed(thc, om, g, n, m, Gc, Gw)
-            elif n == 2 and sym:
-                gg = theta_pass_two(thc, om, hp, g, m, pend, cf, Gc, Gw, Sc, Sw, X)
+            elif n == 2 and sym:  # upd a constant in each call, so each inlined loop has no branch
+                if pend:
+                    gg = theta_pass_two(thc, om, hp, g, m, True, cf, Gc, Gw, Sc, Sw, X)
+                else:
+                    gg = theta_pass_two(thc, om, hp, g, m, False, cf, Gc, Gw, Sc, Sw, X)
             else:
                 gg = theta_pass(thc, om, hp, g, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
             pend = False
