@@ -364,7 +364,7 @@ def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
     ``θ_c·ĝ``, ``ω_ik·ĝ``, ``|θ_c|²``, ``|ω_ik|²``, ``ω_12·ω_21`` and ``ĝ·ĝ``, in one pass with
     14 accumulators (LLVM vectorises it; θ of one robot, 6 KiB in float32, sits in L1).
     Inlined; each call passes ``upd`` as a constant, so neither loop has a branch (a branch
-    in the loop cost about 5 % of a float64 step). Returns ĝ·ĝ."""
+    in the loop cost 5 to 8 % of a float64 step). Returns ĝ·ĝ."""
     A0, b0, A1, b1 = cf[0, 0, 0], cf[0, 0, 1], cf[0, 1, 0], cf[0, 1, 1]
     P00, R00, B00 = cf[1, 0, 0], cf[1, 0, 1], cf[1, 0, 2]
     P01, R01, B01 = cf[1, 1, 0], cf[1, 1, 1], cf[1, 1, 2]
