@@ -197,12 +197,14 @@ def _sampled_chain(n, B):
 
 
 @pytest.mark.parametrize("n, symmetric", [(2, True), (3, True), (3, False)])
-def test_planar_chains_match_eager_with_projection(n, symmetric):
+def test_planar_chains_match_eager_with_projection(n, symmetric, monkeypatch):
     """The chain dynamics and the n-joint law (n × n solve with σ_min/σ_max, the symmetric
     ω update) against the eager loop, on sampled robots, with the projection active.
     The paper's four labels (256 rules for n = 2, 4096 for n = 3). The kernels special-case
     n = 2 only, so n = 3 runs the code every larger chain runs; each (n, labels) is a kernel
-    compiled for the suite (~35 s on CI), and these two are the ones other tests compile too."""
+    compiled for the suite (~35 s on CI), and these two are the ones other tests compile too.
+    The same run cut into 3-step segments (the law's last step of each is applied at its end,
+    not by the next step's pass) is bitwise the same."""
     B = 3
     w = [[0.005, float("inf")] + [3000.0 if k == i else 2000.0 for k in range(n)] for i in range(n)]
     c = AdaptiveFuzzyController(n, batch_shape=(B,), dtype=F64, d0=1e-4, adaptation_weights=w, validate=False,
@@ -219,6 +221,10 @@ def test_planar_chains_match_eager_with_projection(n, symmetric):
     d = runs[0][0].diagnostics
     assert d["projecting"].any() and not d["in_dead_zone"].all()
     assert_runs_close(*runs)
+    monkeypatch.setattr(numba_engine, "SEGMENT", 3)
+    ce = copy.deepcopy(c)
+    cut = simulate(copy.deepcopy(robot), ce, traj, q0, torch.zeros_like(q0), t_end=0.02, engine="numba")
+    assert_identical(runs[1], (cut, ce))
 
 
 def test_the_conditioning_test_of_a_large_nearly_singular_gain_matches_svdvals():

@@ -831,7 +831,9 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
     :func:`segment_kernels`): torque, recording, the
     controller's state update (law / integral / estimates), ``nsub`` plant substeps with the
     torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and is
-    not adapted).
+    not adapted). The law's step of θ_c and ω is applied by the next step's pass over θ and,
+    for the segment's last step, at its end (see "passes over θ"): θ is up to date when it
+    returns.
 
     The loop's optional parts, switched at run time (one compiled variant serves runs with and
     without them; a loop-invariant test per step, no measurable cost): with ``iv[I_STATS]``
