@@ -48,9 +48,10 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import torch  # noqa: E402
 
-from neurofuzzy import (AdaptiveFuzzyController, ComputedTorqueController, PaperTrajectory, PDController,  # noqa: E402
+from neurofuzzy import (AdaptiveFuzzyController, ComputedTorqueController, Gaussian, PaperTrajectory, PDController,  # noqa: E402
                         PIDController, PlanarArm, SinusoidTrajectory, SlotineLiController, TwoLinkArm, make_robot,
                         simulate)
+from neurofuzzy import vector_width  # noqa: E402
 from neurofuzzy.engines import ENGINES  # noqa: E402
 from neurofuzzy.reference import numpy_plant  # noqa: E402
 from neurofuzzy.reference.numpy_controller import NumpyFuzzyController  # noqa: E402
@@ -66,7 +67,7 @@ BASELINES = ("pd", "pid", "ct", "ct_integral", "slotine_li")
 def build(B: int, n: int, dtype, device, seed: int = 0, controller: str = "fuzzy"):
     """Robots, controller, trajectory and initial state for one configuration."""
     g = torch.Generator().manual_seed(seed)
-    if controller != "fuzzy":
+    if controller not in ("fuzzy", "one_rule"):
         robot = TwoLinkArm.paper_true("paper", dtype=dtype).sample_uncertain(B, generator=g)
         nominal = TwoLinkArm.paper_nominal("paper", dtype=dtype)
         ctrl = {"pd": lambda: PDController(2, batch_shape=(B,), dtype=dtype),
@@ -79,7 +80,11 @@ def build(B: int, n: int, dtype, device, seed: int = 0, controller: str = "fuzzy
         return robot.to(device), ctrl.to(device), traj.to(device), q0, torch.zeros_like(q0)
     if n == 2:
         robot = TwoLinkArm.paper_true("paper", dtype=dtype).sample_uncertain(B, generator=g)
-        ctrl = AdaptiveFuzzyController(2, batch_shape=(B,), dtype=dtype, d0=0.05, radius=470.0, validate=False)
+        # "one_rule": one Gaussian label per input (m = 1), the per-robot work outside the rule loops
+        labels = (Gaussian(4, centres=[0.0], widths=1.0, dtype=dtype)
+                  if controller == "one_rule" else None)
+        ctrl = AdaptiveFuzzyController(2, batch_shape=(B,), dtype=dtype, d0=0.05, radius=470.0, validate=False,
+                                       membership=labels)
         nominal = TwoLinkArm.paper_nominal("paper", dtype=dtype)
         traj = PaperTrajectory(dtype=dtype)
         ctrl.initialize_least_squares_(nominal, traj, period=8.0, generator=torch.Generator().manual_seed(seed))
@@ -264,7 +269,8 @@ def run_table(args):
         del ctrl, robot
     print()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch "
-          f"{torch.__version__}, threads={torch.get_num_threads()}, device={device}, dtype={args.dtype}, n={args.n}")
+          f"{torch.__version__}, threads={torch.get_num_threads()}, device={device}, dtype={args.dtype}, n={args.n}, "
+          f"numba vectors: {vector_width.describe()}")
     print(f"NumPy reference loop (1 robot): {np_sps:.0f} steps/s")
     latency = None
     if device.type == "cpu" and args.n == 2 and not args.no_control_step:
@@ -280,7 +286,7 @@ def run_table(args):
         print(f"| {r['B']} | {r['engine']} | {r['us_per_step']:.1f} | {r['robot_steps_per_s']:.3g} | "
               f"{r['x_numpy']:.3g} | {r['state_bytes_per_robot'] / 1024:.1f} | {r['record_cost'] or '–'} |")
     if args.json:
-        out = {"numpy_loop_steps_per_s": np_sps,
+        out = {"numpy_loop_steps_per_s": np_sps, "numba_512_bit_vectors": vector_width.in_use(),
                "batched": {str(B): {"robot_steps_per_s": r["robot_steps_per_s"], "us_per_step": r["us_per_step"],
                                     "engine": r["engine"], "state_bytes_per_robot": r["state_bytes_per_robot"],
                                     "peak_bytes_per_robot": r["peak_bytes_per_robot"]} for B, r in best.items()},
@@ -352,18 +358,20 @@ def run_roofline(args):
     bound = gf * 1e9 / FLOPS_PER_ROBOT_STEP
     print(f"float32 matmul 2048×2048: {gf:.1f} GFLOP/s, threads={torch.get_num_threads()}; "
           f"{FLOPS_PER_ROBOT_STEP} flops per robot-step (n = 2, m = 256) → roofline {bound:.3g} robot-steps/s\n")
-    print("| engine | B | robot-steps/s | fraction of the roofline |")
-    print("|---|---:|---:|---:|")
-    out = {}
+    print("| engine | B | controller | rules m | robot-steps/s | fraction of the roofline |")
+    print("|---|---:|---|---:|---:|---:|")
+    out, one = {}, {}
     for eng in args.engines:
         for B in args.batches:
-            runs, _, _, _ = time_config(B, 2, torch.float32, "cpu", eng, args.steps, target_s=args.seconds,
-                                        reps=2 * args.rounds)  # the best of 2 × --rounds runs
-            rate = B / min(runs[1])
-            out[f"{eng}/{B}"] = rate / bound
-            print(f"| {eng} | {B} | {rate:.3g} | {rate / bound:.2f} |", flush=True)
+            for controller, m, into in (("fuzzy", 256, out), ("one_rule", 1, one)):
+                runs, _, _, _ = time_config(B, 2, torch.float32, "cpu", eng, args.steps, target_s=args.seconds,
+                                            reps=2 * args.rounds, controller=controller)  # best of 2 × --rounds
+                rate = B / min(runs[1])
+                into[f"{eng}/{B}"] = rate / bound
+                print(f"| {eng} | {B} | {controller} | {m} | {rate:.3g} | {rate / bound:.2f} |", flush=True)
     if args.json:
-        print(json.dumps({"matmul_gflops": gf, "roofline_robot_steps_per_s": bound, "fraction": out}))
+        print(json.dumps({"matmul_gflops": gf, "roofline_robot_steps_per_s": bound, "fraction": out,
+                          "one_rule_fraction": one}))
 
 
 def _positive_int(text: str) -> int:

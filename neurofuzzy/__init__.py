@@ -3,7 +3,11 @@
 The public API is re-exported here; the README fixes the shape symbols
 (``B`` batch, ``n`` joints, ``d = 2n`` rule inputs, ``L`` labels, ``m = L**d`` rules).
 """
-from . import functional
+from .vector_width import prefer_512_bit_vectors as _prefer_512_bit_vectors
+
+_prefer_512_bit_vectors()  # before any module below defines a numba function (see vector_width)
+
+from . import functional  # noqa: E402  (the imports below come after the numba setting above)
 from .baselines import BASELINES, ComputedTorqueController, ControllerBank, PDController, PIDController, SlotineLiController
 from .controller import AdaptiveFuzzyController, paper_adaptation_weights, resolve_rho
 from .disturbances import DISTURBANCES, FrictionDisturbance, FunctionDisturbance, NoDisturbance, PaperDisturbance
