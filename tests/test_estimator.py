@@ -39,3 +39,31 @@ def test_top_level_name_and_text():
     est = TSKRegressor(n_rules=4, epochs=10).fit(X, y)
     assert len(neurofuzzy.rules_as_text(est.model_)) == 4
     assert est.predict(X).shape == (200,) and est.fit(X, np.c_[y, -y]).predict(X).shape == (200, 2)
+
+
+def test_jangs_premise_step_is_the_toolkits_and_records_its_step_size():
+    """``premise="jang"`` trains as ``fit_hybrid(..., premise="jang")`` on the same initial model
+    (bitwise) and differs from the Adam premise step."""
+    import torch
+
+    from neurofuzzy.tsk import fit_hybrid, tsk_from_data
+
+    X, y = make_friedman1(120, n_features=5, random_state=2)
+    est = TSKRegressor(n_rules=4, epochs=8, lr=0.05, premise="jang").fit(X, y)
+    x, yt = torch.tensor(X), torch.tensor(y).reshape(-1, 1)
+    model = tsk_from_data(x, yt, rules="cluster", num_rules=4, membership="gaussian", tnorm="product",
+                          firing="auto", order=1, spread=False, cluster="kmeans", seed=0)
+    hist = fit_hybrid(model, x, yt, epochs=8, lr=0.05, premise="jang", ridge=1e-9)
+    with torch.no_grad():
+        assert torch.equal(est.model_(x), model(x))
+    assert len(est.history_.step_size) == len(hist.step_size) > 0
+    adam = TSKRegressor(n_rules=4, epochs=8, lr=0.05).fit(X, y)
+    assert not np.array_equal(adam.predict(X), est.predict(X))
+
+
+@pytest.mark.parametrize("kw, what", [({"premise": "newton"}, "premise must be one of"),
+                                      ({"method": "adam", "premise": "jang"}, "needs method='hybrid'")])
+def test_bad_premise_settings_are_refused_with_what_is_allowed(kw, what):
+    X, y = make_friedman1(40, n_features=5, random_state=0)
+    with pytest.raises(neurofuzzy.ConfigError, match=what):
+        TSKRegressor(n_rules=3, epochs=2, **kw).fit(X, y)

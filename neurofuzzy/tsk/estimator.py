@@ -26,7 +26,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without scikit-l
 from ..errors import ConfigError
 from .guards import warn_zero_firing
 from .model import tsk_from_data
-from .training import fit_adam, fit_hybrid
+from .training import PREMISE_STEPS, fit_adam, fit_hybrid
 
 __all__ = ["TSKRegressor"]
 
@@ -42,7 +42,10 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         membership: family name (:data:`neurofuzzy.tsk.init.DATA_FAMILIES`).
         order: consequent order, 0 or 1; spread: add eq. (12)'s spread-credit term.
         tnorm: ``"product"``, ``"min"`` or ``"geometric"`` (HTSK); firing: ``"linear"``, ``"log"``, ``"auto"``.
-        method: ``"hybrid"`` (least squares + Adam on the premises) or ``"adam"``.
+        method: ``"hybrid"`` (least squares + a premise step) or ``"adam"`` (Adam on every parameter).
+        premise: the hybrid method's premise step, ``"adam"`` (Adam, step ``lr``) or ``"jang"``
+            (Jang's normalised steepest descent with his step-size rules, initial step ``lr``; the
+            original ANFIS); only with ``method="hybrid"``.
         epochs, lr: training length and Adam's learning rate; batch_size: Adam mini-batch (None: full).
         ridge: least-squares regularisation; cluster: ``"kmeans"`` or ``"fcm"``.
         random_state: seed of the cluster initialisation and mini-batches.
@@ -54,8 +57,8 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
     """
 
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, spread=False,
-                 tnorm="product", firing="auto", method="hybrid", epochs=100, lr=0.01, batch_size=None,
-                 ridge=1e-9, cluster="kmeans", random_state=0, dtype="float64"):
+                 tnorm="product", firing="auto", method="hybrid", premise="adam", epochs=100, lr=0.01,
+                 batch_size=None, ridge=1e-9, cluster="kmeans", random_state=0, dtype="float64"):
         self.rules = rules
         self.n_rules = n_rules
         self.n_labels = n_labels
@@ -65,6 +68,7 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         self.tnorm = tnorm
         self.firing = firing
         self.method = method
+        self.premise = premise
         self.epochs = epochs
         self.lr = lr
         self.batch_size = batch_size
@@ -84,6 +88,11 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
             raise ConfigError(f"dtype must be one of {sorted(_DT)}, got {self.dtype!r}")
         if self.method not in ("hybrid", "adam"):
             raise ConfigError(f"method must be 'hybrid' or 'adam', got {self.method!r}")
+        if self.premise not in PREMISE_STEPS:
+            raise ConfigError(f"premise must be one of {PREMISE_STEPS}, got {self.premise!r}")
+        if self.method == "adam" and self.premise != "adam":
+            raise ConfigError(f"premise={self.premise!r} needs method='hybrid' (method='adam' trains every "
+                              f"parameter with Adam)")
         tdt, ndt = _DT[self.dtype]
         X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=ndt)
         self._y_1d = y.ndim == 1
@@ -96,7 +105,7 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
                                     spread=bool(self.spread), cluster=self.cluster, seed=seed, **kw)
         if self.method == "hybrid":
             self.history_ = fit_hybrid(self.model_, x, yt, epochs=int(self.epochs), lr=float(self.lr),
-                                       ridge=float(self.ridge))
+                                       premise=self.premise, ridge=float(self.ridge))
         else:
             self.history_ = fit_adam(self.model_, x, yt, epochs=int(self.epochs), lr=float(self.lr),
                                      batch_size=self.batch_size, seed=seed)
