@@ -67,6 +67,8 @@ BASELINES = ("pd", "pid", "ct", "ct_integral", "slotine_li")
 def build(B: int, n: int, dtype, device, seed: int = 0, controller: str = "fuzzy"):
     """Robots, controller, trajectory and initial state for one configuration."""
     g = torch.Generator().manual_seed(seed)
+    if controller == "one_rule" and n != 2:
+        raise ValueError(f"the one-rule controller is the n = 2 benchmark's, got n = {n}")
     if controller not in ("fuzzy", "one_rule"):
         robot = TwoLinkArm.paper_true("paper", dtype=dtype).sample_uncertain(B, generator=g)
         nominal = TwoLinkArm.paper_nominal("paper", dtype=dtype)

@@ -1,6 +1,7 @@
 """``neurofuzzy.vector_width``: 512-bit vectors for numba on AVX-512 processors, and when the
-package leaves numba's setting alone. Each case runs in a fresh interpreter, since numba makes
-its code generator once per process."""
+package leaves numba's setting alone. The process-level cases run in a fresh interpreter, since
+numba makes its code generator once per process; they check the machine code too (a float32 dot
+product's loop in ``zmm`` registers or not), so a feature string that LLVM ignores fails them."""
 import json
 import os
 import subprocess
@@ -8,14 +9,30 @@ import sys
 
 import pytest
 
+from neurofuzzy.vector_width import features_with_512_bit_vectors
+
 PROBE = """
 import json, sys
 {before}
 import neurofuzzy
 from neurofuzzy import vector_width
+import numba, numpy as np
 from numba.core import config
-print(json.dumps({{"in_use": vector_width.in_use(), "config": config.CPU_FEATURES}}))
+
+@numba.njit(fastmath=True)
+def dot(a, b):
+    s = np.float32(0)
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+x = np.ones(1024, np.float32)
+dot(x, x)
+zmm = "zmm" in next(iter(dot.inspect_asm().values()))
+print(json.dumps({{"in_use": vector_width.in_use(), "config": config.CPU_FEATURES, "zmm": zmm}}))
 """
+# settings that would change what numba compiles for
+NUMBA_VARS = ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "NUMBA_DISABLE_JIT", "NUMBA_OPT")
 
 
 def host_features() -> str:
@@ -25,7 +42,7 @@ def host_features() -> str:
 
 
 def probe(before: str = "", env: dict | None = None) -> dict:
-    full = {k: v for k, v in os.environ.items() if k != "NUMBA_CPU_FEATURES"}
+    full = {k: v for k, v in os.environ.items() if k not in NUMBA_VARS}
     full.update(env or {})
     out = subprocess.run([sys.executable, "-c", PROBE.format(before=before)], env=full, capture_output=True,
                          text=True, check=True, timeout=300)
@@ -33,23 +50,35 @@ def probe(before: str = "", env: dict | None = None) -> dict:
 
 
 AVX512 = "+avx512f" in host_features().split(",")
+needs_avx512 = pytest.mark.skipif(not AVX512, reason="the setting only applies on AVX-512 processors")
+
+
+def test_the_decision_adds_the_flag_only_for_avx512_hosts_with_nothing_configured():
+    assert features_with_512_bit_vectors("+avx,+avx2,+avx512f,-amx", None) == "+avx,+avx2,+avx512f,-amx,-prefer-256-bit"
+    assert features_with_512_bit_vectors("+avx,+avx2,-avx512f", None) is None
+    assert features_with_512_bit_vectors("", None) is None  # NUMBA_CPU_NAME=generic
+    assert features_with_512_bit_vectors("+avx512f", "+avx512f") is None  # the user's setting wins
 
 
 def test_importing_the_package_prefers_512_bit_vectors_exactly_on_avx512_processors():
     got = probe()
-    assert got["in_use"] is AVX512
-    if AVX512:
-        assert got["config"] == host_features() + ",-prefer-256-bit"
-    else:
-        assert got["config"] is None
+    assert got["in_use"] is AVX512 and got["zmm"] is AVX512
+    assert got["config"] == (host_features() + ",-prefer-256-bit" if AVX512 else None)
 
 
+@needs_avx512
 def test_the_users_numba_cpu_features_win():
-    got = probe(env={"NUMBA_CPU_FEATURES": host_features()})
-    assert got == {"in_use": False, "config": host_features()}
+    assert probe(env={"NUMBA_CPU_FEATURES": host_features()}) == {"in_use": False, "config": host_features(),
+                                                                  "zmm": False}
 
 
-@pytest.mark.skipif(not AVX512, reason="the setting only applies on AVX-512 processors")
+@needs_avx512
+def test_a_feature_string_set_in_numbas_config_wins():
+    got = probe(before=f"from numba.core import config\nconfig.CPU_FEATURES = {host_features()!r}")
+    assert got == {"in_use": False, "config": host_features(), "zmm": False}
+
+
+@needs_avx512
 def test_numba_code_defined_before_the_import_keeps_numbas_generator_and_setting():
     got = probe(before="import numba\n@numba.njit\ndef f(x):\n    return x")
-    assert got == {"in_use": False, "config": None}
+    assert got == {"in_use": False, "config": None, "zmm": False}
