@@ -57,8 +57,8 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
     """
 
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, spread=False,
-                 tnorm="product", firing="auto", method="hybrid", premise="adam", epochs=100, lr=0.01,
-                 batch_size=None, ridge=1e-9, cluster="kmeans", random_state=0, dtype="float64"):
+                 tnorm="product", firing="auto", method="hybrid", epochs=100, lr=0.01, batch_size=None,
+                 ridge=1e-9, cluster="kmeans", random_state=0, dtype="float64", premise="adam"):
         self.rules = rules
         self.n_rules = n_rules
         self.n_labels = n_labels
