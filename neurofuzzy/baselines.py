@@ -29,6 +29,8 @@ from typing import Sequence
 import torch
 from torch import nn
 
+from .period_stats import LAW_ROWS
+
 __all__ = ["PDController", "PIDController", "ComputedTorqueController", "SlotineLiController", "ControllerBank",
            "BASELINES"]
 
@@ -247,7 +249,26 @@ class ControllerBank(nn.Module):
 
     @torch.no_grad()
     def adapt_(self, t, q, qd, ref, u, dt, active=None):
+        """Each member's ``adapt_`` on its rows. The diagnostics members return come back as one
+        dict over all rows: zeros (``False``) on the rows of members that return none, and
+        ``law_rows (Σ sizes,)`` marking the rows that returned them (``period_stats.LAW_ROWS``:
+        the law's statistics count only those). ``None`` when no member returns any."""
+        out: dict[str, torch.Tensor] = {}
+        rows = None
         for c, s in zip(self.members, self.slices):
-            if hasattr(c, "adapt_"):
-                c.adapt_(t, q[s], qd[s], self._ref(ref, s), u[s], dt, None if active is None else active[s])
-        return None
+            if not hasattr(c, "adapt_"):
+                continue
+            d = c.adapt_(t, q[s], qd[s], self._ref(ref, s), u[s], dt, None if active is None else active[s])
+            if not d:
+                continue
+            for key, v in d.items():
+                if key not in out:
+                    out[key] = torch.zeros((q.shape[0], *v.shape[1:]), dtype=v.dtype, device=v.device)
+                out[key][s] = v
+            if rows is None:
+                rows = torch.zeros(q.shape[0], dtype=torch.bool, device=q.device)
+            rows[s] = True
+        if rows is None:
+            return None
+        out[LAW_ROWS] = rows
+        return out

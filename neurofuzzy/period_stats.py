@@ -35,7 +35,8 @@ import torch
 from .errors import ConfigError
 from .metrics import rms_from_sums
 
-__all__ = ["PeriodStats", "SUMS", "MAXIMA", "LAW_DIAGNOSTICS", "JOINT_DIAGNOSTICS", "check_period"]
+__all__ = ["PeriodStats", "SUMS", "MAXIMA", "LAW_DIAGNOSTICS", "JOINT_DIAGNOSTICS", "LAW_ROWS", "STATS_ONLY",
+           "check_period"]
 
 #: Fields that add up over chunks and shards (counts and sums), and those that take the maximum.
 SUMS = ("steps", "e_sq", "u_sq", "saturated", "law_steps", "dead_zone", "projecting", "rescaled")
@@ -46,6 +47,11 @@ MAXIMA = ("e_max", "u_peak", "theta_max")
 LAW_DIAGNOSTICS = ("in_dead_zone", "projecting_joints", "rescaled_joints", "theta_norms")
 #: Those of them that are per joint: they feed the statistics and are not recorded as ``(T, B)`` diagnostics.
 JOINT_DIAGNOSTICS = LAW_DIAGNOSTICS[1:]
+#: Optional ``(B,)`` bool beside them: the rows a law ran for (a ``ControllerBank`` of adaptive and
+#: other controllers; every row when absent). The law's statistics count those rows only.
+LAW_ROWS = "law_rows"
+#: The diagnostics that feed only the statistics (not recorded as ``(T, B)`` diagnostics).
+STATS_ONLY = (*JOINT_DIAGNOSTICS, LAW_ROWS)
 
 
 def check_period(period) -> float | None:
@@ -112,8 +118,9 @@ class PeriodStats:
                  saturated: torch.Tensor | None = None, law: dict | None = None) -> None:
         """Add one control step (period column ``col``) for the ``live`` elements, in place.
 
-        ``law``: the law's diagnostics of this step (``LAW_DIAGNOSTICS``), ``None`` when no
-        law ran. (The numba kernels' ``add_step_stats`` is the same in compiled code.)
+        ``law``: the law's diagnostics of this step (``LAW_DIAGNOSTICS``, and ``LAW_ROWS`` where
+        the law ran for some rows only), ``None`` when no law ran. (The numba kernels'
+        ``add_step_stats`` is the same in compiled code.)
 
         Shape: ``live: (B,)`` bool; ``e, u: (B, n)``; ``saturated: (B, n)`` bool.
         """
@@ -130,12 +137,14 @@ class PeriodStats:
             self.saturated[:, col] += lj & saturated
         if law is None or not all(k in law for k in LAW_DIAGNOSTICS):
             return
-        self.law_steps[:, col] += live
-        self.dead_zone[:, col] += live & law["in_dead_zone"]
-        self.projecting[:, col] += lj & law["projecting_joints"]
-        self.rescaled[:, col] += lj & law["rescaled_joints"]
+        ran = live & law[LAW_ROWS] if LAW_ROWS in law else live
+        rj = ran[:, None]
+        self.law_steps[:, col] += ran
+        self.dead_zone[:, col] += ran & law["in_dead_zone"]
+        self.projecting[:, col] += rj & law["projecting_joints"]
+        self.rescaled[:, col] += rj & law["rescaled_joints"]
         self.theta_max[:, col] = torch.maximum(self.theta_max[:, col],
-                                               torch.where(lj, law["theta_norms"].to(f64), zero))
+                                               torch.where(rj, law["theta_norms"].to(f64), zero))
 
     # ------------------------------------------------------------------ derived values
     def rms_e(self) -> torch.Tensor:

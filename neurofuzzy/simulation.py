@@ -18,8 +18,9 @@ A controller is an ``nn.Module`` or any callable with
   an in-place, no-grad parameter update over one control period ``dt``; ``active: (B,)``
   bool marks the elements that may adapt (frozen ones must be left unchanged). The
   returned per-element diagnostics (e.g. ``V``, ``in_deadzone``) are recorded as
-  ``(T, B)`` buffers in ``SimulationResult.diagnostics``; the per-joint ones named in
-  ``period_stats.JOINT_DIAGNOSTICS`` feed only the per-period statistics.
+  ``(T, B)`` buffers in ``SimulationResult.diagnostics``; those named in
+  ``period_stats.STATS_ONLY`` (the per-joint ones, and the rows a bank's law ran for) feed
+  only the per-period statistics.
 
 Per-period statistics
 ---------------------

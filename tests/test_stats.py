@@ -10,7 +10,7 @@ import copy
 import pytest
 import torch
 
-from neurofuzzy import PaperTrajectory, TwoLinkArm, simulate
+from neurofuzzy import ControllerBank, PaperTrajectory, PDController, TwoLinkArm, simulate
 from neurofuzzy.errors import ConfigError
 from neurofuzzy.metrics import period_index, rms_per_period
 from neurofuzzy.period_stats import MAXIMA, SUMS, PeriodStats
@@ -151,3 +151,37 @@ def test_combine_merges_the_shared_period_and_keeps_the_others():
     assert ab.steps.tolist() == [[2, 8, 7]] and ab.u_peak[0, :, 0].tolist() == [1.0, 4.0, 9.0]
     with pytest.raises(ValueError, match="same period"):
         a.combine(PeriodStats.zeros(2.0, 4, 1, 2, 1))
+
+
+def test_a_bank_with_an_adaptive_member_has_the_laws_diagnostics_and_statistics_on_its_rows_only():
+    """``ControllerBank(fuzzy, PD)`` on the eager reference and on numba: the fuzzy rows carry the
+    law's diagnostics and law statistics, those of the fuzzy controller run alone; the PD rows,
+    where no law runs, carry zeros and count no law step (as the numba kernel writes them)."""
+    B = 2
+    robot = TwoLinkArm.paper_true("paper", dtype=F64)
+    q0, qd0 = initial_state(2 * B, spread=0.01)  # its first B rows are run()'s initial state
+    runs = {}
+    for eng in STATS_ENGINES:
+        bank = ControllerBank({"fuzzy": make_controller(B, **CTRL), "pd": PDController(2, batch_shape=(B,), dtype=F64)},
+                              [B, B])
+        runs[eng] = simulate(copy.deepcopy(robot), bank, PaperTrajectory(dtype=F64), q0, qd0, t_end=0.4, engine=eng,
+                             stats_period=PERIOD)
+    alone, _ = run("eager", B=B)
+    assert alone.stats.law_steps.sum() > 0 and alone.diagnostics["projecting"].any()  # the law ran and projected
+    for eng, res in runs.items():
+        d = res.diagnostics
+        assert sorted(d) == sorted(alone.diagnostics), eng
+        for key, v in alone.diagnostics.items():
+            if v.dtype == torch.bool:
+                assert torch.equal(d[key][:, :B], v), (eng, key)
+                assert not d[key][:, B:].any(), (eng, key)
+            else:
+                torch.testing.assert_close(d[key][:, :B], v, rtol=1e-12, atol=1e-12, msg=f"{eng} {key}")
+                assert torch.equal(d[key][:, B:], torch.zeros_like(d[key][:, B:])), (eng, key)
+        s = res.stats
+        assert torch.equal(s.law_steps[:B], alone.stats.law_steps) and not s.law_steps[B:].any(), eng
+        assert torch.equal(s.dead_zone[:B], alone.stats.dead_zone) and not s.dead_zone[B:].any(), eng
+        assert torch.equal(s.projecting[:B], alone.stats.projecting) and not s.projecting[B:].any(), eng
+        assert not s.theta_max[B:].any() and bool((s.theta_max[:B] > 0).all()), eng
+        torch.testing.assert_close(s.theta_max[:B], alone.stats.theta_max, rtol=1e-12, atol=0, msg=eng)
+    assert_stats_close(runs["eager"].stats, runs["numba"].stats)

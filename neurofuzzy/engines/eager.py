@@ -15,7 +15,7 @@ import torch
 from ..integrators import INTEGRATORS
 from ..measurement import measure_rows
 from ..metrics import period_index
-from ..period_stats import JOINT_DIAGNOSTICS
+from ..period_stats import STATS_ONLY
 from ..saturation import saturate
 from ..trajectories import Reference
 from .base import RECORD, Divergence, Engine, Problem, SimulationResult, finish, fire_due, reference_like
@@ -117,7 +117,7 @@ class EagerEngine(Engine):
                 torch.sub(q, out.ref.q, out=rec["e"][r])
                 torch.sub(qd, out.ref.qd, out=rec["ed"][r])
                 for key, v in (out.diagnostics or {}).items():
-                    if key in JOINT_DIAGNOSTICS:
+                    if key in STATS_ONLY:
                         continue
                     if key not in diagnostics:
                         diagnostics[key] = torch.zeros(T, B, dtype=v.dtype, device=dev)
