@@ -138,6 +138,28 @@ def test_same_seed_same_trials():
     assert a == trials(0) and a != trials(1)
 
 
+@pytest.mark.parametrize("cut", ["between batches", "inside a batch"])
+def test_an_interrupted_and_resumed_tpe_study_draws_the_trials_of_an_unbroken_one(tmp_path, monkeypatch, cut):
+    """Each batch's sampler is seeded from (sampler seed, finished trials): a study stopped after
+    its first batch, or by Ctrl-C inside its second, and then resumed, finishes with the same
+    trials as one run straight through (past TPE's 10 random start-up trials)."""
+    settings = _settings(batch=6)
+    unbroken = [t.params for t in run_study(settings, 18).get_trials(states=(optuna.trial.TrialState.COMPLETE,))]
+    url = f"sqlite:///{tmp_path / 'tune.db'}"
+    run_study(settings, 6, storage=url, name="s")
+    if cut == "inside a batch":
+        real = tune_study.evaluate_batch
+        monkeypatch.setattr(tune_study, "evaluate_batch", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
+        with pytest.raises(KeyboardInterrupt):
+            run_study(settings, 18, storage=url, name="s")
+        monkeypatch.setattr(tune_study, "evaluate_batch", real)
+    resumed = run_study(settings, 18, storage=url, name="s")
+    failed = resumed.get_trials(states=(optuna.trial.TrialState.FAIL,))
+    assert len(failed) == (6 if cut == "inside a batch" else 0)
+    assert [t.params for t in resumed.get_trials(states=(optuna.trial.TrialState.COMPLETE,))] == unbroken
+    assert len({json.dumps(p, sort_keys=True) for p in unbroken}) == 18  # 18 different trials
+
+
 def test_cmaes_sampler_runs():
     study = run_study(_settings(batch=2, sampler="cmaes"), 4)
     assert len(study.trials) == 4 and all(t.value is not None for t in study.trials)

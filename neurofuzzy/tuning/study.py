@@ -4,13 +4,16 @@ robots cost one simulation of ``T·R`` elements.
 
 * Samplers: TPE (default; Optuna's defaults: multivariate, constant liar, so the trials of one
   batch spread out) or CMA-ES (population = the batch, at least 4, so one batch is one generation; needs
-  the ``cmaes`` package, in the ``tune`` extra). Both seeded: the same seed and the same
-  history give the same trials.
+  the ``cmaes`` package, in the ``tune`` extra). Both seeded, batch by batch: each batch's sampler is
+  made afresh with a seed drawn from (sampler seed, finished trials) (:func:`batch_sampler`), so the
+  same seed and the same history give the same trials.
 * Storage: an Optuna storage URL (``sqlite:///runs/tuning.db``, the CLI's default) or ``None``
   for memory. SQLite commits every trial as it is told, so an interrupted study keeps every
   finished trial; rerunning the same study continues it up to ``trials`` finished trials. A
-  batch cut short (Ctrl-C, an error) is told as failed and not counted. The sampler's random
-  state is not stored: a resumed study goes on with valid but other draws than an unbroken one.
+  batch cut short (Ctrl-C, an error) is told as failed and not counted. With TPE a resumed study
+  draws the same trials as one run straight through (its next batch's seed depends only on the
+  finished trials); CMA-ES also mixes each trial's number, failed ones counted, into its draws, so
+  after a batch cut short it goes on with valid but other draws.
 * Every study stores what defines its objective (controller, training seed, robots, horizon,
   dtype, search space, objective constants) as user attributes; resuming a study with other
   settings is refused.
@@ -25,6 +28,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 import optuna
 from optuna.trial import TrialState
 
@@ -33,7 +37,10 @@ from ..errors import ConfigError
 from .objective import TUNING_SEED_MIN, evaluate_batch, objective_definition, training_setup
 from .spaces import SPACES, build_batch, space_ranges
 
-__all__ = ["SAMPLERS", "StudySettings", "make_sampler", "open_study", "run_study", "preset_data", "default_study_name"]
+__all__ = ["SAMPLERS", "StudySettings", "make_sampler", "batch_sampler", "open_study", "run_study", "preset_data",
+           "default_study_name"]
+#: How a study's draws are seeded (stored with it: a study begun under another scheme is not resumed).
+DRAWS = "each batch: a sampler seeded from SeedSequence((sampler seed, finished trials))"
 
 SAMPLERS = ("tpe", "cmaes")
 
@@ -83,6 +90,13 @@ def make_sampler(name: str, seed: int, batch: int) -> optuna.samplers.BaseSample
     raise ConfigError(f"unknown sampler {name!r}; choose from {list(SAMPLERS)}")
 
 
+def batch_sampler(settings: StudySettings, finished: int) -> optuna.samplers.BaseSampler:
+    """The sampler of the batch asked after ``finished`` finished trials: :func:`make_sampler` with the
+    seed ``SeedSequence((sampler_seed, finished))`` gives (its first 32-bit word)."""
+    seed = int(np.random.SeedSequence((settings.sampler_seed, finished)).generate_state(1)[0])
+    return make_sampler(settings.sampler, seed, settings.batch)
+
+
 def _storage(url: str | None):
     if url is None:
         return optuna.storages.InMemoryStorage()
@@ -103,7 +117,7 @@ def open_study(settings: StudySettings, ranges, *, storage: str | None, name: st
     except Exception as err:  # noqa: BLE001 - a bad URL, an unknown dialect, an unreadable file: one line
         raise ConfigError(f"cannot open storage {storage!r}: {' '.join(str(err).split())}") from None
     attrs = {"settings": asdict(settings), "space": [[p.name, p.low, p.high] for p in ranges],
-             "objective": objective_definition()}
+             "objective": objective_definition(), "draws": DRAWS}
     stored = study.user_attrs
     if "settings" in stored:
         for key, value in attrs.items():
@@ -120,7 +134,7 @@ def run_study(settings: StudySettings, trials: int, *, storage: str | None = Non
               engine: str = "auto", echo: Callable[[str], None] | None = None) -> optuna.Study:
     """Run (or continue) a study until it holds ``trials`` finished trials; returns it.
 
-    Each batch: ask ``min(batch, missing)`` trials, build one controller of batch
+    Each batch: a fresh sampler (:func:`batch_sampler`), ask ``min(batch, missing)`` trials, build one controller of batch
     ``T·robots`` (:func:`~neurofuzzy.tuning.spaces.build_batch`), score them in one batched run,
     tell every value (and its parts as user attributes: ``e_last``, ``u_rms``, ``peak``,
     ``diverged``)."""
@@ -136,6 +150,7 @@ def run_study(settings: StudySettings, trials: int, *, storage: str | None = Non
     done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
     while done < trials:
         k = min(settings.batch, trials - done)
+        study.sampler = batch_sampler(settings, done)
         asked = [study.ask() for _ in range(k)]
         try:
             params = [{p.name: tr.suggest_float(p.name, p.low, p.high, log=True) for p in ranges} for tr in asked]
