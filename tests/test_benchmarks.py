@@ -26,3 +26,12 @@ def test_commit_comparison_refuses_a_bad_revision_or_round_count_in_one_line(arg
     assert proc.returncode == 2
     errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
     assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("args, what", [(["--robots", "0"], "--robots"), (["--rounds", "0"], "--rounds")])
+def test_the_pass_cost_benchmark_refuses_non_positive_counts_in_one_line(args, what):
+    script = SCRIPT.parent / "pass_cost.py"
+    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
+    assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr
