@@ -41,12 +41,12 @@ M = 256
 FLOPS_PER_RULE = 6 + 2 * 8 + 2 * 14
 
 
-@njit(fastmath=K._FM, cache=True, nogil=True, _nrt=False)
+@njit(**K._JIT)  # compiled as the kernel's own functions are
 def _one(thc, om, hp, g, cf, Gc, Gw, Sc, Sw, X):
     return K.theta_pass_two(thc, om, hp, g, M, True, cf, Gc, Gw, Sc, Sw, X)
 
 
-@njit(fastmath=K._FM, cache=True, nogil=True, _nrt=False)
+@njit(**K._JIT)
 def _passes(N, thc, om, hp, g, cf, Gc, Gw, Sc, Sw, X):
     """``N`` rounds of one pass over each robot's θ in turn. Returns a sum, so nothing is dropped."""
     t = thc.dtype.type(0)
@@ -90,8 +90,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=15, help="rounds per R, best kept (default 15)")
     ap.add_argument("--json", action="store_true", help="print a JSON line last")
     args = ap.parse_args(argv)
-    if any(r < 1 for r in args.robots) or args.rounds < 1:
-        ap.error(f"--robots and --rounds take positive integers, got --robots {args.robots} --rounds {args.rounds}")
+    if any(r < 1 for r in args.robots):
+        ap.error(f"--robots takes positive integers, got {args.robots}")
+    if args.rounds < 1:
+        ap.error(f"--rounds takes a positive integer, got {args.rounds}")
     threads = torch.get_num_threads()
     gf = matmul_gflops()
     per_thread = gf / threads  # GFLOP/s = flops per ns

@@ -29,7 +29,7 @@ from typing import Sequence
 import torch
 from torch import nn
 
-from .period_stats import LAW_ROWS
+from .period_stats import LAW_DIAGNOSTICS, LAW_ROWS
 
 __all__ = ["PDController", "PIDController", "ComputedTorqueController", "SlotineLiController", "ControllerBank",
            "BASELINES"]
@@ -250,25 +250,36 @@ class ControllerBank(nn.Module):
     @torch.no_grad()
     def adapt_(self, t, q, qd, ref, u, dt, active=None):
         """Each member's ``adapt_`` on its rows. The diagnostics members return come back as one
-        dict over all rows: zeros (``False``) on the rows of members that return none, and
-        ``law_rows (Σ sizes,)`` marking the rows that returned them (``period_stats.LAW_ROWS``:
-        the law's statistics count only those). ``None`` when no member returns any."""
+        dict over all rows, zeros (``False``) on the rows of members that return none, with
+        ``law_rows (Σ sizes,)`` (``period_stats.LAW_ROWS``): the rows whose member returned the
+        law's diagnostics (``LAW_DIAGNOSTICS``; a nested bank's own ``law_rows``), the only rows
+        the law's statistics count. ``None`` when no member returns any. A key must have the
+        same dtype and per-row shape in every member that returns it."""
+        B = q.shape[0]
         out: dict[str, torch.Tensor] = {}
-        rows = None
-        for c, s in zip(self.members, self.slices):
+        rows = torch.zeros(B, dtype=torch.bool, device=q.device)
+        for label, c, s in zip(self.labels, self.members, self.slices):
             if not hasattr(c, "adapt_"):
                 continue
             d = c.adapt_(t, q[s], qd[s], self._ref(ref, s), u[s], dt, None if active is None else active[s])
             if not d:
                 continue
             for key, v in d.items():
+                if key == LAW_ROWS:
+                    continue
+                v = torch.as_tensor(v, device=q.device)
                 if key not in out:
-                    out[key] = torch.zeros((q.shape[0], *v.shape[1:]), dtype=v.dtype, device=v.device)
+                    out[key] = torch.zeros((B, *v.shape[1:]), dtype=v.dtype, device=q.device)
+                elif v.dtype != out[key].dtype or v.shape[1:] != out[key].shape[1:]:
+                    raise ValueError(f"member {label!r} returns diagnostic {key!r} as {v.dtype} of per-row shape "
+                                     f"{tuple(v.shape[1:])}; an earlier member returned {out[key].dtype} of "
+                                     f"{tuple(out[key].shape[1:])}: a key must have one dtype and shape")
                 out[key][s] = v
-            if rows is None:
-                rows = torch.zeros(q.shape[0], dtype=torch.bool, device=q.device)
-            rows[s] = True
-        if rows is None:
+            if LAW_ROWS in d:
+                rows[s] = torch.as_tensor(d[LAW_ROWS], dtype=torch.bool, device=q.device)
+            elif all(k in d for k in LAW_DIAGNOSTICS):
+                rows[s] = True
+        if not out:
             return None
         out[LAW_ROWS] = rows
         return out

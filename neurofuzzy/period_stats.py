@@ -14,7 +14,8 @@ divergence; the step at which it diverges still counts). For every counted step:
 - ``e = q − q_ref`` of the **true** state (not the measured one) and ``u`` the torque
   the plant **received** (after torque saturation);
 - the adaptation law's quantities, on the steps where the law ran (an
-  ``AdaptiveFuzzyController`` with ``adapt=True``): the dead-zone test of Sec. 4.2
+  ``AdaptiveFuzzyController`` with ``adapt=True``, or such a member's rows of a
+  ``ControllerBank``: ``LAW_ROWS``): the dead-zone test of Sec. 4.2
   (``Σ_i s_i² ≤ d0²``, one test for all joints: :func:`neurofuzzy.adaptation.in_dead_zone`),
   the projection of eqs. (22)–(23) (``d_M > 0``, per joint), the discrete projection
   rescale (per joint; ``neurofuzzy.controller``'s docstring) and ``|θ_i|`` per joint

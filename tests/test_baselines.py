@@ -1,6 +1,7 @@
 """Baselines: the Slotine–Li regressor, computed torque, and the controller bank."""
 import pytest
 import torch
+from torch import nn
 
 from neurofuzzy import PaperTrajectory, TwoLinkArm, simulate
 from neurofuzzy.baselines import (
@@ -11,6 +12,8 @@ from neurofuzzy.baselines import (
     two_link_parameters,
     two_link_regressor,
 )
+from neurofuzzy.period_stats import LAW_ROWS
+from neurofuzzy.trajectories import Reference
 
 F64 = torch.float64
 
@@ -78,3 +81,52 @@ def test_slotine_li_refuses_other_robots():
 
     with pytest.raises(ValueError, match="two-link"):
         SlotineLiController(PlanarArm(3, masses=[1.0] * 3, lengths=[1.0] * 3, armature=[1.0] * 3))
+
+
+class _Reports(nn.Module):
+    """A controller that applies no torque and whose ``adapt_`` returns the given per-row diagnostics."""
+
+    def __init__(self, **makers):
+        super().__init__()
+        self.makers = makers
+        self.register_buffer("z", torch.zeros(1, dtype=F64))
+
+    def forward(self, t, q, qd, ref):
+        return torch.zeros_like(q)
+
+    def adapt_(self, t, q, qd, ref, u, dt, active=None):
+        return {key: make(q.shape[0]) for key, make in self.makers.items()}
+
+
+def _law(theta=3.0):
+    """A stand-in for the adaptive controller's diagnostics (``period_stats.LAW_DIAGNOSTICS``)."""
+    return _Reports(in_dead_zone=lambda k: torch.ones(k, dtype=torch.bool),
+                    projecting_joints=lambda k: torch.ones(k, 2, dtype=torch.bool),
+                    rescaled_joints=lambda k: torch.zeros(k, 2, dtype=torch.bool),
+                    theta_norms=lambda k: torch.full((k, 2), theta, dtype=F64))
+
+
+def _adapt(bank, B):
+    q = torch.zeros(B, 2, dtype=F64)
+    return bank.adapt_(0.0, q, q, Reference(q, q, q), q, 1e-3)
+
+
+def test_a_bank_merges_its_members_diagnostics_and_marks_only_the_laws_rows():
+    """Law rows are those of members that return the law's diagnostics, through a nested bank
+    too; a member returning other diagnostics adds its key and no law rows; PD returns none."""
+    inner = ControllerBank({"law": _law(), "pd": PDController(2, dtype=F64)}, [2, 1])
+    bank = ControllerBank({"inner": inner, "v": _Reports(V=lambda k: torch.full((k,), 7.0, dtype=F64)),
+                           "law2": _law(5.0)}, [3, 1, 2])
+    d = _adapt(bank, 6)
+    assert d[LAW_ROWS].tolist() == [True, True, False, False, True, True]
+    assert d["in_dead_zone"].tolist() == [True, True, False, False, True, True]
+    assert d["theta_norms"][:, 0].tolist() == [3.0, 3.0, 0.0, 0.0, 5.0, 5.0]
+    assert d["V"].tolist() == [0.0, 0.0, 0.0, 7.0, 0.0, 0.0]
+    assert _adapt(ControllerBank({"pd": PDController(2, dtype=F64)}, [2]), 2) is None
+
+
+def test_a_bank_refuses_one_diagnostic_with_two_dtypes_or_shapes():
+    for other in (lambda k: torch.ones(k, dtype=torch.bool), lambda k: torch.ones(k, 2, dtype=F64)):
+        bank = ControllerBank({"a": _Reports(V=lambda k: torch.ones(k, dtype=F64)), "b": _Reports(V=other)}, [1, 1])
+        with pytest.raises(ValueError, match="member 'b' returns diagnostic 'V'"):
+            _adapt(bank, 2)

@@ -160,6 +160,14 @@ def test_an_interrupted_and_resumed_tpe_study_draws_the_trials_of_an_unbroken_on
     assert len({json.dumps(p, sort_keys=True) for p in unbroken}) == 18  # 18 different trials
 
 
+def test_a_study_begun_under_another_seeding_scheme_is_refused_in_one_line(tmp_path):
+    url = f"sqlite:///{tmp_path / 'tune.db'}"
+    study = run_study(_settings(), 2, storage=url, name="s")
+    study.set_user_attr("draws", None)  # as a study made before the scheme was stored
+    with pytest.raises(ConfigError, match="another seeding scheme .one sampler per study.*start a new --study"):
+        run_study(_settings(), 4, storage=url, name="s")
+
+
 def test_cmaes_sampler_runs():
     study = run_study(_settings(batch=2, sampler="cmaes"), 4)
     assert len(study.trials) == 4 and all(t.value is not None for t in study.trials)

@@ -10,13 +10,15 @@ robots cost one simulation of ``T·R`` elements.
 * Storage: an Optuna storage URL (``sqlite:///runs/tuning.db``, the CLI's default) or ``None``
   for memory. SQLite commits every trial as it is told, so an interrupted study keeps every
   finished trial; rerunning the same study continues it up to ``trials`` finished trials. A
-  batch cut short (Ctrl-C, an error) is told as failed and not counted. With TPE a resumed study
-  draws the same trials as one run straight through (its next batch's seed depends only on the
-  finished trials); CMA-ES also mixes each trial's number, failed ones counted, into its draws, so
-  after a batch cut short it goes on with valid but other draws.
+  batch cut short (Ctrl-C, an error) is told as failed and not counted. With TPE a study stopped
+  and rerun with the same command ends with the trials of one run straight through (each batch's
+  seed and size depend only on the finished trials), unless the stop fell while a batch's values
+  were being told (its told trials then count and move the later batches' boundaries), or the
+  rerun asks for another ``trials``; CMA-ES also mixes each trial's number, failed ones counted,
+  into its draws, so after a batch cut short it goes on with valid but other draws.
 * Every study stores what defines its objective (controller, training seed, robots, horizon,
-  dtype, search space, objective constants) as user attributes; resuming a study with other
-  settings is refused.
+  dtype, search space, objective constants) and the seeding scheme (``DRAWS``) as user
+  attributes; resuming a study with other settings, or one begun under another scheme, is refused.
 """
 from __future__ import annotations
 
@@ -39,6 +41,7 @@ from .spaces import SPACES, build_batch, space_ranges
 
 __all__ = ["SAMPLERS", "StudySettings", "make_sampler", "batch_sampler", "open_study", "run_study", "preset_data",
            "default_study_name"]
+
 #: How a study's draws are seeded (stored with it: a study begun under another scheme is not resumed).
 DRAWS = "each batch: a sampler seeded from SeedSequence((sampler seed, finished trials))"
 
@@ -109,8 +112,9 @@ def _storage(url: str | None):
 
 def open_study(settings: StudySettings, ranges, *, storage: str | None, name: str) -> optuna.Study:
     """Create or continue study ``name`` in ``storage`` (``None``: memory); refuse a stored study
-    made with other settings."""
-    sampler = make_sampler(settings.sampler, settings.sampler_seed, settings.batch)
+    made with other settings or begun under another seeding scheme. (Its sampler is the first
+    batch's; :func:`run_study` sets each batch's own.)"""
+    sampler = batch_sampler(settings, 0)
     try:
         study = optuna.create_study(storage=_storage(storage), sampler=sampler, study_name=name, direction="minimize",
                                     load_if_exists=True)
@@ -119,6 +123,10 @@ def open_study(settings: StudySettings, ranges, *, storage: str | None, name: st
     attrs = {"settings": asdict(settings), "space": [[p.name, p.low, p.high] for p in ranges],
              "objective": objective_definition(), "draws": DRAWS}
     stored = study.user_attrs
+    if "settings" in stored and stored.get("draws") != DRAWS:
+        raise ConfigError(f"study {name!r} in {storage} was begun under another seeding scheme "
+                          f"({stored.get('draws') or 'one sampler per study'}); it cannot be continued with this "
+                          f"one ({DRAWS}): start a new --study")
     if "settings" in stored:
         for key, value in attrs.items():
             if json.dumps(stored.get(key), sort_keys=True) != json.dumps(value, sort_keys=True):
@@ -134,10 +142,11 @@ def run_study(settings: StudySettings, trials: int, *, storage: str | None = Non
               engine: str = "auto", echo: Callable[[str], None] | None = None) -> optuna.Study:
     """Run (or continue) a study until it holds ``trials`` finished trials; returns it.
 
-    Each batch: a fresh sampler (:func:`batch_sampler`), ask ``min(batch, missing)`` trials, build one controller of batch
-    ``T·robots`` (:func:`~neurofuzzy.tuning.spaces.build_batch`), score them in one batched run,
-    tell every value (and its parts as user attributes: ``e_last``, ``u_rms``, ``peak``,
-    ``diverged``)."""
+    Each batch: a fresh sampler (:func:`batch_sampler`), ask ``min(batch, missing)`` trials,
+    build one controller of batch ``T·robots`` (:func:`~neurofuzzy.tuning.spaces.build_batch`),
+    score them in one batched run, tell every value (and its parts as user attributes:
+    ``e_last``, ``u_rms``, ``peak``, ``diverged``). Trials not told when an exception (Ctrl-C)
+    stops a batch are told as failed."""
     settings.check()
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"trials must be a positive int, got {trials!r}")
@@ -152,19 +161,21 @@ def run_study(settings: StudySettings, trials: int, *, storage: str | None = Non
         k = min(settings.batch, trials - done)
         study.sampler = batch_sampler(settings, done)
         asked = [study.ask() for _ in range(k)]
+        told = 0
         try:
             params = [{p.name: tr.suggest_float(p.name, p.low, p.high, log=True) for p in ranges} for tr in asked]
             scores = evaluate_batch(setup, build_batch(settings.controller, setup, params, settings.robots),
                                     k, settings.robots, engine=engine)
+            for i, tr in enumerate(asked):
+                for key in ("e_last", "u_rms", "peak"):
+                    tr.set_user_attr(key, float(getattr(scores, key)[i]))
+                tr.set_user_attr("diverged", int(scores.diverged[i]))
+                study.tell(tr, float(scores.value[i]))
+                told += 1
         except BaseException:
-            for tr in asked:
+            for tr in asked[told:]:
                 study.tell(tr, state=TrialState.FAIL)
             raise
-        for i, tr in enumerate(asked):
-            for key in ("e_last", "u_rms", "peak"):
-                tr.set_user_attr(key, float(getattr(scores, key)[i]))
-            tr.set_user_attr("diverged", int(scores.diverged[i]))
-            study.tell(tr, float(scores.value[i]))
         done += k
         if echo is not None:
             best = study.best_trial
@@ -186,7 +197,8 @@ def preset_data(study: optuna.Study, settings: StudySettings, *, storage: str | 
                                                                                    "diverged")},
                       "definition": objective_definition()},
         "study": {"name": study.study_name, "storage": storage or "memory", "sampler": settings.sampler,
-                  "sampler_seed": settings.sampler_seed, "trials": complete, "batch": settings.batch,
+                  "sampler_seed": settings.sampler_seed, "draws": study.user_attrs.get("draws"), "trials": complete,
+                  "batch": settings.batch,
                   "best_trial": best.number, "training_seed": settings.seed, "robots": settings.robots,
                   "periods": settings.periods, "dtype": settings.dtype,
                   "space": {p[0]: [p[1], p[2]] for p in study.user_attrs["space"]}},
