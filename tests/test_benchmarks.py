@@ -8,30 +8,27 @@ import pytest
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "throughput.py"
 
 
+def assert_refused_in_one_line(script, args, what):
+    """``script args`` exits 2 with one ``error:`` line that names ``what``, and no traceback."""
+    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
+    assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr
+
+
 @pytest.mark.parametrize("args, what", [(["--batches", "0"], "--batches"), (["--steps", "-5"], "--steps"),
                                         (["--seconds", "nan"], "--seconds"), (["--engines", "jit"], "--engines"),
                                         (["--stats-cost", "--law-cost"], "--law-cost")])
 def test_bad_benchmark_arguments_are_one_line_and_exit_2(args, what):
-    proc = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
-    assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr
+    assert_refused_in_one_line(SCRIPT, args, what)
 
 
 @pytest.mark.parametrize("args, what", [(["--commit", "no-such-revision-xyz"], "no-such-revision-xyz"),
                                         (["--commit", "HEAD", "--rounds", "0"], "--rounds")])
 def test_commit_comparison_refuses_a_bad_revision_or_round_count_in_one_line(args, what):
-    script = SCRIPT.parent / "against_commit.py"
-    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
-    assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr
+    assert_refused_in_one_line(SCRIPT.parent / "against_commit.py", args, what)
 
 
 @pytest.mark.parametrize("args, what", [(["--robots", "0"], "--robots"), (["--rounds", "0"], "--rounds")])
 def test_the_pass_cost_benchmark_refuses_non_positive_counts_in_one_line(args, what):
-    script = SCRIPT.parent / "pass_cost.py"
-    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2
-    errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
-    assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr
+    assert_refused_in_one_line(SCRIPT.parent / "pass_cost.py", args, what)
