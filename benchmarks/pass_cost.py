@@ -41,7 +41,9 @@ M = 256
 FLOPS_PER_RULE = 6 + 2 * 8 + 2 * 14
 
 
-@njit(**K._JIT)  # compiled as the kernel's own functions are
+# One call per robot, compiled as the kernel's own functions are: with the pass inlined straight
+# into the loop over robots (tried while writing this file), LLVM kept it scalar, ~7x slower for R > 1.
+@njit(**K._JIT)
 def _one(thc, om, hp, g, cf, Gc, Gw, Sc, Sw, X):
     return K.theta_pass_two(thc, om, hp, g, M, True, cf, Gc, Gw, Sc, Sw, X)
 
