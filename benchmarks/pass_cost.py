@@ -1,7 +1,7 @@
 """What one pass over θ costs (n = 2, m = 256, float32), where θ comes from, and the budget of half
 the compute roofline.
 
-The pass is the kernel's own :func:`neurofuzzy.engines.kernels.theta_pass_two` (the law's pending
+The pass is the kernel's own :func:`neurofuzzy.sim.engines.kernels.theta_pass_two` (the law's pending
 step of θ and the 14 dot products, one read of each row), called with its step on, as every step of
 the benchmark controller does. It runs over the θ of ``R`` robots in turn, each 6 KiB with its ĝ
 rows (2 KiB): with ``R = 1`` θ stays in the L1 data cache, as in the kernel's robot-major layout
@@ -33,9 +33,12 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from numba import njit  # noqa: E402
 
-from neurofuzzy import vector_width  # noqa: E402  (import neurofuzzy first: it sets numba's vector width)
-from neurofuzzy.engines import kernels as K  # noqa: E402
+from neurofuzzy.sim.engines import vector_width  # noqa: E402
+from neurofuzzy.sim.engines.jit import load  # noqa: E402
+
 from throughput import FLOPS_PER_ROBOT_STEP, matmul_gflops  # noqa: E402
+
+K = load("kernels")  # before the njit functions below: the kernels' vector width (neurofuzzy.sim.engines.jit)
 
 M = 256
 FLOPS_PER_RULE = 6 + 2 * 8 + 2 * 14

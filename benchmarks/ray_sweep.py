@@ -1,6 +1,6 @@
 """Robot-steps/s of the Monte Carlo scenario in process against sharded on a local Ray, and Ray's per-task cost.
 
-What is timed is the scenario's fuzzy run (``neurofuzzy.experiments.run`` of the Monte Carlo
+What is timed is the scenario's fuzzy run (``neurofuzzy.experiments.scenarios.run`` of the Monte Carlo
 preset: the adaptive controller and the no-learning ablation, ``2 × batch`` sampled robots,
 numba engine): once as a plain call in this process (torch's threads, 2 here) and once
 inside ``sweep.using(Sweep(RayBackend("local:N")))`` (N single-threaded workers, one shard
@@ -31,9 +31,9 @@ import time
 
 import torch
 
-from neurofuzzy import experiments as ex
-from neurofuzzy.sweep import InProcess, Sweep, using
-from neurofuzzy.sweep_ray import RayBackend
+from neurofuzzy.experiments import scenarios as ex
+from neurofuzzy.sim.sweep import InProcess, Sweep, using
+from neurofuzzy.sim.sweep_ray import RayBackend
 
 
 def _setup(batch: int, periods: float, dtype: str):

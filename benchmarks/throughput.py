@@ -4,7 +4,7 @@ The setup is the paper's (Sec. 6): 256 rules (n = 2), adaptation on with dead-zo
 projection and the symmetric law, RK4 plant under zero-order hold, 1 ms control
 period; every robot has its own ±20 % masses and inertias. Each configuration runs
 ``simulate(..., engine=...)`` and is compared with the plain-NumPy reference loop of
-ONE robot (``neurofuzzy.reference``) measured in the same process.
+ONE robot (``neurofuzzy.testing``) measured in the same process.
 
 Usage::
 
@@ -18,7 +18,7 @@ Usage::
     python benchmarks/throughput.py --law-cost --engines numba --batches 256 --threads 1   # share of a step that is the law
     python benchmarks/throughput.py --device cuda --batches 1 4096 65536 1000000   # fused + compile
 
-Engines are names of ``neurofuzzy.engines.ENGINES``.
+Engines are names of ``neurofuzzy.sim.engines.ENGINES``.
 
 Timings are of whole ``simulate`` calls (controller, adaptation, the RK4 plant and the
 recording of every step) divided by their control steps; each run is sized to about
@@ -51,10 +51,10 @@ import torch  # noqa: E402
 from neurofuzzy import (AdaptiveFuzzyController, ComputedTorqueController, Gaussian, PaperTrajectory, PDController,  # noqa: E402
                         PIDController, PlanarArm, SinusoidTrajectory, SlotineLiController, TwoLinkArm, make_robot,
                         simulate)
-from neurofuzzy import vector_width  # noqa: E402
-from neurofuzzy.engines import ENGINES  # noqa: E402
-from neurofuzzy.reference import numpy_plant  # noqa: E402
-from neurofuzzy.reference.numpy_controller import NumpyFuzzyController  # noqa: E402
+from neurofuzzy.sim.engines import vector_width  # noqa: E402
+from neurofuzzy.sim.engines import ENGINES  # noqa: E402
+from neurofuzzy.testing import numpy_plant  # noqa: E402
+from neurofuzzy.testing.numpy_controller import NumpyFuzzyController  # noqa: E402
 
 Q0 = {2: (-1.5, -1.2), 3: (-1.5, -1.2, 0.3), 4: (-1.5, -1.2, 0.3, 0.2)}
 #: Multiplications and additions of one robot-step of the algorithm of issue 14's count (n = 2,
@@ -200,7 +200,7 @@ def control_step_latency(dtype, calls: int = 20000) -> dict:
     99th percentile and maximum over ``calls`` calls. The state wanders ±1 rad around the
     reference, so that the law runs outside the dead-zone; the shares of calls outside it and
     projecting are returned too."""
-    from neurofuzzy.realtime import ControlStep
+    from neurofuzzy.sim.control_step import ControlStep
 
     _, ctrl, traj, _, _ = build(1, 2, dtype, "cpu")
     step = ControlStep(ctrl)
@@ -277,7 +277,7 @@ def run_table(args):
     latency = None
     if device.type == "cpu" and args.n == 2 and not args.no_control_step:
         latency = control_step_latency(dtype)
-        print(f"ControlStep, B = 1 (neurofuzzy.realtime: torque + one adaptation step per call, no plant), "
+        print(f"ControlStep, B = 1 (neurofuzzy.sim.control_step: torque + one adaptation step per call, no plant), "
               f"{latency['calls']} calls: median {latency['median_us']:.1f} µs, 99th percentile "
               f"{latency['p99_us']:.1f} µs, max {latency['max_us']:.1f} µs; the law ran outside the dead-zone in "
               f"{100 * latency['outside_dead_zone']:.0f} % of the calls and projected in "

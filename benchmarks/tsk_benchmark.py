@@ -1,4 +1,4 @@
-"""Benchmarks of the TSK / ANFIS toolkit (neurofuzzy.tsk), with highFIS and xanfis side by side.
+"""Benchmarks of the TSK / ANFIS toolkit (neurofuzzy.fuzzy.tsk), with highFIS and xanfis side by side.
 
 Tasks (each printed as a markdown table; the last line of output is one JSON object):
 
@@ -54,7 +54,7 @@ import warnings
 import numpy as np
 import torch
 
-from neurofuzzy.tsk import fit_adam, fit_hybrid, models_per_chunk, rmse, tsk_from_data
+from neurofuzzy.fuzzy.tsk import fit_adam, fit_hybrid, models_per_chunk, rmse, tsk_from_data
 
 TARGET_MG = 0.0015
 

@@ -1,5 +1,5 @@
 import sys
 
-from neurofuzzy_launch import eval
+from neurofuzzy.app.entry import eval
 
 sys.exit(eval())

@@ -16,7 +16,7 @@ import json
 
 import torch
 
-from neurofuzzy.evaluation import from_strict_json
+from neurofuzzy.app.evaluate import from_strict_json
 
 
 def load(source: str) -> tuple[str, dict]:

@@ -13,7 +13,7 @@ import argparse
 import torch
 
 from neurofuzzy import AdaptiveFuzzyController, PaperTrajectory, TwoLinkArm, simulate
-from neurofuzzy.tsk import controller_rules_as_text
+from neurofuzzy.fuzzy.tsk import controller_rules_as_text
 
 
 def learned_rules(periods: float = 2.0, top: int = 10) -> list[str]:

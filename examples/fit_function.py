@@ -13,8 +13,8 @@ import math
 
 import torch
 
-from neurofuzzy.layers import ImplicationLayer, RuleMatchingLayer
-from neurofuzzy.membership import Gaussian
+from neurofuzzy.fuzzy.layers import ImplicationLayer, RuleMatchingLayer
+from neurofuzzy.fuzzy.membership import Gaussian
 
 
 def target(xy: torch.Tensor) -> torch.Tensor:

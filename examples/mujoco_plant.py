@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from neurofuzzy import TwoLinkArm
-from neurofuzzy.mujoco_plant import MujocoArm, arm_mjcf
+from neurofuzzy.plants.mujoco import MujocoArm, arm_mjcf
 
 
 def max_differences(robot, states: int, seed: int = 0) -> dict[str, float]:

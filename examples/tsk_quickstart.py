@@ -19,7 +19,7 @@ import torch  # noqa: E402
 from sklearn.datasets import make_friedman1  # noqa: E402
 
 import neurofuzzy  # noqa: E402
-from neurofuzzy.tsk import load_model, plot_memberships, plot_surface, rules_as_text, save_model  # noqa: E402
+from neurofuzzy.fuzzy.tsk import load_model, plot_memberships, plot_surface, rules_as_text, save_model  # noqa: E402
 
 
 def run(out: Path, epochs: int = 100, verbose: bool = True) -> float:

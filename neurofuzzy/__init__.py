@@ -1,51 +1,62 @@
 """neurofuzzy: neuro-fuzzy layers and the adaptive fuzzy computed-torque controller.
 
-The public API is re-exported here; the README fixes the shape symbols
-(``B`` batch, ``n`` joints, ``d = 2n`` rule inputs, ``L`` labels, ``m = L**d`` rules).
+The public API is re-exported here and loaded on first use (PEP 562): ``import neurofuzzy``
+imports neither torch nor numba and changes no process-wide setting; ``neurofuzzy.simulate``
+loads what it needs the first time it is named. The README fixes the shape symbols
+(``B`` batch, ``n`` joints, ``d = 2n`` rule inputs, ``L`` labels, ``m = L**d`` rules) and
+describes the layers of the package (Architecture).
 """
-from .vector_width import prefer_512_bit_vectors as _prefer_512_bit_vectors
+from __future__ import annotations
 
-_prefer_512_bit_vectors()  # before any module below defines a numba function (see vector_width)
+import importlib
 
-from . import functional  # noqa: E402  (the imports below come after the numba setting above)
-from .baselines import BASELINES, ComputedTorqueController, ControllerBank, PDController, PIDController, SlotineLiController
-from .controller import AdaptiveFuzzyController, paper_adaptation_weights, resolve_rho
-from .disturbances import DISTURBANCES, FrictionDisturbance, FunctionDisturbance, NoDisturbance, PaperDisturbance
-from .errors import ConfigError, NonFiniteError, ShapeError, SingularGainError
-from .integrators import INTEGRATORS
-from .layers import DefuzzificationLayer, Implication, ImplicationLayer, InputLayer, LayerInput, RuleMatchingLayer
-from .period_stats import PeriodStats
-from .measurement import Measurement
-from .membership import (MEMBERSHIPS, Gaussian, GeneralizedBell, LabelSet, PartitionBell, PiShaped, Sigmoid,
-                         SShaped, Trapezoidal, Triangular, ZShaped, paper_labels)
-from .riccati import InfeasibleAttenuationError, attenuation_bound, solve_attenuation_riccati
-from .robots import ROBOTS, PlanarArm, TwoLinkArm, make_robot
-from .simulation import Divergence, SimulationResult, simulate
-from .trajectories import TRAJECTORIES, PaperTrajectory, QuinticTrajectory, Reference, SinusoidTrajectory
-from .tsk import (TSK, Antecedent, ClusterRules, Consequent, GridRules, RuleBaseTooLargeError, RuleList, TSKConfig,
-                  ZeroFiringWarning, fit_adam, fit_hybrid, load_model, rules_as_text, save_model, tsk_from_data)
+from ._version import __version__
 
-__version__ = "0.1.0"
+#: Where each public name is defined: ``{module (relative to the package): names}``.
+_EXPORTS: dict[str, tuple[str, ...]] = {
+    ".errors": ("CheckpointError", "ConfigError", "EngineFallbackWarning", "InfeasibleAttenuationError",
+                "NeurofuzzyError", "NeurofuzzyWarning", "NonFiniteError", "RuleBaseTooLargeError", "ShapeError",
+                "SingularGainError", "SweepError", "ZeroFiringWarning"),
+    ".fuzzy.membership": ("MEMBERSHIPS", "Gaussian", "GeneralizedBell", "LabelSet", "PartitionBell", "PiShaped",
+                          "Sigmoid", "SShaped", "Trapezoidal", "Triangular", "ZShaped", "paper_labels"),
+    ".fuzzy.layers": ("DefuzzificationLayer", "Implication", "ImplicationLayer", "InputLayer", "LayerInput",
+                      "RuleMatchingLayer"),
+    ".fuzzy.tsk": ("TSK", "Antecedent", "ClusterRules", "Consequent", "GridRules", "RuleList", "TSKConfig",
+                   "fit_adam", "fit_hybrid", "load_model", "rules_as_text", "save_model", "tsk_from_data"),
+    ".fuzzy.tsk.estimator": ("TSKRegressor",),
+    ".control.baselines": ("BASELINES", "ComputedTorqueController", "ControllerBank", "PDController",
+                           "PIDController", "SlotineLiController"),
+    ".control.controller": ("AdaptiveFuzzyController", "paper_adaptation_weights", "resolve_rho"),
+    ".control.riccati": ("attenuation_bound", "solve_attenuation_riccati"),
+    ".plants.arms": ("ROBOTS", "PlanarArm", "TwoLinkArm", "make_robot"),
+    ".plants.disturbances": ("DISTURBANCES", "FrictionDisturbance", "FunctionDisturbance", "NoDisturbance",
+                             "PaperDisturbance"),
+    ".sim.integrators": ("INTEGRATORS",),
+    ".sim.period_stats": ("PeriodStats",),
+    ".sim.measurement": ("Measurement",),
+    ".sim.simulation": ("SimulationResult", "simulate"),
+    ".sim.engines": ("ENGINES", "Divergence"),
+    ".sim.control_step": ("ControlStep",),
+    ".sim.trajectories": ("TRAJECTORIES", "PaperTrajectory", "QuinticTrajectory", "Reference", "SinusoidTrajectory"),
+}
+#: Modules re-exported by name (``neurofuzzy.functional``).
+_MODULES = {"functional": ".fuzzy.functional"}
+_WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 
-__all__ = [
-    "AdaptiveFuzzyController", "BASELINES", "ComputedTorqueController", "ConfigError", "ControllerBank", "DISTURBANCES",
-    "DefuzzificationLayer", "Divergence", "FrictionDisturbance", "FunctionDisturbance", "Gaussian", "GeneralizedBell", "INTEGRATORS",
-    "Implication", "ImplicationLayer", "InfeasibleAttenuationError", "InputLayer", "LabelSet", "LayerInput",
-    "MEMBERSHIPS", "Measurement", "NoDisturbance", "NonFiniteError", "PDController", "PIDController", "PaperDisturbance", "PaperTrajectory",
-    "PartitionBell", "PeriodStats", "PlanarArm", "QuinticTrajectory", "ROBOTS", "Reference", "RuleMatchingLayer", "ShapeError",
-    "Sigmoid", "SimulationResult", "SingularGainError", "SinusoidTrajectory", "SlotineLiController",
-    "TRAJECTORIES", "TwoLinkArm", "__version__", "attenuation_bound", "functional", "make_robot",
-    "paper_adaptation_weights", "paper_labels", "resolve_rho", "simulate", "solve_attenuation_riccati",
-    "Antecedent", "ClusterRules", "Consequent", "GridRules", "PiShaped", "RuleBaseTooLargeError", "RuleList",
-    "SShaped", "TSK", "TSKConfig", "TSKRegressor", "Trapezoidal", "Triangular", "ZShaped", "ZeroFiringWarning",
-    "fit_adam", "fit_hybrid", "load_model", "rules_as_text", "save_model", "tsk_from_data",
-]
+__all__ = sorted([*_WHERE, *_MODULES, "__version__"])
 
 
-def __getattr__(name):
-    """``neurofuzzy.TSKRegressor`` is loaded on first use: it needs the optional scikit-learn."""
-    if name == "TSKRegressor":
-        from .tsk.estimator import TSKRegressor
+def __getattr__(name: str):
+    """Load a public name from its defining module the first time it is asked for."""
+    if name in _MODULES:
+        value = importlib.import_module(_MODULES[name], __name__)
+    elif name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name], __name__), name)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
 
-        return TSKRegressor
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -5,7 +5,7 @@ from typing import Sequence
 
 import torch
 
-from .errors import NonFiniteError, ShapeError
+from .errors import ConfigError, NonFiniteError, ShapeError
 
 
 def check_trailing(name: str, x: torch.Tensor, trailing: Sequence[int], symbols: str) -> None:
@@ -26,7 +26,7 @@ def check_trailing(name: str, x: torch.Tensor, trailing: Sequence[int], symbols:
 def check_floating(name: str, x: torch.Tensor) -> None:
     """Raise ``ValueError`` unless ``x`` is a floating-point tensor."""
     if not x.is_floating_point():
-        raise ValueError(f"{name} must be a floating-point tensor (float32 or float64), got {x.dtype}")
+        raise ConfigError(f"{name} must be a floating-point tensor (float32 or float64), got {x.dtype}")
 
 
 def check_finite(name: str, x: torch.Tensor) -> None:

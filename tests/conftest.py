@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from neurofuzzy.engines import ENGINES
+from neurofuzzy.sim.engines import ENGINES
 
 #: ``torch.compile`` takes ~15 s per configuration: its engine runs in the shared tests only
 #: with NEUROFUZZY_TEST_COMPILE=1 (``tests/test_engines.py`` always checks it once).
@@ -30,7 +30,7 @@ def _fast_engine_params():
 
 @pytest.fixture(params=list(_fast_engine_params()))
 def fast_engine(request) -> str:
-    """Every registered engine but the eager reference (see ``neurofuzzy.engines.ENGINES``)."""
+    """Every registered engine but the eager reference (see ``neurofuzzy.sim.engines.ENGINES``)."""
     return request.param
 
 

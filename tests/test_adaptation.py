@@ -1,7 +1,7 @@
 """Pure adaptation-law functions of Sec. 4 (the closed-loop properties are in test_controller)."""
 import torch
 
-from neurofuzzy.adaptation import (
+from neurofuzzy.control.adaptation import (
     dead_zone,
     gradient_law,
     in_dead_zone,

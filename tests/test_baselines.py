@@ -4,7 +4,7 @@ import torch
 from torch import nn
 
 from neurofuzzy import PaperTrajectory, TwoLinkArm, simulate
-from neurofuzzy.baselines import (
+from neurofuzzy.control.baselines import (
     ComputedTorqueController,
     ControllerBank,
     PDController,
@@ -12,8 +12,8 @@ from neurofuzzy.baselines import (
     two_link_parameters,
     two_link_regressor,
 )
-from neurofuzzy.period_stats import LAW_ROWS
-from neurofuzzy.trajectories import Reference
+from neurofuzzy.sim.period_stats import LAW_ROWS
+from neurofuzzy.sim.trajectories import Reference
 
 F64 = torch.float64
 

@@ -5,7 +5,7 @@ import os
 import pytest
 import torch
 
-from neurofuzzy.checkpoint import (CHECKPOINT_NAME, FORMAT, MAGIC, CheckpointError, load_checkpoint, read_data,
+from neurofuzzy.app.checkpoint import (CHECKPOINT_NAME, FORMAT, MAGIC, CheckpointError, load_checkpoint, read_data,
                                    save_checkpoint, write_data)
 from neurofuzzy.errors import ConfigError
 

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from neurofuzzy.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
-from neurofuzzy.cli import EXIT_DIVERGED, divergence_lines, eval_main, train_main
-from neurofuzzy.config import ExperimentConfig
+from neurofuzzy.app.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
+from neurofuzzy.app.cli import EXIT_DIVERGED, divergence_lines, eval_main, train_main
+from neurofuzzy.experiments.config import ExperimentConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -115,8 +115,8 @@ def wait_for_checkpoint(path: Path, proc, at_least: int = 1, timeout: float = 24
 def test_sigint_then_resume_equals_uninterrupted(tmp_path):
     # Regression (issue 11, case 4): SIGINT went out when "run directory:" was printed, which under load
     # came before the first chunk. Now the test waits for the first checkpoint (step > 0) to appear.
-    from neurofuzzy.config import apply_overrides, load_config
-    from neurofuzzy.training import train
+    from neurofuzzy.experiments.config import apply_overrides, load_config
+    from neurofuzzy.app.train import train
 
     overrides = ["periods=0.25", "engine=eager", "checkpoint_every=0.005"]  # 2000 steps, a checkpoint per 40
     args = ["-m", "train", "--config", "quick", "--no-progress", "--chunk-steps", "40", *overrides]
@@ -146,7 +146,7 @@ def test_sigint_then_resume_equals_uninterrupted(tmp_path):
 
 
 def load_history(run_dir):
-    from neurofuzzy.history import read_history
+    from neurofuzzy.app.history import read_history
 
     return read_history(run_dir)
 
@@ -165,7 +165,7 @@ def test_divergence_is_a_summary_line_and_exit_3(tmp_path):
 def test_divergence_lines_count_per_variant_and_keep_the_others():
     from types import SimpleNamespace
 
-    from neurofuzzy.config import ExperimentConfig
+    from neurofuzzy.experiments.config import ExperimentConfig
 
     r = SimpleNamespace(cfg=ExperimentConfig(batch=3), groups={"a": slice(0, 3), "b": slice(3, 6)},
                         diverged=torch.tensor([False, True, True, False, False, False]),
@@ -177,13 +177,13 @@ def test_divergence_lines_count_per_variant_and_keep_the_others():
 
 
 @pytest.mark.parametrize("launch", ["runpy.run_module('train', run_name='__main__', alter_sys=True)",
-                                    "import neurofuzzy_launch; sys.exit(neurofuzzy_launch.train())",
-                                    "import neurofuzzy_launch; sys.exit(neurofuzzy_launch.eval())",
-                                    "import neurofuzzy_launch; sys.exit(neurofuzzy_launch.tune())"],
+                                    "from neurofuzzy.app import entry; sys.exit(entry.train())",
+                                    "from neurofuzzy.app import entry; sys.exit(entry.eval())",
+                                    "from neurofuzzy.app import entry; sys.exit(entry.tune())"],
                          ids=["python -m train", "neurofuzzy-train", "neurofuzzy-eval", "neurofuzzy-tune"])
 def test_ctrl_c_during_imports_is_one_line_and_exit_130(tmp_path, launch):
     # Regression (issue 11, case 8): a KeyboardInterrupt while torch was imported printed a traceback;
-    # the console scripts (what pyproject's [project.scripts] name) call neurofuzzy_launch the same way.
+    # the console scripts (what pyproject's [project.scripts] name) call neurofuzzy.app.entry the same way.
     # The interrupt is delivered where a real Ctrl-C lands: inside the import of torch.
     hook = ("import sys, runpy\n"
             "class Interrupt:\n"
@@ -265,14 +265,14 @@ def test_console_scripts_are_installed():
         script = bin_dir / name
         if not script.exists():
             pytest.skip(f"{name} not installed (pip install -e .)")
-        assert f"from neurofuzzy_launch import {entry}" in script.read_text()
+        assert f"from neurofuzzy.app.entry import {entry}" in script.read_text()
 
 
 def test_eval_without_mujoco_skips_that_scenario_by_default_with_a_note(tmp_path, capsys, monkeypatch):
     """The default scenario list drops ``mujoco`` (with a note) where the package is missing; named, it is kept."""
     import importlib.util
 
-    import neurofuzzy.evaluation as evaluation
+    import neurofuzzy.app.evaluate as evaluation
 
     seen = []
 
@@ -287,6 +287,6 @@ def test_eval_without_mujoco_skips_that_scenario_by_default_with_a_note(tmp_path
     assert eval_main(["--out", str(tmp_path / "e")]) == 2
     assert "skipping scenario mujoco" in capsys.readouterr().err
     assert eval_main(["--scenarios", "mujoco", "--out", str(tmp_path / "e")]) == 2
-    from neurofuzzy.experiments import SCENARIOS
+    from neurofuzzy.experiments.scenarios import SCENARIOS
 
     assert seen == [[n for n in SCENARIOS if n != "mujoco"], ["mujoco"]]

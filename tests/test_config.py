@@ -2,7 +2,7 @@
 import pytest
 
 from neurofuzzy import ConfigError
-from neurofuzzy.config import ExperimentConfig, apply_overrides, load_config
+from neurofuzzy.experiments.config import ExperimentConfig, apply_overrides, load_config
 
 
 @pytest.mark.parametrize("item", [

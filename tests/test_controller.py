@@ -15,11 +15,11 @@ from neurofuzzy import (
     resolve_rho,
     simulate,
 )
-from neurofuzzy.adaptation import lyapunov_function
-from neurofuzzy.reference import numpy_plant
-from neurofuzzy.reference.numpy_controller import NumpyFuzzyController
-from neurofuzzy.simulation import Divergence
-from neurofuzzy.trajectories import Reference
+from neurofuzzy.control.adaptation import lyapunov_function
+from neurofuzzy.testing import numpy_plant
+from neurofuzzy.testing.numpy_controller import NumpyFuzzyController
+from neurofuzzy.sim.simulation import Divergence
+from neurofuzzy.sim.trajectories import Reference
 
 F64 = torch.float64
 Q0 = (-1.5, -1.2)

@@ -17,9 +17,9 @@ import torch
 
 from neurofuzzy import AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot, simulate
 from neurofuzzy.errors import ConfigError
-from neurofuzzy.reference import numpy_plant
-from neurofuzzy.reference.numpy_controller import NumpyFuzzyController
-from neurofuzzy.simulation import Divergence
+from neurofuzzy.testing import numpy_plant
+from neurofuzzy.testing.numpy_controller import NumpyFuzzyController
+from neurofuzzy.sim.simulation import Divergence
 
 F64 = torch.float64
 Q0 = (-1.5, -1.2)

@@ -46,7 +46,7 @@ def test_jangs_premise_step_is_the_toolkits_and_records_its_step_size():
     (bitwise) and differs from the Adam premise step."""
     import torch
 
-    from neurofuzzy.tsk import fit_hybrid, tsk_from_data
+    from neurofuzzy.fuzzy.tsk import fit_hybrid, tsk_from_data
 
     X, y = make_friedman1(120, n_features=5, random_state=2)
     est = TSKRegressor(n_rules=4, epochs=8, lr=0.05, premise="jang").fit(X, y)

@@ -5,9 +5,9 @@ import math
 import pytest
 import torch
 
-from neurofuzzy import evaluation as ev
-from neurofuzzy import experiments as ex
-from neurofuzzy.targets import targets_markdown
+from neurofuzzy.app import evaluate as ev
+from neurofuzzy.experiments import scenarios as ex
+from neurofuzzy.experiments.report.comparisons import targets_markdown
 
 
 def test_noise_dead_zone_is_three_sigma_of_the_noise_in_s():

@@ -22,10 +22,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from neurofuzzy.checkpoint import CHECKPOINT_NAME, MAGIC, CheckpointError, load_checkpoint
-from neurofuzzy.config import apply_overrides, load_config
-from neurofuzzy.history import HISTORY_DIR, part_path, read_history, verify_parts
-from neurofuzzy.training import train
+from neurofuzzy.app.checkpoint import CHECKPOINT_NAME, MAGIC, CheckpointError, load_checkpoint
+from neurofuzzy.experiments.config import apply_overrides, load_config
+from neurofuzzy.app.history import HISTORY_DIR, part_path, read_history, verify_parts
+from neurofuzzy.app.train import train
 
 ROOT = Path(__file__).resolve().parent.parent
 PNG_END = b"IEND\xaeB`\x82"
@@ -117,7 +117,7 @@ def test_sigkill_at_a_random_point_loses_nothing_committed(tmp_path, reference, 
 
 KILL_DURING_WRITE = """
 import io, os, runpy, signal, sys
-import neurofuzzy.checkpoint as ck
+import neurofuzzy.app.checkpoint as ck
 
 name, nth = sys.argv[1], int(sys.argv[2])
 real, count = ck.atomic_write, [0]

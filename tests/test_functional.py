@@ -1,9 +1,9 @@
-"""Pure functions of neurofuzzy.functional: exact properties and float64 gradcheck."""
+"""Pure functions of neurofuzzy.fuzzy.functional: exact properties and float64 gradcheck."""
 import pytest
 import torch
 from torch.autograd import gradcheck
 
-from neurofuzzy import functional as Fn
+from neurofuzzy.fuzzy import functional as Fn
 from neurofuzzy.errors import ConfigError, SingularGainError
 
 D64 = torch.float64

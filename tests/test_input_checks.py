@@ -4,12 +4,12 @@ import math
 import pytest
 import torch
 
-from neurofuzzy import experiments as ex
-from neurofuzzy.config import apply_overrides, load_config
-from neurofuzzy.controller import AdaptiveFuzzyController
+from neurofuzzy.experiments import scenarios as ex
+from neurofuzzy.experiments.config import apply_overrides, load_config
+from neurofuzzy.control.controller import AdaptiveFuzzyController
 from neurofuzzy.errors import ConfigError, ShapeError
-from neurofuzzy.simulation import Divergence, simulate
-from neurofuzzy.trajectories import PaperTrajectory
+from neurofuzzy.sim.simulation import Divergence, simulate
+from neurofuzzy.sim.trajectories import PaperTrajectory
 
 
 def setup_and_controller(engine):

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from neurofuzzy.intervals import median_interval, median_interval_along, order_statistic_rank
+from neurofuzzy.experiments.intervals import median_interval, median_interval_along, order_statistic_rank
 
 
 def _coverage(k, S):

@@ -3,10 +3,10 @@ import pytest
 import torch
 from torch.autograd import gradcheck
 
-from neurofuzzy import functional as Fn
+from neurofuzzy.fuzzy import functional as Fn
 from neurofuzzy.errors import NonFiniteError, ShapeError, SingularGainError
-from neurofuzzy.layers import DefuzzificationLayer, ImplicationLayer, InputLayer, RuleMatchingLayer
-from neurofuzzy.membership import PartitionBell, paper_labels
+from neurofuzzy.fuzzy.layers import DefuzzificationLayer, ImplicationLayer, InputLayer, RuleMatchingLayer
+from neurofuzzy.fuzzy.membership import PartitionBell, paper_labels
 
 D64 = torch.float64
 

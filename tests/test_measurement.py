@@ -14,9 +14,10 @@ from torch import nn
 
 from neurofuzzy import PaperTrajectory, PDController, TwoLinkArm, simulate
 from neurofuzzy.errors import ConfigError, ShapeError
-from neurofuzzy.measurement import Measurement, standard_normal
-from neurofuzzy.simulation import engine_for
-from neurofuzzy.sweep import Sweep
+from neurofuzzy.sim.engines.jit import load
+from neurofuzzy.sim.measurement import Measurement
+from neurofuzzy.sim.simulation import engine_for
+from neurofuzzy.sim.sweep import Sweep
 from tests.test_engines import assert_runs_close, initial_state, make_controller
 from tests.test_stats import CTRL, PERIOD, assert_stats_close
 
@@ -50,7 +51,7 @@ def spy_run(measurement, t_end=0.02, t0=0.0, **kw):
 
 def noise(m: Measurement, step: int, channel: int) -> torch.Tensor:
     """ξ of every element at ``step`` (the generator, called from Python). Shape: ``(B,)``."""
-    return torch.tensor([standard_normal(int(k), step, channel) for k in m.keys], dtype=F64)
+    return torch.tensor([load("noise").standard_normal(int(k), step, channel) for k in m.keys], dtype=F64)
 
 
 def adaptive_run(engine, t_end=0.2, c=None, m=None, dtype=F64, **kw):
@@ -76,7 +77,7 @@ def test_noise_is_gaussian_with_the_given_sigma_on_top_of_the_true_state():
                                        rtol=0, atol=1e-15)
             torch.testing.assert_close(qd_seen[j, :, i], res.qd[j, :, i] + sig.qd_sigma[i] * noise(m, 1000 + j, 2 + i),
                                        rtol=0, atol=1e-15)
-    z = torch.tensor([standard_normal(3, j, c) for j in range(20000) for c in range(2)])
+    z = torch.tensor([load("noise").standard_normal(3, j, c) for j in range(20000) for c in range(2)])
     assert abs(float(z.mean())) < 0.03 and abs(float(z.std()) - 1) < 0.03  # 4+ standard errors
 
 
@@ -200,7 +201,7 @@ def test_a_bad_measurement_model_is_refused_with_what_is_allowed(kw, error, matc
     (dict(u_max=np.ones((3, 2))), ShapeError, r"u_max must be a number, \(n,\) = \(2,\) or \(B, n\) = \(2, 2\)"),
     (dict(measurement=Measurement.from_seed(0, 3)), ShapeError,
      r"keys must be an int64 tensor of shape \(B,\) = \(2,\)"),
-    (dict(measurement="noise"), ConfigError, "measurement must be a neurofuzzy.measurement.Measurement"),
+    (dict(measurement="noise"), ConfigError, "measurement must be a neurofuzzy.sim.measurement.Measurement"),
     (dict(delay_line=torch.zeros(2, 1, 2, 2, dtype=F64)), ConfigError, "pass measurement= too"),
     (dict(measurement=Measurement.from_seed(0, 2, delay=2), delay_line=torch.zeros(2, 1, 2, 2, dtype=F64)),
      ShapeError, r"delay_line must be a torch.float64 tensor of shape \(B, delay, 2, n\) = \(2, 2, 2, 2\)"),

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from neurofuzzy.errors import ConfigError, NonFiniteError, ShapeError
-from neurofuzzy.membership import (
+from neurofuzzy.fuzzy.membership import (
     MEMBERSHIPS, Gaussian, GeneralizedBell, LabelSet, PartitionBell, Sigmoid, paper_labels,
 )
 
@@ -72,7 +72,7 @@ def test_registry():
 @pytest.mark.parametrize("name", ["sigmoid", "gaussian", "generalized_bell", "partition_bell", "triangular",
                                   "trapezoidal", "pi", "s", "z"])
 def test_every_family_log_forward_is_log_of_forward_and_batches(name):
-    from neurofuzzy.tsk.init import make_family
+    from neurofuzzy.fuzzy.tsk.init import make_family
     g = torch.Generator().manual_seed(3)
     x = torch.randn(7, 3, 2, generator=g, dtype=torch.float64)  # (N, B, d): B = 3 models
     c = torch.randn(3, 2, 4, generator=g, dtype=torch.float64)  # per-model centres (B, d, L)
@@ -81,7 +81,7 @@ def test_every_family_log_forward_is_log_of_forward_and_batches(name):
     def build(cc, ss, batch):
         if name == "sigmoid":
             return MEMBERSHIPS[name](2, cc, 4.0 * ss, batch_shape=batch, dtype=torch.float64)
-        return make_family(name, 2, cc, ss, batch, dtype=torch.float64)
+        return make_family(name, 2, cc, ss, batch_shape=batch, dtype=torch.float64)
 
     fam = build(c, s, (3,))
     mu, lmu = fam(x), fam.log_forward(x)  # (N, B, d, L)

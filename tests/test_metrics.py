@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from neurofuzzy import PDController, PaperTrajectory, TwoLinkArm, simulate
-from neurofuzzy import metrics as M
-from neurofuzzy.period_stats import PeriodStats
-from neurofuzzy.results import coarsen
+from neurofuzzy.sim import metrics as M
+from neurofuzzy.sim.period_stats import PeriodStats
+from neurofuzzy.experiments.results import coarsen
 
 
 def _stats(e_max: torch.Tensor) -> PeriodStats:

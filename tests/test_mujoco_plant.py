@@ -1,4 +1,4 @@
-"""The MuJoCo plant (neurofuzzy.mujoco_plant): MuJoCo's dynamics of the generated MJCF against
+"""The MuJoCo plant (neurofuzzy.plants.mujoco): MuJoCo's dynamics of the generated MJCF against
 TwoLinkArm / PlanarArm, the closed loop through ControlStep, divergence, and the eval scenario."""
 import copy
 import sys
@@ -11,10 +11,11 @@ pytest.importorskip("mujoco")
 
 from neurofuzzy import (ComputedTorqueController, PaperTrajectory, PDController, PlanarArm, TwoLinkArm,  # noqa: E402
                         simulate)
-from neurofuzzy import experiments as ex  # noqa: E402
-from neurofuzzy.engines.base import Divergence  # noqa: E402
+from neurofuzzy.experiments import scenarios as ex  # noqa: E402
+from neurofuzzy.sim.engines.base import Divergence  # noqa: E402
 from neurofuzzy.errors import ConfigError, ShapeError  # noqa: E402
-from neurofuzzy.mujoco_plant import POINT_INERTIA, MujocoArm, arm_mjcf, simulate_mujoco  # noqa: E402
+from neurofuzzy.plants.mujoco import POINT_INERTIA, MujocoArm, arm_mjcf  # noqa: E402
+from neurofuzzy.sim.engines.mujoco import simulate_mujoco  # noqa: E402
 
 F64 = torch.float64
 #: MuJoCo against the closed form, float64, N m or kg m²: the 1e-12 kg m² point inertias
@@ -156,7 +157,7 @@ def test_a_diverging_element_is_frozen_alone_at_its_last_good_state():
 
 
 def test_mujoco_scenario_runs_every_controller_of_the_physical_scenario():
-    from neurofuzzy.results import scenario_rows
+    from neurofuzzy.experiments.results import scenario_rows
 
     cfg = ex.scenario_config("mujoco", {"periods": 0.01, "batch": 2})
     runs = ex.SCENARIOS["mujoco"][0](cfg, {})

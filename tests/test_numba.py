@@ -13,11 +13,11 @@ import torch
 from neurofuzzy import (AdaptiveFuzzyController, ComputedTorqueController, ControllerBank, FrictionDisturbance,
                         PaperTrajectory, PDController, PIDController, PlanarArm, SinusoidTrajectory,
                         SlotineLiController, TwoLinkArm, make_robot, simulate)
-from neurofuzzy.disturbances import NoDisturbance
-from neurofuzzy.engines import numba_engine
+from neurofuzzy.plants.disturbances import NoDisturbance
+from neurofuzzy.sim.engines import numba_engine
 from neurofuzzy.errors import ConfigError
-from neurofuzzy.membership import Gaussian, paper_labels
-from neurofuzzy.simulation import Divergence
+from neurofuzzy.fuzzy.membership import Gaussian, paper_labels
+from neurofuzzy.sim.simulation import Divergence
 from tests.test_engines import FIELDS, assert_runs_close, both, initial_state, make_controller
 
 F64 = torch.float64
@@ -136,7 +136,7 @@ def test_auto_and_the_old_name_native_run_numba():
 def test_a_trajectory_written_for_scalar_time_is_called_per_step():
     """simulate's protocol promises a 0-dim t; a callable that stacks its joints on dim 0
     must not be handed a vector of times."""
-    from neurofuzzy.trajectories import Reference
+    from neurofuzzy.sim.trajectories import Reference
 
     def traj(t):
         t = torch.as_tensor(t, dtype=F64)
@@ -357,7 +357,7 @@ def test_a_per_element_gain_batch_is_one_call_and_each_row_is_its_own_controller
 
 
 def test_the_tables_run_torch_on_one_thread_and_restore_the_count_even_on_error():
-    from neurofuzzy.engines.numba_engine import one_torch_thread
+    from neurofuzzy.sim.engines.numba_engine import one_torch_thread
 
     before = torch.get_num_threads()
     torch.set_num_threads(2)
@@ -381,7 +381,9 @@ def test_the_kernels_rule_grid_is_the_brute_force_grid_for_any_inputs_labels_and
     import numba
     import numpy as np
 
-    from neurofuzzy.engines import kernels as K
+    from neurofuzzy.sim.engines.jit import load
+
+    K = load("kernels")
 
     @numba.njit
     def fire(x, cen, slo, wid, is_sig, d, L, normalize, tmin, prod_sums, mu, g, stage, dv):

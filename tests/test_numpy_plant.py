@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from neurofuzzy.reference import numpy_plant as ref
-from neurofuzzy.robots import PlanarArm, TwoLinkArm, make_robot
-from neurofuzzy.simulation import simulate
-from neurofuzzy.trajectories import PaperTrajectory, QuinticTrajectory
+from neurofuzzy.testing import numpy_plant as ref
+from neurofuzzy.plants.arms import PlanarArm, TwoLinkArm, make_robot
+from neurofuzzy.sim.simulation import simulate
+from neurofuzzy.sim.trajectories import PaperTrajectory, QuinticTrajectory
 
 F64 = torch.float64
 KP, KV = 400.0, 80.0

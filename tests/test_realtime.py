@@ -6,7 +6,7 @@ import torch
 
 from neurofuzzy import AdaptiveFuzzyController, PaperTrajectory, SinusoidTrajectory, TwoLinkArm, make_robot, simulate
 from neurofuzzy.errors import ConfigError, NonFiniteError, ShapeError
-from neurofuzzy.realtime import ControlStep
+from neurofuzzy.sim.control_step import ControlStep
 from tests.test_engines import initial_state, make_controller
 
 F64 = torch.float64

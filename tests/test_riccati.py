@@ -4,7 +4,7 @@ import math
 import pytest
 import torch
 
-from neurofuzzy.riccati import (
+from neurofuzzy.control.riccati import (
     InfeasibleAttenuationError,
     attenuation_bound,
     riccati_residual,

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from neurofuzzy.disturbances import FunctionDisturbance, NoDisturbance, PaperDisturbance, make_disturbance
+from neurofuzzy.plants.disturbances import FunctionDisturbance, NoDisturbance, PaperDisturbance, make_disturbance
 from neurofuzzy.errors import ConfigError, ShapeError
-from neurofuzzy.integrators import rk4
-from neurofuzzy.robots import ROBOTS, PlanarArm, TwoLinkArm, make_robot
+from neurofuzzy.sim.integrators import rk4
+from neurofuzzy.plants.arms import ROBOTS, PlanarArm, TwoLinkArm, make_robot
 
 F64 = torch.float64
 

@@ -4,10 +4,10 @@ import torch
 from torch import nn
 
 from neurofuzzy.errors import ConfigError, ShapeError
-from neurofuzzy.integrators import INTEGRATORS
-from neurofuzzy.robots import TwoLinkArm, make_robot
-from neurofuzzy.simulation import Divergence, SimulationResult, simulate
-from neurofuzzy.trajectories import PaperTrajectory, QuinticTrajectory
+from neurofuzzy.sim.integrators import INTEGRATORS
+from neurofuzzy.plants.arms import TwoLinkArm, make_robot
+from neurofuzzy.sim.simulation import Divergence, SimulationResult, simulate
+from neurofuzzy.sim.trajectories import PaperTrajectory, QuinticTrajectory
 
 F64 = torch.float64
 FIELDS = ("t", "q", "qd", "q_ref", "qd_ref", "u", "e", "ed")

@@ -1,4 +1,4 @@
-"""Per-period step statistics (``simulate(..., stats_period=...)``, ``neurofuzzy.period_stats``).
+"""Per-period step statistics (``simulate(..., stats_period=...)``, ``neurofuzzy.sim.period_stats``).
 
 They are checked against the record of every step (``record_every=1``) of the same run, across
 engines (eager, the reference, against every fast engine: numba computes them, the others
@@ -12,10 +12,10 @@ import torch
 
 from neurofuzzy import ControllerBank, PaperTrajectory, PDController, TwoLinkArm, simulate
 from neurofuzzy.errors import ConfigError
-from neurofuzzy.metrics import period_index, rms_per_period
-from neurofuzzy.period_stats import MAXIMA, SUMS, PeriodStats
-from neurofuzzy.simulation import engine_for
-from neurofuzzy.sweep import Sweep
+from neurofuzzy.sim.metrics import period_index, rms_per_period
+from neurofuzzy.sim.period_stats import MAXIMA, SUMS, PeriodStats
+from neurofuzzy.sim.simulation import engine_for
+from neurofuzzy.sim.sweep import Sweep
 from tests.test_engines import initial_state, make_controller
 
 F64 = torch.float64

@@ -1,4 +1,4 @@
-"""Sweeps (neurofuzzy.sweep, neurofuzzy.sweep_ray): a sharded run is the unsharded run, bit for bit.
+"""Sweeps (neurofuzzy.sim.sweep, neurofuzzy.sim.sweep_ray): a sharded run is the unsharded run, bit for bit.
 
 The Ray tests share one local Ray of 2 workers (``ray.init(num_cpus=2)``, module scope) and
 skip where Ray is not installed; the in-process tests and the no-Ray test always run.
@@ -17,10 +17,12 @@ import sys
 import pytest
 import torch
 
-from neurofuzzy import AdaptiveFuzzyController, cli, experiments as ex
+from neurofuzzy import AdaptiveFuzzyController
+from neurofuzzy.app import cli
+from neurofuzzy.experiments import scenarios as ex
 from neurofuzzy.errors import ConfigError
-from neurofuzzy.sweep import InProcess, Job, Sweep, SweepError, split, using
-from neurofuzzy.training import train
+from neurofuzzy.sim.sweep import InProcess, Job, Sweep, SweepError, split, using
+from neurofuzzy.app.train import train
 
 T_END = 0.2  # s: 200 control steps
 
@@ -220,7 +222,8 @@ def test_train_with_a_sweep_is_the_same_run(tmp_path):
 
 
 def test_the_default_path_never_imports_ray():
-    code = ("import sys\nfrom neurofuzzy import cli, sweep, sweep_ray, experiments as ex\n"
+    code = ("import sys\nfrom neurofuzzy.app import cli\nfrom neurofuzzy.sim import sweep, sweep_ray\n"
+            "from neurofuzzy.experiments import scenarios as ex\n"
             "assert cli._eval_parser().parse_args(['--quick']).ray is None\n"
             "assert sweep_ray.sweep_for(None) is None\n"
             "with sweep_ray.open_sweep(None) as s:\n    assert s is None\n"
@@ -240,7 +243,7 @@ def test_without_ray_the_option_says_what_to_install(monkeypatch, tmp_path, caps
 
 @pytest.mark.parametrize("spec", ["local:0", "local:x", "env", "periods=2"])
 def test_bad_ray_specs_are_one_line_errors(spec, monkeypatch):
-    from neurofuzzy.sweep_ray import parse_spec
+    from neurofuzzy.sim.sweep_ray import parse_spec
 
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     with pytest.raises(ConfigError):
@@ -262,7 +265,7 @@ def ray_session():
 
 @pytest.fixture
 def ray_backend(ray_session):
-    from neurofuzzy.sweep_ray import RayBackend
+    from neurofuzzy.sim.sweep_ray import RayBackend
 
     backend = RayBackend("local:2", max_retries=1)
     assert backend.workers == 2 and not backend.owner  # joins the session above

@@ -6,13 +6,13 @@ import signal
 import pytest
 import torch
 
-from neurofuzzy import experiments as ex
-from neurofuzzy import tb
-from neurofuzzy import history as hist_io
-from neurofuzzy.checkpoint import CHECKPOINT_NAME, load_checkpoint
-from neurofuzzy.config import apply_overrides, load_config
+from neurofuzzy.experiments import scenarios as ex
+from neurofuzzy.app import tb
+from neurofuzzy.app import history as hist_io
+from neurofuzzy.app.checkpoint import CHECKPOINT_NAME, load_checkpoint
+from neurofuzzy.experiments.config import apply_overrides, load_config
 from neurofuzzy.errors import ConfigError
-from neurofuzzy.training import resume_config, train
+from neurofuzzy.app.train import resume_config, train
 
 # 320 control steps (0.32 s) in chunks of 80; the eager engine keeps the test time predictable.
 SHORT = ["periods=0.04", "checkpoint_every=0.01", "engine=eager"]
@@ -51,7 +51,7 @@ def test_uninterrupted_run_records_everything(uninterrupted):
     for name in ("in_dead_zone", "projecting", "s_norm", "theta_norm"):
         assert h[f"diag/{name}"].shape == (T, B)
     assert not r.diverged.any() and (r.diverged_step == -1).all()
-    from neurofuzzy.metrics import last_period_rms
+    from neurofuzzy.sim.metrics import last_period_rms
 
     torch.testing.assert_close(r.last_period_rms, last_period_rms(h["e"], h["t"], 8.0), rtol=1e-12, atol=0)
     assert (r.run_dir / "fig4.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -197,7 +197,7 @@ def test_chunk_sizes_must_be_positive_integers(tmp_path, kwargs):
 
 def test_divergence_is_reported_per_robot_with_global_step_and_reason(tmp_path):
     # Regression (issue 11, case 3): every robot frozen at step 0 and nothing said it.
-    from neurofuzzy.simulation import Divergence
+    from neurofuzzy.sim.simulation import Divergence
 
     r = train(short_cfg("q0=[1e6,0]", "periods=0.02"), run_dir=tmp_path / "r", chunk_steps=40, figures=False)
     assert r.done and r.diverged.all()

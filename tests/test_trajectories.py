@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from neurofuzzy.errors import ShapeError
-from neurofuzzy.trajectories import TRAJECTORIES, PaperTrajectory, QuinticTrajectory, Reference, SinusoidTrajectory
+from neurofuzzy.sim.trajectories import TRAJECTORIES, PaperTrajectory, QuinticTrajectory, Reference, SinusoidTrajectory
 
 F64 = torch.float64
 

@@ -3,13 +3,13 @@ import pytest
 import torch
 from torch.autograd import gradcheck
 
-from neurofuzzy import functional as Fn
-from neurofuzzy.membership import Gaussian, GeneralizedBell, Triangular
-from neurofuzzy.tsk import (Antecedent, ClusterRules, Consequent, GridRules, RuleBaseTooLargeError, RuleList,
+from neurofuzzy.fuzzy import functional as Fn
+from neurofuzzy.fuzzy.membership import Gaussian, GeneralizedBell, Triangular
+from neurofuzzy.fuzzy.tsk import (Antecedent, ClusterRules, Consequent, GridRules, RuleBaseTooLargeError, RuleList,
                             ZeroFiringWarning, build_tsk, controller_rules_as_text, fit_adam, fit_hybrid, fuzzy_cmeans,
                             jang_step_factor, kmeans, least_squares_, load_model, rmse, rules_as_text, save_model,
                             tsk_from_data)
-from neurofuzzy.tsk.guards import check_rule_memory
+from neurofuzzy.fuzzy.tsk.guards import check_rule_memory
 
 D64 = torch.float64
 
@@ -135,7 +135,7 @@ def test_gradcheck_new_ops():
 
 
 def test_membership_shapes_and_values():
-    from neurofuzzy.membership import PiShaped, SShaped, Trapezoidal, ZShaped
+    from neurofuzzy.fuzzy.membership import PiShaped, SShaped, Trapezoidal, ZShaped
     r = torch.tensor([[-2.0], [-1.0], [-0.5], [0.0], [0.5], [1.0], [2.0]], dtype=D64)
     tri = Triangular(1, [0.0], 1.0, dtype=D64)(r)[..., 0, 0]
     assert tri.tolist() == [0.0, 0.0, 0.5, 1.0, 0.5, 0.0, 0.0]
@@ -154,9 +154,9 @@ def test_membership_shapes_and_values():
 @pytest.mark.parametrize("algo", [kmeans, fuzzy_cmeans])
 def test_cluster_init_reproducible_with_seed(algo):
     x, _ = _data(60, 4)  # unclustered data: fuzzy c-means runs all its iterations, each O(N)
-    a, b = algo(x, 6, (3,), seed=7), algo(x, 6, (3,), seed=7)
+    a, b = algo(x, 6, batch_shape=(3,), seed=7), algo(x, 6, batch_shape=(3,), seed=7)
     assert torch.equal(a.centres, b.centres) and torch.equal(a.spreads, b.spreads)
-    c = algo(x, 6, (3,), seed=8)
+    c = algo(x, 6, batch_shape=(3,), seed=8)
     assert not torch.equal(a.centres, c.centres)
     assert a.centres.shape == (3, 6, 4) and bool((a.spreads > 0).all())
     m1 = tsk_from_data(x, x[:, 0], rules="cluster", num_rules=6, seed=3, cluster="kmeans")
@@ -180,7 +180,7 @@ def test_memory_guard_fires_before_allocation(monkeypatch):
     with pytest.raises(RuleBaseTooLargeError, match=r"3486784401 rules need .* cluster"):
         Consequent(20, 1, 3 ** 20, order=1)
     assert calls == []
-    from neurofuzzy.layers import ImplicationLayer
+    from neurofuzzy.fuzzy.layers import ImplicationLayer
     with pytest.raises(RuleBaseTooLargeError, match="ImplicationLayer"):
         ImplicationLayer(10, 3 ** 20)
     assert calls == []
@@ -294,7 +294,7 @@ def test_save_load_round_trip_exact(tmp_path):
 def test_rules_as_text_and_plots():
     import matplotlib
     matplotlib.use("Agg")
-    from neurofuzzy.tsk import plot_memberships, plot_surface
+    from neurofuzzy.fuzzy.tsk import plot_memberships, plot_surface
     x, _ = _data(60, 2)
     m = tsk_from_data(x, x.sum(1), num_labels=2)
     least_squares_(m, x, x.sum(1))

@@ -8,19 +8,19 @@ import torch
 
 optuna = pytest.importorskip("optuna")
 
-from neurofuzzy.baselines import SlotineLiController  # noqa: E402
-from neurofuzzy.controller import AdaptiveFuzzyController  # noqa: E402
+from neurofuzzy.control.baselines import SlotineLiController  # noqa: E402
+from neurofuzzy.control.controller import AdaptiveFuzzyController  # noqa: E402
 from neurofuzzy.errors import ConfigError  # noqa: E402
-from neurofuzzy.experiments import PERIOD, _tile_robot, run  # noqa: E402
-from neurofuzzy.metrics import last_period_rms  # noqa: E402
-from neurofuzzy.simulation import engine_for, simulate  # noqa: E402
-from neurofuzzy.tuning import (PEAK_LIMIT, TORQUE_WEIGHT, build_batch, evaluate_batch, load_preset,  # noqa: E402
+from neurofuzzy.experiments.scenarios import PERIOD, _tile_robot, run  # noqa: E402
+from neurofuzzy.sim.metrics import last_period_rms  # noqa: E402
+from neurofuzzy.sim.simulation import engine_for, simulate  # noqa: E402
+from neurofuzzy.experiments.tuning import (PEAK_LIMIT, TORQUE_WEIGHT, build_batch, evaluate_batch, load_preset,  # noqa: E402
                                preset_names, space_ranges, training_setup)
-from neurofuzzy.tuning import cli as tune_cli  # noqa: E402
-from neurofuzzy.tuning import study as tune_study  # noqa: E402
-from neurofuzzy.tuning.objective import CHUNK_STEPS, DIVERGED_PENALTY, _scores  # noqa: E402
-from neurofuzzy.tuning.presets import save_preset  # noqa: E402
-from neurofuzzy.tuning.study import StudySettings, preset_data, run_study  # noqa: E402
+from neurofuzzy.app import tune as tune_cli  # noqa: E402
+from neurofuzzy.experiments.tuning import study as tune_study  # noqa: E402
+from neurofuzzy.experiments.tuning.objective import CHUNK_STEPS, DIVERGED_PENALTY, _scores  # noqa: E402
+from neurofuzzy.experiments.tuning.presets import save_preset  # noqa: E402
+from neurofuzzy.experiments.tuning.study import StudySettings, preset_data, run_study  # noqa: E402
 
 TINY = 0.01  # periods: 80 control steps
 
@@ -207,7 +207,7 @@ def test_preset_round_trip_and_committed_presets(tmp_path):
 def test_cli_bad_input_is_one_line_and_exit_2(argv, says, capsys):
     try:
         code = tune_cli.tune_main(["--periods", "0.005", "--robots", "1", "--trials", "1", *argv])
-    except SystemExit as stop:  # argparse's own errors (one line too, see neurofuzzy.cli._Parser)
+    except SystemExit as stop:  # argparse's own errors (one line too, see neurofuzzy.app.cli._Parser)
         code = stop.code
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("error:") and says in err[0]

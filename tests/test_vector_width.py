@@ -1,5 +1,5 @@
-"""``neurofuzzy.vector_width``: 512-bit vectors for numba on AVX-512 processors, and when the
-package leaves numba's setting alone. The process-level cases run in a fresh interpreter, since
+"""``neurofuzzy.sim.engines.vector_width``: 512-bit vectors for numba on AVX-512 processors, chosen when the
+package's first numba module is loaded (never at import), and when the package leaves numba's setting alone. The process-level cases run in a fresh interpreter, since
 numba makes its code generator once per process; they check the machine code too (a float32 dot
 product's loop in ``zmm`` registers or not), so a feature string that LLVM ignores fails them."""
 import json
@@ -9,15 +9,17 @@ import sys
 
 import pytest
 
-from neurofuzzy.vector_width import features_with_512_bit_vectors
+from neurofuzzy.sim.engines.vector_width import features_with_512_bit_vectors
 
 PROBE = """
 import json, sys
-{before}
 import neurofuzzy
-from neurofuzzy import vector_width
+from neurofuzzy.sim.engines import jit, vector_width
 import numba, numpy as np
 from numba.core import config
+at_import = config.CPU_FEATURES
+{before}
+jit.load("noise")
 
 @numba.njit(fastmath=True)
 def dot(a, b):
@@ -29,7 +31,8 @@ def dot(a, b):
 x = np.ones(1024, np.float32)
 dot(x, x)
 zmm = "zmm" in next(iter(dot.inspect_asm().values()))
-print(json.dumps({{"in_use": vector_width.in_use(), "config": config.CPU_FEATURES, "zmm": zmm}}))
+print(json.dumps({{"in_use": vector_width.in_use(), "config": config.CPU_FEATURES, "zmm": zmm,
+                  "at_import": at_import}}))
 """
 # settings that would change what numba compiles for
 NUMBA_VARS = ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "NUMBA_DISABLE_JIT", "NUMBA_OPT")
@@ -45,7 +48,7 @@ def probe(before: str = "", env: dict | None = None) -> dict:
     full = {k: v for k, v in os.environ.items() if k not in NUMBA_VARS}
     full.update(env or {})
     out = subprocess.run([sys.executable, "-c", PROBE.format(before=before)], env=full, capture_output=True,
-                         text=True, check=True, timeout=300)
+                         text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -60,8 +63,9 @@ def test_the_decision_adds_the_flag_only_for_avx512_hosts_with_nothing_configure
     assert features_with_512_bit_vectors("+avx512f", "+avx512f") is None  # the user's setting wins
 
 
-def test_importing_the_package_prefers_512_bit_vectors_exactly_on_avx512_processors():
+def test_loading_the_first_numba_module_prefers_512_bit_vectors_exactly_on_avx512_processors():
     got = probe()
+    assert got["at_import"] is None  # import neurofuzzy left numba's setting alone
     assert got["in_use"] is AVX512 and got["zmm"] is AVX512
     assert got["config"] == (host_features() + ",-prefer-256-bit" if AVX512 else None)
 
@@ -69,16 +73,16 @@ def test_importing_the_package_prefers_512_bit_vectors_exactly_on_avx512_process
 @needs_avx512
 def test_the_users_numba_cpu_features_win():
     assert probe(env={"NUMBA_CPU_FEATURES": host_features()}) == {"in_use": False, "config": host_features(),
-                                                                  "zmm": False}
+                                                                  "zmm": False, "at_import": host_features()}
 
 
 @needs_avx512
 def test_a_feature_string_set_in_numbas_config_wins():
     got = probe(before=f"from numba.core import config\nconfig.CPU_FEATURES = {host_features()!r}")
-    assert got == {"in_use": False, "config": host_features(), "zmm": False}
+    assert got == {"in_use": False, "config": host_features(), "zmm": False, "at_import": None}
 
 
 @needs_avx512
-def test_numba_code_defined_before_the_import_keeps_numbas_generator_and_setting():
-    got = probe(before="import numba\n@numba.njit\ndef f(x):\n    return x")
-    assert got == {"in_use": False, "config": None, "zmm": False}
+def test_numba_code_compiled_before_the_first_load_keeps_numbas_generator_and_setting():
+    got = probe(before="@numba.njit\ndef f(x):\n    return x\nf(1)")
+    assert got == {"in_use": False, "config": None, "zmm": False, "at_import": None}

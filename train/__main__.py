@@ -1,5 +1,5 @@
 import sys
 
-from neurofuzzy_launch import train
+from neurofuzzy.app.entry import train
 
 sys.exit(train())

@@ -1,1 +1,1 @@
-"""``python -m tune``: a thin command line over :func:`neurofuzzy.tuning.cli.tune_main` (all logic is in the package)."""
+"""``python -m tune``: a thin command line over :func:`neurofuzzy.app.tune.tune_main` (all logic is in the package)."""

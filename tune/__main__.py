@@ -1,5 +1,5 @@
 import sys
 
-from neurofuzzy_launch import tune
+from neurofuzzy.app.entry import tune
 
 sys.exit(tune())

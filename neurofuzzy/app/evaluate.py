@@ -1,0 +1,383 @@
+"""Evaluation reports: run the scenarios and baselines, write metrics, tables, figures and logs.
+
+:func:`evaluate_to` is what ``python -m eval`` does; it calls
+:func:`neurofuzzy.experiments.scenarios.evaluate` one scenario at a time and writes into ``out``:
+
+* ``metrics.json`` — ``{scenario: {"config": {...}, "metrics": {controller: row}, "long_horizon": …}}``,
+  rows from :func:`neurofuzzy.experiments.results.row_of`: every metric per seed, its median and interval,
+  the seed count (``"seeds"``) and the learning curve; strict JSON (±inf as the strings
+  ``"inf"`` / ``"-inf"``, NaN as ``null``), written atomically;
+* ``results.md`` — one markdown table per scenario (:func:`markdown_tables`);
+* ``fig4_paper.png`` — Fig. 4 of the paper scenario's two fuzzy ρ variants (seed 0);
+* ``learning_<scenario>.png`` — median RMS error per period over the seeds, interval as a band;
+* ``boxes_<scenario>.png`` — the per-seed last-period RMS errors as box plots;
+* ``tb/`` — TensorBoard events, tags ``eval/<scenario>/<controller>/…``.
+
+:func:`trained_from_checkpoint` turns a training checkpoint into the controller the
+``unseen`` scenario starts from; :func:`update_readme` puts the tables between the
+README's ``<!-- results:start -->`` / ``<!-- results:end -->`` markers.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import torch
+
+from .._files import atomic_write
+from ..control.controller import AdaptiveFuzzyController
+from ..errors import ConfigError
+from ..experiments import results as R
+from ..experiments import scenarios as ex
+from ..experiments.config import ExperimentConfig
+from ..experiments.report.comparisons import fmt as _fmt
+from ..experiments.report.comparisons import targets_markdown
+from ..experiments.tuned import TUNED_SCENARIOS, tuned_outcomes
+from ..sim.sweep import using
+from . import tb
+from .checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+
+__all__ = ["QUICK", "EvalReport", "evaluate_to", "quick_overrides", "trained_from_checkpoint", "strict_json",
+           "from_strict_json", "markdown_tables", "update_readme", "README_START", "README_END"]
+
+README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
+#: ``--quick``: this many periods, and at most ``batch`` seeds per entry.
+QUICK = {"periods": 0.125, "batch": 4}
+#: ``--quick`` curves: windows of this fraction of a period (a full run: one period each).
+QUICK_WINDOWS_PER_PERIOD = 200
+#: Scenarios of at least this many periods get the long-horizon table (:func:`neurofuzzy.experiments.results.long_horizon`).
+LONG_HORIZON = 100
+
+
+@dataclass
+class EvalReport:
+    out: Path
+    metrics: Path
+    table: Path
+    figures: list[Path]
+    tb_dir: Path
+    markdown: str
+    results: dict
+
+
+def quick_overrides(name: str, overrides: dict | None = None) -> dict:
+    """A short run (:data:`QUICK`) for scenario ``name``; explicit ``overrides`` win."""
+    cfg = ex.scenario_config(name, overrides)
+    quick = {"periods": QUICK["periods"]}
+    if cfg.batch > QUICK["batch"]:
+        quick["batch"] = QUICK["batch"]
+    return {**quick, **(overrides or {})}
+
+
+def trained_from_checkpoint(path) -> AdaptiveFuzzyController:
+    """The checkpoint's controller element the ``unseen`` scenario uses, as a batch-(1,) controller.
+
+    It is the first element of the last ρ variant (``paper_variants(cfg)[-1]``, as in the
+    scenario's own training run when no checkpoint is given).
+    """
+    p = resolve_checkpoint(path)
+    ckpt = load_checkpoint(p)
+    try:
+        cfg = ExperimentConfig.from_dict(ckpt["config"])
+    except ValueError as err:
+        raise CheckpointError(f"checkpoint {p} has an invalid config: {err}") from None
+    if cfg.n != 2:
+        raise CheckpointError(f"checkpoint {p} is a {cfg.n}-joint controller; the unseen scenario needs 2 joints")
+    setup = ex.build_setup(cfg)
+    variants = ex.paper_variants(cfg)
+    full = ex.build_fuzzy(setup, variants)
+    try:
+        full.load_state_dict(ckpt["controller"])
+    except (RuntimeError, KeyError) as err:
+        raise CheckpointError(f"checkpoint {p} does not match its config: {str(err).splitlines()[0]}") from None
+    b = (len(variants) - 1) * cfg.batch
+    one = ex.build_fuzzy(setup, variants[-1:], 1)
+    src, dst = full.state_dict(), one.state_dict()
+    with torch.no_grad():
+        for name, v in dst.items():
+            s = src[name]
+            if s.shape != v.shape and s.dim() and s.shape[0] == full.batch_shape[0]:
+                s = s[b:b + 1]
+            v.copy_(s)
+    return one
+
+
+def checkpoint_mismatch(path, overrides: dict | None = None) -> str | None:
+    """Why the checkpoint's training differs from the ``unseen`` scenario's plant and law, or None.
+
+    The scenario still runs (comparing across plants can be intended); the CLI prints this.
+    """
+    cfg = ExperimentConfig.from_dict(load_checkpoint(resolve_checkpoint(path))["config"])
+    target = ex.scenario_config("unseen", overrides)
+    keys = ("robot", "disturbance", "gains", "q_weight", "adaptation_weights", "normalize", "symmetric")
+    diff = [f"{k}={getattr(cfg, k)!r} (scenario: {getattr(target, k)!r})" for k in keys
+            if getattr(cfg, k) != getattr(target, k)]
+    return ("the checkpoint was trained with " + ", ".join(diff)) if diff else None
+
+
+def strict_json(x):
+    """``x`` in strict JSON (``json.dumps(allow_nan=False)`` accepts it): ±inf as the strings
+    ``"inf"`` / ``"-inf"``, NaN as ``None``. The infinities stay apart from a missing value: a
+    diverged seed's cost and "never" are +inf. :func:`from_strict_json` reads them back."""
+    if isinstance(x, float):
+        if math.isfinite(x):
+            return x
+        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    if isinstance(x, dict):
+        return {str(k): strict_json(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [strict_json(v) for v in x]
+    if isinstance(x, torch.Tensor):
+        return strict_json(x.tolist())
+    return x
+
+
+def from_strict_json(x):
+    """``x`` read from :func:`strict_json`'s output: ``"inf"`` / ``"-inf"`` back to ±inf."""
+    if isinstance(x, str) and x in ("inf", "-inf"):
+        return math.inf if x == "inf" else -math.inf
+    if isinstance(x, dict):
+        return {k: from_strict_json(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [from_strict_json(v) for v in x]
+    return x
+
+
+
+def _cell(intervals: list[dict], spec: str) -> str:
+    """``median [lo, hi]`` per joint, joints separated by ``<br>``."""
+    return "<br>".join(f"{_fmt(iv['median'], spec)} [{_fmt(iv['lo'], spec)}, {_fmt(iv['hi'], spec)}]"
+                       for iv in intervals)
+
+
+def _periods(iv: dict) -> str:
+    """``median [lo, hi]`` of a count of periods; ``+inf`` (never) reads "never"."""
+    def one(v):
+        return "never" if v is None or v == math.inf else _fmt(v, ".0f")
+    return f"{one(iv['median'])} [{one(iv['lo'])}, {one(iv['hi'])}]"
+
+
+def _range_cell(r: dict) -> str:
+    if r["reached"] == 0:
+        return f"never (0/{r['seeds']})"
+    med = "never" if r["median"] == math.inf else _fmt(r["median"], ".0f")
+    return f"{med}, range {_fmt(r['min'], '.0f')}–{_fmt(r['max'], '.0f')} ({r['reached']}/{r['seeds']} seeds)"
+
+
+def _coverage_note(metrics: dict) -> str:
+    covs = sorted({iv["coverage"] for row in metrics.values() for iv in row["summary"]["rms_last_period"]})
+    seeds = sorted({row["seeds"] for row in metrics.values()})
+    return (f"seeds per entry: {', '.join(map(str, seeds))}; cells: median [95 % interval of the median] "
+            f"(order statistics, exact coverage {', '.join(f'{100 * c:.1f} %' for c in covs)})")
+
+
+def markdown_tables(results: dict) -> str:
+    """Per scenario: the metrics table (median and interval per joint), then the long-horizon and
+    theorem tables where the scenario has them, then its measured explanations."""
+    out = [targets_markdown(results)] if targets_markdown(results) else []
+    for scenario, res in results.items():
+        cfg, metrics = res["config"], res["metrics"]
+        head = ["controller", "seeds"] + [h for _, h, _ in R.METRICS] + \
+            [f"periods to abs e < {cfg['tolerance']:g}", "diverged"]
+        title = f"**{scenario}** — robot `{cfg['robot']}`, trajectory `{cfg['trajectory']}`, " \
+                f"{cfg['periods']:g} periods; {_coverage_note(metrics)}"
+        lines = [title, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for label, row in metrics.items():
+            cells = [label, str(row["seeds"])] + [_cell(row["summary"][k], spec) for k, _, spec in R.METRICS]
+            cells += [_periods(row["summary"]["periods_to_band"][0]),
+                      f"{sum(bool(d) for d in row['diverged'])}/{row['seeds']}"]
+            lines.append("| " + " | ".join(cells) + " |")
+        out.append("\n".join(lines))
+        if res.get("long_horizon"):
+            out.append(_long_horizon_table(scenario, res["long_horizon"], cfg))
+        theorem = {label: row["theorem"] for label, row in metrics.items() if "theorem" in row}
+        if theorem:
+            out.append(_theorem_table(scenario, theorem))
+        out += _measured_explanations(scenario, metrics)
+    return "\n\n".join(out) + "\n"
+
+
+def _long_horizon_table(scenario: str, lh: dict, cfg: dict) -> str:
+    ats = sorted({int(p) for e in lh.values() for p in e["rms_at"]})
+    head = ["controller", f"periods until max abs e stays < {cfg['tolerance']:g} rad",
+            "periods until it stays below the ablation"] + [f"RMS e in period {p} (rad)" for p in ats]
+    lines = [f"**{scenario}, long horizon** — per seed, the number of whole periods before the condition holds "
+             f"for every later period: median, range over the seeds that reach it", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, e in lh.items():
+        over = _range_cell(e["overtakes_ablation"]) if "overtakes_ablation" in e else "—"
+        cells = [label, _range_cell(e["periods_to_band"]), over] + \
+            [_cell(e["rms_at"][str(p)], ".2e") if str(p) in e["rms_at"] else "—" for p in ats]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _measured_explanations(scenario: str, metrics: dict) -> list[str]:
+    """Tables of the ``theta_drift`` / ``bTP`` and ``bias_difference`` measurements, where present."""
+    out = []
+    drift = {label: row for label, row in metrics.items() if "theta_drift" in row}
+    if drift:
+        keys = [k for k in ("10", "end") if any(k in r["theta_drift"] for r in drift.values())]
+        head = ["controller"] + [f"abs(θ − θ(0)) / abs(θ(0)) after {'period 10' if k == '10' else 'the last period'}"
+                                 for k in keys] + ["bᵀP per joint"]
+        lines = [f"**{scenario}, how far θ moved and bᵀP** — median [95 % interval of the median] over the seeds", "",
+                 "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for label, row in drift.items():
+            cells = [label] + [_cell([R.median_interval(row["theta_drift"][k]).to_dict()], ".3g")
+                               if k in row["theta_drift"] else "—" for k in keys]
+            cells.append("; ".join("(" + ", ".join(f"{x:.4g}" for x in p) + ")" for p in row["bTP"]))
+            lines.append("| " + " | ".join(cells) + " |")
+        out.append("\n".join(lines))
+    bias = {label: row["bias_difference"] for label, row in metrics.items() if "bias_difference" in row}
+    if bias:
+        head = ["run against its C = mean G0 twin", "seeds", "max over t of abs(e_C=1 − e_mean) (rad)",
+                "the same / max abs e"]
+        lines = [f"**{scenario}, C = 1 against C = mean G0** — the same seeds, every control step; "
+                 "median [95 % interval of the median]", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for label, d in bias.items():
+            lines.append(f"| {label} | {len(d['max_abs'])} | "
+                         f"{_cell([R.median_interval(d['max_abs']).to_dict()], '.2e')} | "
+                         f"{_cell([R.median_interval(d['relative']).to_dict()], '.2e')} |")
+        out.append("\n".join(lines))
+    return out
+
+
+def _theorem_table(scenario: str, theorem: dict) -> str:
+    head = ["controller", "time in the dead-zone, whole run", "time in the dead-zone, last period",
+            "seeds whose e stays in the dead-zone set for the whole last period (d0)", "max over i of abs θ_i",
+            "seeds within radius + ε*", "time projecting"]
+    lines = [f"**{scenario}, the theorem measured** — median [95 % interval of the median] over the seeds", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, t in theorem.items():
+        S = len(t["theta_max"])
+        sm = t["summary"]
+        cells = [label, _cell([sm["dead_zone_fraction"]], ".3f"), _cell([sm["dead_zone_fraction_last"]], ".3f"),
+                 f"{t['in_residual_set']}/{S} ({t['d0']:g})",
+                 _cell([sm["theta_max"]], ".4g"), f"{t['theta_within_bound']}/{S} ({t['theta_bound']:g})",
+                 _cell([sm["projection_fraction"]], ".3f")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def update_readme(path, markdown: str) -> None:
+    """Replace the text between :data:`README_START` and :data:`README_END` in ``path``."""
+    p = Path(path)
+    text = p.read_text()
+    i, j = text.find(README_START), text.find(README_END)
+    if i < 0 or j < i:
+        raise ConfigError(f"{p} has no '{README_START}' ... '{README_END}' markers")
+    body = f"{README_START}\n<!-- generated by `python -m eval --update-readme {p.name}`; do not edit -->\n\n" \
+           f"{markdown}\n"
+    p.write_text(text[:i] + body + text[j:])
+
+
+def _write_json(path: Path, data) -> None:
+    text = json.dumps(strict_json(data), indent=1, allow_nan=False, ensure_ascii=False) + "\n"
+    atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def _figures(name: str, res: dict, out: Path, writer) -> list[Path]:
+    from ..experiments.report import figures as plots
+
+    cfg, metrics, runs = res["config"], res["metrics"], res["runs"]
+    paths = []
+    curves = {label: row["curve"] for label, row in metrics.items()}
+    window = next(iter(metrics.values()))["curve_window"]
+    fig = plots.learning_bands(curves, window=window, tol=cfg["tolerance"],
+                               title=f"{name}: RMS position error per period, {_seeds_text(metrics)}")
+    paths.append(out / f"learning_{name}.png")
+    plots.save(fig, paths[-1])
+    tb.log_png(writer, f"eval/{name}/learning", paths[-1], 0)
+    values = {label: torch.tensor(row["rms_last_period"], dtype=torch.float64) for label, row in metrics.items()}
+    fig = plots.seed_boxes(values, ylabel="RMS e, last period (rad)",
+                           title=f"{name}: last-period RMS error of every seed")
+    paths.append(out / f"boxes_{name}.png")
+    plots.save(fig, paths[-1])
+    if name == "paper":
+        labels = [v.label for v in ex.paper_variants(ExperimentConfig.from_dict(cfg))]
+        rows = {label: {"t": runs[label].record["t"], **{k: runs[label].record[k][:, 0] for k in ("e", "ed", "u")}}
+                for label in labels if label in runs and runs[label].record is not None}
+        if rows:
+            fig = plots.figure4(rows, title=f"Fig. 4 (paper scenario, seed {cfg['seed']})")
+            paths.append(out / "fig4_paper.png")
+            plots.save(fig, paths[-1])
+            tb.log_png(writer, "eval/paper/fig4", paths[-1], 0)
+    return paths
+
+
+def _seeds_text(metrics: dict) -> str:
+    seeds = sorted({row["seeds"] for row in metrics.values()})
+    return "seeds " + "/".join(map(str, seeds))
+
+
+def _kept(path: Path, names) -> dict:
+    """The scenarios of an earlier ``metrics.json`` at ``path`` other than ``names`` (``{}`` if none)."""
+    if not path.is_file():
+        return {}
+    try:
+        old = from_strict_json(json.loads(path.read_text()))
+    except (OSError, ValueError) as err:
+        raise ConfigError(f"--keep-others: {path} is not a readable metrics file ({err})") from None
+    return {k: v for k, v in old.items() if k not in names and k in ex.SCENARIOS}
+
+
+def evaluate_to(out, names, overrides: dict | None = None, *, trained=None, quick: bool = False,
+                echo: Callable[[str], None] | None = None, sweep=None, keep_others: bool = False) -> EvalReport:
+    """Run ``names`` (scenario keys of :data:`~neurofuzzy.experiments.scenarios.SCENARIOS`) and write the report to ``out``.
+
+    ``sweep`` (a :class:`neurofuzzy.sim.sweep.Sweep`, e.g. on Ray) shards the scenarios'
+    simulations; the numbers written are the same bit for bit. ``metrics.json`` is rewritten
+    (atomically) after every scenario, so an interrupted evaluation keeps what it finished.
+    ``keep_others``: keep the other scenarios of ``out``'s existing ``metrics.json`` (and
+    their figures): only ``names`` are rerun, and the tables are rendered from the union, in
+    the order of :data:`~neurofuzzy.experiments.scenarios.SCENARIOS`. The file is re-read at every write,
+    so another evaluation writing other scenarios into the same folder meanwhile is kept too.
+    """
+    say = echo or (lambda msg: None)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    probe = out / ".write-test"
+    probe.write_text("")  # fail early (OSError) on an unwritable directory
+    probe.unlink()
+    unknown = [n for n in names if n not in ex.SCENARIOS]
+    if unknown:
+        raise ConfigError(f"unknown scenario(s) {unknown}; choose from {list(ex.SCENARIOS)}")
+    per = QUICK_WINDOWS_PER_PERIOD if quick else 1
+    metrics_path = out / "metrics.json"
+    writer = tb.open_writer(out / "tb")
+    results, figures, data = {}, [], {}
+
+    def everything() -> dict:
+        merged = {**(_kept(metrics_path, names) if keep_others else {}), **data}
+        return {k: merged[k] for k in ex.SCENARIOS if k in merged}
+
+    try:
+        for name in names:
+            ov = quick_overrides(name, overrides) if quick else dict(overrides or {})
+            say(f"scenario {name} ...")
+            options = dict(window=ex.PERIOD / per, keep_until=10 * ex.PERIOD if name == "paper" else 0.0)
+            with using(sweep):
+                res = ex.evaluate([name], ov, trained=trained, **options)[name]
+                if name in TUNED_SCENARIOS:  # the tuned presets on the same held-out seeds
+                    res["runs"].update(tuned_outcomes(ExperimentConfig.from_dict(res["config"]), options))
+            res["metrics"] = R.scenario_rows(res["runs"], res["config"], per)
+            if res["config"]["periods"] >= LONG_HORIZON:
+                res["long_horizon"] = R.long_horizon(res["runs"], res["config"]["tolerance"])
+            results[name] = res
+            tb.log_eval(writer, name, res["metrics"])
+            figures += _figures(name, res, out, writer)
+            writer.flush()
+            data[name] = {k: v for k, v in res.items() if k != "runs"}
+            _write_json(metrics_path, everything())
+    finally:
+        writer.close()
+    data = everything()
+    if keep_others:
+        _write_json(metrics_path, data)
+    markdown = markdown_tables(data)
+    table = out / "results.md"
+    atomic_write(table, lambda f: f.write(markdown.encode()))
+    return EvalReport(out, metrics_path, table, figures, out / "tb", markdown, results)

@@ -1,0 +1,249 @@
+"""The README's targets, read off the metrics of an evaluation (nothing typed by hand).
+
+:func:`targets_markdown` turns the ``metrics.json`` data of :func:`neurofuzzy.app.evaluate.evaluate_to`
+into one bullet per target or claim, each with the numbers it rests on (medians over the
+seeds with their 95 % interval of the median) and a verdict that follows from them by the
+comparison it states. A scenario that was not run leaves its bullets out.
+
+A comparison says "lower" or "higher" by the medians and adds whether the two intervals of
+the median overlap or lie apart, so a reader sees which differences the seeds resolve.
+"""
+from __future__ import annotations
+
+import math
+
+__all__ = ["targets_markdown", "fmt", "FUZZY_NO_PRIOR"]
+
+#: Label prefix of the fuzzy controller without prior knowledge (random c_u(0)).
+FUZZY_NO_PRIOR = "fuzzy ρ="
+
+
+def _iv(row: dict, key: str, j: int) -> dict:
+    return row["summary"][key][j]
+
+
+def fmt(v, spec=".2e", inf="∞") -> str:
+    """One table or bullet value: ``—`` for a missing one, ``inf`` (e.g. "never") for +∞."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "—"
+    if isinstance(v, float) and math.isinf(v):
+        return inf if v > 0 else "−∞"
+    return format(v, spec)
+
+
+def _f(v, spec=".2e") -> str:
+    return fmt(v, spec, inf="never")
+
+
+def _from_period(median) -> str:
+    """``from period k on``, or ``never`` where the median seed never gets there (+∞; ``None`` in a
+    ``metrics.json`` written before infinities were kept apart from missing values)."""
+    never = median is None or (isinstance(median, float) and (math.isinf(median) or math.isnan(median)))
+    return "never" if never else f"from period {_f(median, '.0f')} on"
+
+
+def _ivs(iv: dict, spec=".2e") -> str:
+    return f"{_f(iv['median'], spec)} [{_f(iv['lo'], spec)}, {_f(iv['hi'], spec)}]"
+
+
+def _overlap(a: dict, b: dict) -> bool:
+    return not (a["hi"] < b["lo"] or b["hi"] < a["lo"])
+
+
+def _cmp(a: dict, b: dict) -> str:
+    """``"lower"``/``"higher"``/``"equal"`` median of ``a`` than ``b``, with "(intervals overlap)" where they do."""
+    word = "lower" if a["median"] < b["median"] else "higher" if a["median"] > b["median"] else "equal"
+    return word + (" (intervals overlap)" if _overlap(a, b) else " (intervals apart)")
+
+
+def _find(metrics: dict, prefix: str) -> list[str]:
+    return [label for label in metrics if label.startswith(prefix)]
+
+
+def _long_horizon(data: dict) -> list[str]:
+    res = data.get("paper_long")
+    if not res or "long_horizon" not in res:
+        return []
+    cfg, lh = res["config"], res["long_horizon"]
+    out = []
+    rhos = [label for label in lh if label.startswith(FUZZY_NO_PRIOR)]
+    for label in rhos + [label for label in lh if label not in rhos]:
+        e = lh[label]
+        band = e["periods_to_band"]
+        text = (f"`paper_long`, **{label}**: max abs e stays below {cfg['tolerance']:g} rad "
+                f"{_from_period(band['median'])} (median; range {_f(band['min'], '.0f')}–{_f(band['max'], '.0f')}, "
+                f"{band['reached']}/{band['seeds']} seeds reach it within {cfg['periods']:g} periods)")
+        if "overtakes_ablation" in e:
+            o = e["overtakes_ablation"]
+            text += (f"; it stays below the no-learning ablation {_from_period(o['median'])} (median; "
+                     f"range {_f(o['min'], '.0f')}–{_f(o['max'], '.0f')}, {o['reached']}/{o['seeds']} seeds)")
+        out.append(text + ".")
+    if len(rhos) >= 2:
+        a, b = (lh[r]["periods_to_band"] for r in rhos[:2])
+        faster = rhos[0] if a["median"] < b["median"] else rhos[1] if b["median"] < a["median"] else None
+        out.append(f"`paper_long`, which ρ enters the band sooner: "
+                   + (f"**{faster}** (median {_f(min(a['median'], b['median']), '.0f')} against "
+                      f"{_f(max(a['median'], b['median']), '.0f')} periods)." if faster else
+                      f"neither (both medians {_f(a['median'], '.0f')})."))
+    drift = {label: row for label, row in res["metrics"].items() if "theta_drift" in row and label in rhos}
+    if drift:
+        from ..intervals import median_interval
+
+        parts = []
+        for label, row in drift.items():
+            d = row["theta_drift"]
+            mid = _ivs(median_interval(d["10"]).to_dict(), ".3g") if "10" in d else "—"
+            parts.append(f"{label}: abs(θ − θ(0))/abs(θ(0)) = {mid} after period 10, "
+                         f"{_ivs(median_interval(d['end']).to_dict(), '.3g')} at the end; bᵀP = "
+                         + "; ".join("(" + ", ".join(f"{x:.4g}" for x in p) + ")" for p in row["bTP"]))
+        out.append("`paper_long`, why the two ρ lines of a short run coincide — " + " | ".join(parts) + ".")
+    return out
+
+
+def _bias(data: dict) -> list[str]:
+    res = data.get("bias")
+    if not res:
+        return []
+    from ..intervals import median_interval
+
+    out = []
+    for label, row in res["metrics"].items():
+        d = row.get("bias_difference")
+        if d:
+            out.append(f"`bias`, {label} against C = mean G0 (same seeds): max over t of abs(Δe) = "
+                       f"{_ivs(median_interval(d['max_abs']).to_dict())} rad, relative to max abs e "
+                       f"{_ivs(median_interval(d['relative']).to_dict())}.")
+    return out
+
+
+def _half_ablation(data: dict) -> list[str]:
+    res = data.get("physical")
+    if not res:
+        return []
+    m = res["metrics"]
+    fuzzy, abl = _find(m, FUZZY_NO_PRIOR), _find(m, "no learning")
+    if not fuzzy or not abl:
+        return []
+    f, a = m[fuzzy[0]], m[abl[0]]
+    n = len(f["summary"]["rms_last_period"])
+    ok = all(_iv(f, "rms_last_period", j)["hi"] < 0.5 * _iv(a, "rms_last_period", j)["median"] for j in range(n))
+    nums = "; ".join(f"joint {j + 1}: {_ivs(_iv(f, 'rms_last_period', j))} against half of "
+                     f"{_f(_iv(a, 'rms_last_period', j)['median'])}" for j in range(n))
+    return [f"`physical`, half the ablation's last-period RMS error after {res['config']['periods']:g} periods "
+            f"(the upper end of the fuzzy interval below half the ablation's median, every joint): "
+            f"**{'reached' if ok else 'not reached'}** — {nums}."]
+
+
+def _prior_vs_ct(data: dict) -> list[str]:
+    res = data.get("physical")
+    if not res:
+        return []
+    m = res["metrics"]
+    prior, ct = _find(m, "fuzzy + prior"), _find(m, "computed torque, nominal")
+    if not prior or not ct:
+        return []
+    p, c = m[prior[0]], m[ct[0]]
+    n = len(p["summary"]["rms_last_period"])
+    parts = [f"joint {j + 1}: {_ivs(_iv(p, 'rms_last_period', j))} vs {_ivs(_iv(c, 'rms_last_period', j))}, "
+             f"{_cmp(_iv(p, 'rms_last_period', j), _iv(c, 'rms_last_period', j))}" for j in range(n)]
+    return [f"`physical`, prior-knowledge init against computed torque with the nominal model, last-period RMS "
+            f"error: " + "; ".join(parts) + "."]
+
+
+def _medians(row: dict, key: str, n: int) -> list[float]:
+    return [_iv(row, key, j)["median"] for j in range(n)]
+
+
+def _tuned_target(data: dict) -> list[str]:
+    """The issue's target: fuzzy without prior knowledge, tuned, against every tuned baseline."""
+    out = []
+    for name in ("payload", "montecarlo"):
+        res = data.get(name)
+        if not res:
+            continue
+        m = res["metrics"]
+        fuzzy = [label for label, row in m.items() if row.get("tuned") == "fuzzy"]
+        tuned = [label for label, row in m.items() if row.get("tuned") not in (None, "fuzzy")]
+        if not fuzzy or not tuned:
+            out.append(f"`{name}`, tuned comparison: not run (no tuned presets in this evaluation).")
+            continue
+        f = m[fuzzy[0]]
+        n = len(f["summary"]["rms_last_period"])
+        e_f, u_f = _medians(f, "rms_last_period", n), _medians(f, "rms_torque", n)
+        wins, parts = True, []
+        for label in tuned:
+            b = m[label]
+            e_b, u_b = _medians(b, "rms_last_period", n), _medians(b, "rms_torque", n)
+            lower = sum(x * x for x in e_f) < sum(x * x for x in e_b)
+            cheaper = sum(x * x for x in u_f) <= sum(x * x for x in u_b)
+            wins &= lower and cheaper
+            parts.append(f"{label}: e {', '.join(_f(x) for x in e_b)} rad, u {', '.join(_f(x, '.3g') for x in u_b)} N m "
+                         f"({'lower' if lower else 'not lower'} error, {'no more' if cheaper else 'more'} torque for the fuzzy)")
+        out.append(f"`{name}`, target *fuzzy without prior knowledge (tuned) below every tuned baseline in median "
+                   f"last-period RMS error at no more whole-run RMS torque* (RMS over the joints of the medians): "
+                   f"**{'reached' if wins else 'not reached'}** — {fuzzy[0]}: e {', '.join(_f(x) for x in e_f)} rad, "
+                   f"u {', '.join(_f(x, '.3g') for x in u_f)} N m; " + "; ".join(parts) + ".")
+    return out
+
+
+def _payload(data: dict) -> list[str]:
+    """After the payload change: each controller's last-period error against its own before the change."""
+    out = []
+    for name in ("payload", "payload_mid"):
+        res = data.get(name)
+        if not res:
+            continue
+        parts = []
+        for label, row in res["metrics"].items():
+            med = row["curve"]["median"]
+            P = len(med)
+            if P < 4:
+                continue
+            before = max(0, P // 2 - 1)  # the last whole period before the change (payload at half-way or later)
+            ratio = [med[-1][j] / med[before][j] if med[before][j] else math.inf for j in range(len(med[-1]))]
+            parts.append(f"{label} ×{', '.join(_f(r, '.2g') for r in ratio)}")
+        if parts:
+            out.append(f"`{name}`, median RMS error of the last period over that of period {before + 1} (before the "
+                       f"payload change), per joint: " + "; ".join(parts) + ".")
+    return out
+
+
+def _robust(data: dict) -> list[str]:
+    """What the dead-zone does under a measured state: each fuzzy entry's d0, its time inside the
+    dead-zone in the last period and its last-period RMS error."""
+    out = []
+    for name in ("noise", "quantised", "delay", "saturation"):
+        res = data.get(name)
+        if not res:
+            continue
+        parts = []
+        for label, row in res["metrics"].items():
+            if "d0" not in row or "theorem" not in row:
+                continue
+            dz = row["theorem"]["summary"]["dead_zone_fraction_last"]
+            e = "; ".join(_ivs(iv) for iv in row["summary"]["rms_last_period"])
+            parts.append(f"d0 = {row['d0']:.3g}: in the dead-zone {_ivs(dz, '.3f')} of the last period, "
+                         f"last-period RMS e {e} rad")
+        if parts:
+            out.append(f"`{name}`, the fuzzy controller — " + " | ".join(parts) + ".")
+    return out
+
+
+def _divergence(data: dict) -> list[str]:
+    out = []
+    for name, res in data.items():
+        bad = {label: sum(bool(d) for d in row["diverged"]) for label, row in res["metrics"].items()}
+        bad = {k: v for k, v in bad.items() if v}
+        if bad:
+            out.append(f"`{name}`, diverged: " + ", ".join(f"{k} {v}/{res['metrics'][k]['seeds']}"
+                                                           for k, v in bad.items()) + ".")
+    return out
+
+
+def targets_markdown(data: dict) -> str:
+    """The bullets (markdown) of every target and claim that ``data``'s scenarios allow."""
+    lines = (_long_horizon(data) + _bias(data) + _half_ablation(data) + _prior_vs_ct(data) + _payload(data)
+             + _tuned_target(data) + _robust(data) + _divergence(data))
+    if not lines:
+        return ""
+    return "**Read off the tables below** (generated with them):\n\n" + "\n".join(f"- {x}" for x in lines) + "\n"

@@ -1,0 +1,124 @@
+"""``TSKRegressor``: a scikit-learn estimator around :class:`~neurofuzzy.fuzzy.tsk.TSK`.
+
+Follows scikit-learn's estimator contract (parameters only stored by
+``__init__``, learned attributes end in ``_``, ``fit`` returns ``self``), so it
+works in ``Pipeline``, ``GridSearchCV`` and ``clone``, and it passes
+``sklearn.utils.estimator_checks``. scikit-learn is an optional dependency
+(``pip install "neurofuzzy[sklearn]"``); importing this module without it
+raises an ``ImportError`` that says so.
+
+Decisions: inputs and targets are standardised inside the model (labels live
+on standardised inputs); the rule count of cluster rules is capped at the
+number of samples; ``y`` of shape ``(N,)`` predicts ``(N,)``, ``(N, o)``
+predicts ``(N, o)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+try:
+    from sklearn.base import BaseEstimator, RegressorMixin
+    from sklearn.utils.validation import check_is_fitted, validate_data
+except ImportError as exc:  # pragma: no cover - exercised only without scikit-learn
+    raise ImportError("neurofuzzy.TSKRegressor needs scikit-learn: pip install 'neurofuzzy[sklearn]'") from exc
+
+from ...errors import ConfigError
+from .guards import warn_zero_firing
+from .model import tsk_from_data
+from .training import PREMISE_STEPS, fit_adam, fit_hybrid
+
+__all__ = ["TSKRegressor"]
+
+_DT = {"float32": (torch.float32, np.float32), "float64": (torch.float64, np.float64)}
+
+
+class TSKRegressor(RegressorMixin, BaseEstimator):
+    """A first-order (or zero-order) TSK / ANFIS regressor.
+
+    Args:
+        rules: ``"cluster"`` (``n_rules`` rules by ``cluster``) or ``"grid"`` (``n_labels**d`` rules).
+        n_rules: rules of a cluster rule base; n_labels: labels per input of a grid.
+        membership: family name (:data:`neurofuzzy.fuzzy.tsk.init.DATA_FAMILIES`).
+        order: consequent order, 0 or 1; spread: add eq. (12)'s spread-credit term.
+        tnorm: ``"product"``, ``"min"`` or ``"geometric"`` (HTSK); firing: ``"linear"``, ``"log"``, ``"auto"``.
+        method: ``"hybrid"`` (least squares + a premise step) or ``"adam"`` (Adam on every parameter).
+        premise: the hybrid method's premise step, ``"adam"`` (Adam, step ``lr``) or ``"jang"``
+            (Jang's normalised steepest descent with his step-size rules, initial step ``lr``; the
+            original ANFIS); only with ``method="hybrid"``.
+        epochs, lr: training length and Adam's learning rate; batch_size: Adam mini-batch (None: full).
+        ridge: least-squares regularisation; cluster: ``"kmeans"`` or ``"fcm"``.
+        random_state: seed of the cluster initialisation and mini-batches.
+        dtype: ``"float64"`` or ``"float32"``.
+
+    Attributes:
+        model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`; history_: its :class:`~neurofuzzy.fuzzy.tsk.History`;
+        n_features_in_: ``d``.
+    """
+
+    def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, spread=False,
+                 tnorm="product", firing="auto", method="hybrid", epochs=100, lr=0.01, batch_size=None,
+                 ridge=1e-9, cluster="kmeans", random_state=0, dtype="float64", premise="adam"):
+        self.rules = rules
+        self.n_rules = n_rules
+        self.n_labels = n_labels
+        self.membership = membership
+        self.order = order
+        self.spread = spread
+        self.tnorm = tnorm
+        self.firing = firing
+        self.method = method
+        self.premise = premise
+        self.epochs = epochs
+        self.lr = lr
+        self.batch_size = batch_size
+        self.ridge = ridge
+        self.cluster = cluster
+        self.random_state = random_state
+        self.dtype = dtype
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.target_tags.multi_output = True
+        tags.target_tags.single_output = True
+        return tags
+
+    def fit(self, X, y):
+        if self.dtype not in _DT:
+            raise ConfigError(f"dtype must be one of {sorted(_DT)}, got {self.dtype!r}")
+        if self.method not in ("hybrid", "adam"):
+            raise ConfigError(f"method must be 'hybrid' or 'adam', got {self.method!r}")
+        if self.premise not in PREMISE_STEPS:
+            raise ConfigError(f"premise must be one of {PREMISE_STEPS}, got {self.premise!r}")
+        if self.method == "adam" and self.premise != "adam":
+            raise ConfigError(f"premise={self.premise!r} needs method='hybrid' (method='adam' trains every "
+                              f"parameter with Adam)")
+        tdt, ndt = _DT[self.dtype]
+        X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=ndt)
+        self._y_1d = y.ndim == 1
+        x = torch.tensor(np.asarray(X), dtype=tdt)  # a copy: X may be read-only
+        yt = torch.tensor(np.asarray(y), dtype=tdt).reshape(len(X), -1)
+        seed = 0 if self.random_state is None else int(self.random_state)
+        kw = {"num_rules": min(int(self.n_rules), len(X))} if self.rules == "cluster" else {}
+        self.model_ = tsk_from_data(x, yt, rules=self.rules, num_labels=int(self.n_labels), membership=self.membership,
+                                    tnorm=self.tnorm, firing=self.firing, order=int(self.order),
+                                    spread=bool(self.spread), cluster=self.cluster, seed=seed, **kw)
+        if self.method == "hybrid":
+            self.history_ = fit_hybrid(self.model_, x, yt, epochs=int(self.epochs), lr=float(self.lr),
+                                       premise=self.premise, ridge=float(self.ridge))
+        else:
+            self.history_ = fit_adam(self.model_, x, yt, epochs=int(self.epochs), lr=float(self.lr),
+                                     batch_size=self.batch_size, seed=seed)
+        return self
+
+    def predict(self, X):
+        check_is_fitted(self, "model_")
+        tdt, ndt = _DT[self.dtype]
+        X = validate_data(self, X, reset=False, dtype=ndt)
+        x = torch.tensor(np.asarray(X), dtype=tdt)  # a copy: X may be read-only
+        with torch.no_grad():
+            f = self.model_.fire(x)
+            warn_zero_firing(int(f.no_rule.sum()), len(X), tdt)
+            y = self.model_(x).numpy()
+        return y[:, 0] if self._y_1d else y
+

@@ -1,0 +1,1184 @@
+"""Numba kernels of the CPU engine: one definition of the plant, the integrators, every
+controller and the adaptation law for compiled code.
+
+The torch definitions are :mod:`neurofuzzy.plants.arms` (plant), :mod:`neurofuzzy.sim.integrators`,
+:mod:`neurofuzzy.control.baselines` and :mod:`neurofuzzy.control.controller` / :mod:`neurofuzzy.control.adaptation`
+(the law); these kernels compute the same quantities robot by robot, and the engine tests
+hold them to the torch engines at ~1e-12 in float64.
+
+Layout: robots are independent, so the drivers made by :func:`segment_kernels` (``prange``
+over robots, or one thread for small batches, or :class:`~neurofuzzy.sim.control_step.ControlStep`'s
+address-table entry) run each robot through a whole segment of control periods before the next
+robot, and its adapted parameters stay in cache. All call :func:`robot_segment`, which runs
+without numba's reference counting (see ``_JIT``) on work buffers its driver allocates.
+
+Every scalar argument comes in two arrays, ``iv`` (int64) and ``dv`` (the working dtype,
+so that float32 runs stay float32: numba promotes a float32 times a Python literal to
+float64, hence the typed constants ``dv[D_HALF]``, ``dv[D_ONE]``, ``dv[D_TWO]``, …). Their
+layouts are the name tuples ``INTS`` and ``DBLS`` below; the engine builds both arrays from
+these tuples, so there is one definition of the layout.
+
+Shape symbols: ``B`` robots, ``n`` joints, ``d = 2n``, ``L`` labels per input, ``m = L**d``
+rules, ``K = 2 + n`` parameter blocks per joint, ``S`` control periods in a segment,
+``T`` recorded samples.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import carray, njit, prange, types
+from numba.extending import intrinsic
+
+from .noise import measure_robot
+
+# Not 'fast': no-NaN/no-inf flags would fold away the divergence checks.
+_FM = {"reassoc", "contract", "nsz"}
+# The per-robot code runs without numba's reference counting (``_nrt=False``): it allocates
+# nothing (the drivers hand it its work buffers) and every array it sees outlives the call, but
+# with counting on, each array passed to a function or viewed costs two atomic updates, about
+# 40 % of the kernel's time in a profile (``perf``: ``NRT_incref``/``NRT_decref``).
+_JIT = dict(cache=True, fastmath=_FM, error_model="numpy", boundscheck=False, nogil=True, _nrt=False)
+_DRIVER = dict(cache=True, fastmath=_FM, error_model="numpy", boundscheck=False, nogil=True)  # allocates
+_INLINE = dict(_JIT, inline="always")  # the per-step pieces: one function, no argument marshalling
+
+INTS = ("kind", "n", "L", "m", "k0", "nsteps", "rec_every", "T_rec", "nsub", "integrator", "plant_kind",
+        "paper", "plant_batched", "dist", "normalize", "tnorm_min", "prod_sums", "labels_batched",
+        "ctrl_batched", "alpha_live", "adapt", "symmetric", "model_kind", "model_paper", "model_batched",
+        "stats", "meas", "delay", "j0", "sat", "umax_batched")
+DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap", "rcond", "norm_eps", "tiny",
+        "lam", "kd", "gamma", "zero", "half", "one", "two", "six", "nan")
+(I_KIND, I_N, I_L, I_M, I_K0, I_NSTEPS, I_REC_EVERY, I_T_REC, I_NSUB, I_INTEGRATOR, I_PLANT_KIND,
+ I_PAPER, I_PLANT_BATCHED, I_DIST, I_NORMALIZE, I_TNORM_MIN, I_PROD_SUMS, I_LABELS_BATCHED,
+ I_CTRL_BATCHED, I_ALPHA_LIVE, I_ADAPT, I_SYMMETRIC, I_MODEL_KIND, I_MODEL_PAPER, I_MODEL_BATCHED) = range(INTS.index("stats"))
+#: The loop extras' (``robot_segment``): statistics on, measurement model on, its delay, the absolute
+#: index of step 0, torque saturation on, one limit row per robot.
+I_STATS, I_MEAS, I_DELAY, I_J0, I_SAT, I_UMAX_BATCHED = range(INTS.index("stats"), len(INTS))
+(D_DT, D_CP, D_Q_LIMIT, D_QD_LIMIT, D_D0_SQ, D_RADIUS, D_EPS_STAR, D_CAP, D_RCOND, D_NORM_EPS, D_TINY,
+ D_LAM, D_KD, D_GAMMA, D_ZERO, D_HALF, D_ONE, D_TWO, D_SIX, D_NAN) = range(len(DBLS))
+N_DBLS = len(DBLS)
+
+#: Controller kinds (``iv[I_KIND]``).
+ADAPTIVE, PID, COMPUTED_TORQUE, SLOTINE_LI = 0, 1, 2, 3
+#: Plant kinds: the two-link arm in closed form, the planar point-mass chain.
+TWO_LINK, CHAIN = 0, 1
+#: Two-link constants (``plant[b]``), as ``TwoLinkArm``'s closed form.
+TWO_LINK_KEYS = ("a", "a2", "b", "m11c", "J1", "m22", "g2c", "g1c")
+K_A, K_A2, K_B, K_M11C, K_J1, K_M22, K_G2C, K_G1C = range(8)
+#: Integrators (``iv[I_INTEGRATOR]``) and their stage counts (sines of the stage times).
+INTEGRATOR_CODES = {"rk4": 0, "euler": 1, "semi_implicit": 2}
+STAGES = {"rk4": 3, "euler": 1, "semi_implicit": 1}
+RK4, EULER, SEMI_IMPLICIT = 0, 1, 2
+#: ``simulation.Divergence`` codes the kernel writes.
+DIV_NONE, DIV_NONFINITE_STATE, DIV_STATE_LIMIT, DIV_NONFINITE_TORQUE = 0, 1, 2, 3
+
+
+
+#: Work rows of :func:`adaptive_law`: ``wk[W_*, i]`` per joint, ``wm[M_*, i, k]`` per joint pair/block
+#: (2-D indexing rather than views: each view costs two atomic reference-count updates).
+(W_S, W_NORM, W_D_M, W_A, W_BC, W_BA, W_NSQ, W_SQ, W_COEF, W_SQ_W, W_SCALE) = range(11)
+W_THETA = 11  # |θ_i| after the step (the per-period statistics read it)
+WORK_ROWS = 12
+(M_C, M_CU, M_P, M_R, M_BW) = range(5)
+
+
+# ---------------------------------------------------------------------------- NaN-propagating clamps
+@njit(**_JIT)
+def clamp_lo(x, lo):
+    """torch's ``clamp_min``: NaN stays NaN (``max`` would drop it)."""
+    return lo if x < lo else x
+
+
+@njit(**_JIT)
+def clamp_hi(x, hi):
+    """torch's ``clamp_max``: NaN stays NaN."""
+    return hi if x > hi else x
+
+
+# ---------------------------------------------------------------------------- plant
+#: Rows of the plant's work array ``ws: (PLANT_ROWS + 2n, n)``: stage states and slopes,
+#: ``h = c + g``, the right-hand side, ``sin q̇``, the held torque, the chain's angle sums,
+#: then ``M`` (n rows) and the chain's ``W`` (n rows).
+(R_Q, R_QD, R_X, R_V2, R_V3, R_V4, R_A1, R_A2, R_A3, R_A4, R_H, R_RHS, R_SD, R_U, R_PHI, R_PHID, R_MU, R_ZC,
+ R_SEG) = range(19)
+PLANT_ROWS = 19
+R_M = PLANT_ROWS
+
+
+@njit(**_INLINE)
+def plant_terms(kind, k, paper, n, ws, rq, rqd, dv):
+    """``M(q)`` and ``h = c(q, q̇) + g(q)`` of eq. (1) for ``q = ws[rq]``, ``q̇ = ws[rqd]``, into
+    ``ws[R_M:R_M + n]`` and ``ws[R_H]``.
+
+    ``kind == TWO_LINK``: ``TwoLinkArm`` (constants ``TWO_LINK_KEYS``; ``paper`` selects
+    the printed gravity). ``kind == CHAIN``: ``PlanarArm``'s point-mass chain with
+    constants ``(masses (n), lengths (n), armature (n), g0)``, absolute angles
+    ``φ_a = q_1 + … + q_a`` and tail masses ``μ_a``:
+    ``M_ij = Σ_{a≥i} Σ_{b≥j} W_ab + J_i δ_ij`` with ``W_ab = r_a r_b μ_max(a,b) cos(φ_a − φ_b)``,
+    ``h_i = Σ_{a≥i} (Σ_b r_a r_b μ_max(a,b) sin(φ_a − φ_b) φ̇_b² + g0 μ_a r_a cos φ_a)``.
+    (Work arrays are indexed by row, never sliced: a view costs two atomic reference-count
+    updates, more than this whole function for n = 2.)
+    """
+    zero = dv[D_ZERO]
+    if kind == TWO_LINK:
+        q0, q1, qd0, qd1 = ws[rq, 0], ws[rq, 1], ws[rqd, 0], ws[rqd, 1]
+        c2, s2 = np.cos(q1), np.sin(q1)
+        m12 = k[K_B] + k[K_A] * c2
+        ws[R_M, 0] = k[K_M11C] + k[K_A2] * c2 + k[K_J1]
+        ws[R_M, 1] = m12
+        ws[R_M + 1, 0] = m12
+        ws[R_M + 1, 1] = k[K_M22]
+        g2 = k[K_G2C] * np.cos(q0 + q1)
+        g1 = k[K_G1C] * (c2 if paper else np.cos(q0)) + g2
+        ws[R_H, 0] = g1 - k[K_A] * s2 * (dv[D_TWO] * qd0 * qd1 + qd1 * qd1)
+        ws[R_H, 1] = k[K_A] * s2 * qd0 * qd0 + g2
+        return
+    g0 = k[3 * n]
+    RW = R_M + n  # rows of W
+    acc, accd, tail = zero, zero, zero
+    for a in range(n):
+        acc += ws[rq, a]
+        accd += ws[rqd, a]
+        ws[R_PHI, a], ws[R_PHID, a] = acc, accd
+    for a in range(n - 1, -1, -1):
+        tail += k[a]
+        ws[R_MU, a] = tail
+    for a in range(n):
+        z = zero
+        for b in range(n):
+            w = k[n + a] * k[n + b] * ws[R_MU, max(a, b)]
+            ws[RW + a, b] = w * np.cos(ws[R_PHI, a] - ws[R_PHI, b])
+            z += w * np.sin(ws[R_PHI, a] - ws[R_PHI, b]) * (ws[R_PHID, b] * ws[R_PHID, b])
+        ws[R_ZC, a] = z
+        ws[R_SEG, a] = g0 * ws[R_MU, a] * k[n + a] * np.cos(ws[R_PHI, a])
+    for i in range(n):
+        c = zero
+        for a in range(i, n):
+            c += ws[R_ZC, a] + ws[R_SEG, a]
+        ws[R_H, i] = c
+        for j in range(n):
+            sm = zero
+            for a in range(i, n):
+                for b in range(j, n):
+                    sm += ws[RW + a, b]
+            ws[R_M + i, j] = sm + (k[2 * n + i] if i == j else zero)
+
+
+@njit(**_JIT)
+def solve_small(A, b, x, n):
+    """``x = A⁻¹ b`` by Gaussian elimination with partial pivoting (``A``, ``b`` overwritten)."""
+    for c in range(n):
+        piv = c
+        for r in range(c + 1, n):
+            if abs(A[r, c]) > abs(A[piv, c]):
+                piv = r
+        if piv != c:
+            for j in range(n):
+                A[c, j], A[piv, j] = A[piv, j], A[c, j]
+            b[c], b[piv] = b[piv], b[c]
+        for r in range(c + 1, n):
+            f = A[r, c] / A[c, c]
+            for j in range(c, n):
+                A[r, j] = A[r, j] - f * A[c, j]
+            b[r] = b[r] - f * b[c]
+    for r in range(n - 1, -1, -1):
+        acc = b[r]
+        for j in range(r + 1, n):
+            acc = acc - A[r, j] * x[j]
+        x[r] = acc / A[r, r]
+
+
+@njit(**_INLINE)
+def dynamics(kind, k, paper, dist, dK, dkt, n, ws, rq, rqd, st, rout, dv):
+    """``q̈ = M⁻¹(u + d − c − g)`` (eq. 1) for ``q = ws[rq]``, ``q̇ = ws[rqd]``, ``u = ws[R_U]``,
+    into ``ws[rout]``. ``d = K sin(q̇) + k_t sin t`` when ``dist`` (``FrictionDisturbance``;
+    ``st = sin t``)."""
+    plant_terms(kind, k, paper, n, ws, rq, rqd, dv)
+    if dist:
+        for j in range(n):
+            ws[R_SD, j] = np.sin(ws[rqd, j])
+    for i in range(n):
+        r = ws[R_U, i]
+        if dist:
+            f = dv[D_ZERO]
+            for j in range(n):
+                f += dK[i, j] * ws[R_SD, j]
+            r = r + (f + st * dkt[i])
+        ws[R_RHS, i] = r - ws[R_H, i]
+    if n == 2:
+        m00, m01, m10, m11 = ws[R_M, 0], ws[R_M, 1], ws[R_M + 1, 0], ws[R_M + 1, 1]
+        det = m00 * m11 - m01 * m10
+        r0, r1 = ws[R_RHS, 0], ws[R_RHS, 1]
+        ws[rout, 0] = (m11 * r0 - m01 * r1) / det
+        ws[rout, 1] = (m00 * r1 - m10 * r0) / det
+    else:
+        solve_small(ws[R_M:R_M + n], ws[R_RHS], ws[rout], n)
+
+
+@njit(**_INLINE)
+def plant_step(kind, k, paper, dist, dK, dkt, n, integrator, q, qd, u, sint, s, j, dt, ws, dv):
+    """One step of length ``dt`` with ``u`` held (``integrators.py``), ``q``, ``q̇`` in place.
+    ``sint[s, j]``: sines of the stage times (1 or 3)."""
+    for i in range(n):
+        ws[R_Q, i], ws[R_QD, i], ws[R_U, i] = q[i], qd[i], u[i]
+    if integrator == EULER or integrator == SEMI_IMPLICIT:
+        dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_Q, R_QD, sint[s, j, 0], R_A1, dv)
+        for i in range(n):
+            if integrator == EULER:
+                q[i] = q[i] + dt * qd[i]
+                qd[i] = qd[i] + dt * ws[R_A1, i]
+            else:
+                qd[i] = qd[i] + dt * ws[R_A1, i]
+                q[i] = q[i] + dt * qd[i]
+        return
+    hh = dv[D_HALF] * dt
+    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_Q, R_QD, sint[s, j, 0], R_A1, dv)
+    for i in range(n):
+        ws[R_V2, i] = qd[i] + hh * ws[R_A1, i]
+        ws[R_X, i] = q[i] + hh * qd[i]
+    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_X, R_V2, sint[s, j, 1], R_A2, dv)
+    for i in range(n):
+        ws[R_V3, i] = qd[i] + hh * ws[R_A2, i]
+        ws[R_X, i] = q[i] + hh * ws[R_V2, i]
+    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_X, R_V3, sint[s, j, 1], R_A3, dv)
+    for i in range(n):
+        ws[R_V4, i] = qd[i] + dt * ws[R_A3, i]
+        ws[R_X, i] = q[i] + dt * ws[R_V3, i]
+    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_X, R_V4, sint[s, j, 2], R_A4, dv)
+    w = dt / dv[D_SIX]
+    two = dv[D_TWO]
+    for i in range(n):
+        qn = q[i] + w * (qd[i] + two * ws[R_V2, i] + two * ws[R_V3, i] + ws[R_V4, i])
+        vn = qd[i] + w * (ws[R_A1, i] + two * ws[R_A2, i] + two * ws[R_A3, i] + ws[R_A4, i])
+        q[i] = qn
+        qd[i] = vn
+
+
+# ---------------------------------------------------------------------------- rule firing
+@njit(**_INLINE)
+def grid_product(mu, a0, a1, L, tmin, out):
+    """The rule grid of inputs ``a0 .. a1 − 1`` (the outer product of their labels ``mu[a]``,
+    product or minimum) into ``out[:L**(a1 − a0)]``; returns its length. Built in place from the
+    last entry back, so every entry is read before anything overwrites it."""
+    for l in range(L):
+        out[l] = mu[a0, l]
+    P = L
+    for a in range(a0 + 1, a1):
+        for i in range(P - 1, -1, -1):
+            xa = out[i]
+            for l in range(L - 1, -1, -1):
+                out[i * L + l] = min(xa, mu[a, l]) if tmin else xa * mu[a, l]
+        P *= L
+    return P
+
+
+@njit(**_INLINE)
+def firing(x, cen, slo, wid, is_sig, d, L, m, normalize, tmin, prod_sums, norm_eps, mu, g, stage, dv):
+    """ĝ of eqs. (8)–(9) into ``g: (m,)``: labels (sigmoid ``1/(1+e^{−s z})`` or Gaussian
+    ``e^{−(z/w)²}``, ``z = x − c``), grid rule ``j = ((l_1 L + l_2) L + …)``, product or
+    minimum t-norm, then ``ĝ/Σĝ`` (zero where ``Σĝ ≤ norm_eps``).
+
+    With the product t-norm ``Σ_j ĝ_j = Π_a Σ_l μ_al`` (product of sums): each input's
+    labels are divided by their sum first and the rules come out normalised, with no
+    pass over the ``m`` rules for the sum (``prod_sums``).
+    """
+    one = dv[D_ONE]
+    total = one
+    for a in range(d):
+        s = dv[D_ZERO]
+        for l in range(L):
+            z = x[a] - cen[a, l]
+            if is_sig[a, l]:
+                v = one / (one + np.exp(-(slo[a, l] * z)))
+            else:
+                gz = z / wid[a, l]
+                v = np.exp(-gz * gz)
+            mu[a, l] = v
+            s += v
+        if prod_sums:
+            total = total * s
+            if s > 0:
+                inv = one / s
+                for l in range(L):
+                    mu[a, l] = mu[a, l] * inv
+    # the rule grid as the outer product of two halves' grids: an inner loop over the second
+    # half's L**(d − d//2) rules, which vectorises (one pass of L over each rule did not)
+    if d == 1:
+        for l in range(L):
+            g[l] = mu[0, l]
+    else:
+        head, tail = stage[0], stage[1]
+        nh = grid_product(mu, 0, d // 2, L, tmin, head)
+        grid_product(mu, d // 2, d, L, tmin, tail)
+        # the second half's length from m = L**d, known at run time only: when it was known at compile
+        # time, LLVM unrolled the inner loop and vectorised the outer one with scatter stores (5 % of a step)
+        nt = m // nh
+        if tmin:
+            for i in range(nh):
+                hi = head[i]
+                for j in range(nt):
+                    g[i * nt + j] = min(hi, tail[j])
+        else:
+            for i in range(nh):
+                hi = head[i]
+                for j in range(nt):
+                    g[i * nt + j] = hi * tail[j]
+    if not normalize:
+        return
+    if prod_sums:
+        if not (total > norm_eps):
+            g[:] = dv[D_ZERO]
+        return
+    s = dv[D_ZERO]
+    for j in range(m):
+        s += g[j]
+    if not (s > norm_eps):
+        g[:] = dv[D_ZERO]
+    else:
+        for j in range(m):
+            g[j] = g[j] / s
+
+
+# ---------------------------------------------------------------------------- passes over θ
+# The law's step of θ at control step k is rank one in the rules (``a θ + b ĝ_k`` per row, see
+# :func:`adaptive_law`); the dot products of step k + 1 need the stepped θ and ĝ_{k+1}. Both
+# happen in one pass over θ: :func:`adaptive_law` leaves the step's coefficients in
+# ``cf: (1 + n, n, 3)`` (``cf[0, i] = (a, b, ·)`` for θ_c,i; ``cf[1 + i, k] = (p, r, b)`` for
+# ω_ik, see :func:`_mix`) and the next step's pass applies them with the ĝ they were made
+# with (``hp``) before it reads the row (``upd``); the segment's last step is applied by one
+# more pass at its end. Each entry of θ is computed as a separate update loop would.
+@njit(**_INLINE)
+def _scale_add(x, a, b, gj):
+    """One rule's entry of a θ row after the law's step: ``a x + b ĝ_j``."""
+    return x * a + b * gj
+
+
+@njit(**_INLINE)
+def _mix(x, y, p, r, b, gj):
+    """One rule's entry of ω_ik after the symmetric step, ``y`` the same entry of ω_ki (the
+    diagonal: ``y = x``): ``p x + r y + b ĝ_j``."""
+    return x * p + r * y + b * gj
+
+
+@njit(**_INLINE)
+def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
+    """n = 2, symmetric law (25): the pending step of θ (``upd``), then the 14 dot products
+    ``θ_c·ĝ``, ``ω_ik·ĝ``, ``|θ_c|²``, ``|ω_ik|²``, ``ω_12·ω_21`` and ``ĝ·ĝ``, in one pass with
+    14 accumulators (LLVM vectorises it; θ of one robot, 6 KiB in float32, sits in L1).
+    Inlined; each call passes ``upd`` as a constant, so neither loop has a branch (a branch
+    in the loop cost 5 to 8 % of a float64 step). Returns ĝ·ĝ."""
+    A0, b0, A1, b1 = cf[0, 0, 0], cf[0, 0, 1], cf[0, 1, 0], cf[0, 1, 1]
+    P00, R00, B00 = cf[1, 0, 0], cf[1, 0, 1], cf[1, 0, 2]
+    P01, R01, B01 = cf[1, 1, 0], cf[1, 1, 1], cf[1, 1, 2]
+    P10, R10, B10 = cf[2, 0, 0], cf[2, 0, 1], cf[2, 0, 2]
+    P11, R11, B11 = cf[2, 1, 0], cf[2, 1, 1], cf[2, 1, 2]
+    z = g.dtype.type(0)
+    gc0, gc1, g00, g01, g10, g11, s_gg = z, z, z, z, z, z, z
+    sc0, sc1, s00, s01, s10, s11, x01 = z, z, z, z, z, z, z
+    for j in range(m):
+        a0, a1, b00, b01, b10, b11 = thc[0, j], thc[1, j], om[0, 0, j], om[0, 1, j], om[1, 0, j], om[1, 1, j]
+        if upd:
+            hj = hp[j]
+            a0, a1 = _scale_add(a0, A0, b0, hj), _scale_add(a1, A1, b1, hj)
+            b00, b11 = _mix(b00, b00, P00, R00, B00, hj), _mix(b11, b11, P11, R11, B11, hj)
+            b01, b10 = _mix(b01, b10, P01, R01, B01, hj), _mix(b10, b01, P10, R10, B10, hj)
+            thc[0, j], thc[1, j], om[0, 0, j], om[0, 1, j], om[1, 0, j], om[1, 1, j] = a0, a1, b00, b01, b10, b11
+        gj = g[j]
+        gc0 += a0 * gj
+        gc1 += a1 * gj
+        g00 += b00 * gj
+        g01 += b01 * gj
+        g10 += b10 * gj
+        g11 += b11 * gj
+        s_gg += gj * gj
+        sc0 += a0 * a0
+        sc1 += a1 * a1
+        s00 += b00 * b00
+        s01 += b01 * b01
+        s10 += b10 * b10
+        s11 += b11 * b11
+        x01 += b01 * b10
+    Gc[0], Gc[1] = gc0, gc1
+    Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
+    Sc[0], Sc[1] = sc0, sc1
+    Sw[0, 0], Sw[0, 1], Sw[1, 0], Sw[1, 1] = s00, s01, s10, s11
+    X[0, 0], X[1, 1], X[0, 1], X[1, 0] = s00, s11, x01, x01
+    return s_gg
+
+
+@njit(**_JIT)
+def _pass_row(row, a, bb, hp, g, m, upd):
+    """One row: its pending step ``a x + b ĝ_prev`` (``upd``), then ``(row·ĝ, |row|²)``."""
+    if not upd:
+        return _dot_sq(row, g, m)
+    z = g.dtype.type(0)
+    dg, sq = z, z
+    for j in range(m):
+        v = _scale_add(row[j], a, bb, hp[j])
+        row[j] = v
+        dg += v * g[j]
+        sq += v * v
+    return dg, sq
+
+
+@njit(**_JIT)
+def _pass_diag(row, p, r, bb, hp, g, m, upd):
+    """ω_ii: its pending symmetric step (:func:`_mix` with ``y = x``), then ``(row·ĝ, |row|²)``."""
+    if not upd:
+        return _dot_sq(row, g, m)
+    z = g.dtype.type(0)
+    dg, sq = z, z
+    for j in range(m):
+        v = row[j]
+        v = _mix(v, v, p, r, bb, hp[j])
+        row[j] = v
+        dg += v * g[j]
+        sq += v * v
+    return dg, sq
+
+
+@njit(**_JIT)
+def _pass_pair(x, y, cx, cy, hp, g, m, upd):
+    """ω_ik and ω_ki (i < k): their pending symmetric step, each reading the other's old
+    value (coefficients ``cx``, ``cy: (3,)``), then ``(x·ĝ, |x|², y·ĝ, |y|², x·y)``."""
+    px, rx, bx, py, ry, by = cx[0], cx[1], cx[2], cy[0], cy[1], cy[2]
+    z = g.dtype.type(0)
+    dx, sx, dy, sy, xy = z, z, z, z, z
+    if not upd:
+        dx, sx = _dot_sq(x, g, m)
+        dy, sy = _dot_sq(y, g, m)
+        return dx, sx, dy, sy, _dot(x, y, m)
+    for j in range(m):
+        u, v = x[j], y[j]
+        hj = hp[j]
+        u, v = _mix(u, v, px, rx, bx, hj), _mix(v, u, py, ry, by, hj)
+        x[j], y[j] = u, v
+        gj = g[j]
+        dx += u * gj
+        sx += u * u
+        dy += v * gj
+        sy += v * v
+        xy += u * v
+    return dx, sx, dy, sy, xy
+
+
+@njit(**_JIT)
+def _dot_sq(row, g, m):
+    """``(row·ĝ, |row|²)`` in one pass."""
+    z = g.dtype.type(0)
+    dg, sq = z, z
+    for j in range(m):
+        v = row[j]
+        dg += v * g[j]
+        sq += v * v
+    return dg, sq
+
+
+@njit(**_JIT)
+def _dot(a, b, m):
+    z = a.dtype.type(0)
+    for j in range(m):
+        z += a[j] * b[j]
+    return z
+
+
+@njit(**_JIT)
+def theta_pass(thc, om, hp, g, n, m, sym, upd, cf, Gc, Gw, Sc, Sw, X):
+    """Any n, either law: each row of θ read once, for its pending step (``upd``) and its
+    two dot products (``·ĝ``, ``|·|²``); with the symmetric law (25) the ω pairs are read
+    together, which also gives the cross products ``X[i, k] = ω_ik·ω_ki`` (``X`` is only
+    filled, and only read, for that law). Returns ĝ·ĝ."""
+    for i in range(n):
+        Gc[i], Sc[i] = _pass_row(thc[i], cf[0, i, 0], cf[0, i, 1], hp, g, m, upd)
+    for i in range(n):
+        if not sym:
+            for kk in range(n):
+                Gw[i, kk], Sw[i, kk] = _pass_row(om[i, kk], cf[1 + i, kk, 0], cf[1 + i, kk, 2], hp, g, m, upd)
+            continue
+        Gw[i, i], Sw[i, i] = _pass_diag(om[i, i], cf[1 + i, i, 0], cf[1 + i, i, 1], cf[1 + i, i, 2], hp, g, m, upd)
+        X[i, i] = Sw[i, i]
+        for kk in range(i + 1, n):
+            Gw[i, kk], Sw[i, kk], Gw[kk, i], Sw[kk, i], X[i, kk] = _pass_pair(
+                om[i, kk], om[kk, i], cf[1 + i, kk], cf[1 + kk, i], hp, g, m, upd)
+            X[kk, i] = X[i, kk]
+    return _dot(g, g, m)
+
+
+@njit(**_INLINE)
+def dots_fixed(thc, om, g, n, m, Gc, Gw):
+    """No adaptation: only the products with ĝ, ``θ_c·ĝ`` and ``ω_ik·ĝ`` (for n = 2 in one pass
+    with 6 accumulators)."""
+    if n == 2:
+        z = g.dtype.type(0)
+        gc0, gc1, g00, g01, g10, g11 = z, z, z, z, z, z
+        for j in range(m):
+            gj = g[j]
+            gc0 += thc[0, j] * gj
+            gc1 += thc[1, j] * gj
+            g00 += om[0, 0, j] * gj
+            g01 += om[0, 1, j] * gj
+            g10 += om[1, 0, j] * gj
+            g11 += om[1, 1, j] * gj
+        Gc[0], Gc[1] = gc0, gc1
+        Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
+        return
+    for i in range(n):
+        Gc[i] = _dot(thc[i], g, m)
+        for kk in range(n):
+            Gw[i, kk] = _dot(om[i, kk], g, m)
+
+
+# ---------------------------------------------------------------------------- adaptive controller
+@njit(**_JIT)
+def recip_cond(D, n, tiny, A):
+    """``σ_min/σ_max`` of ``D: (n, n)`` (``functional.solve_gain``'s test) by one-sided Jacobi
+    rotations of its columns (accurate for small singular values)."""
+    eps = np.finfo(D.dtype).eps
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = D[i, j]
+    for _ in range(60):
+        rotated = False
+        for i in range(n - 1):
+            for j in range(i + 1, n):
+                al = be = ga = D.dtype.type(0)
+                for r in range(n):
+                    al += A[r, i] * A[r, i]
+                    be += A[r, j] * A[r, j]
+                    ga += A[r, i] * A[r, j]
+                if not (abs(ga) > eps * np.sqrt(al) * np.sqrt(be)):  # no overflow of al·be
+                    continue
+                rotated = True
+                zeta = (be - al) / (ga + ga)
+                one = D.dtype.type(1)
+                t = (one if zeta >= 0 else -one) / (abs(zeta) + np.sqrt(one + zeta * zeta))
+                c = one / np.sqrt(one + t * t)
+                sn = c * t
+                for r in range(n):
+                    ai, aj = A[r, i], A[r, j]
+                    A[r, i] = c * ai - sn * aj
+                    A[r, j] = sn * ai + c * aj
+        if not rotated:
+            break
+    smin = smax = D.dtype.type(0)
+    for j in range(n):
+        n2 = D.dtype.type(0)
+        for r in range(n):
+            n2 += A[r, j] * A[r, j]
+        sv = np.sqrt(n2)
+        if j == 0:
+            smin = smax = sv
+        else:
+            smin = min(smin, sv)
+            smax = max(smax, sv)
+    return smin / clamp_lo(smax, tiny)
+
+
+@njit(**_INLINE)
+def gain_solve(D, r, u, n, rcond, tiny, A, dv):
+    """``u = D⁻¹ r`` (eq. 12), NaN where D is singular: not finite or ``σ_min/σ_max < rcond``
+    (``functional.solve_gain`` with ``on_singular="nan"``). ``D``, ``r`` are overwritten."""
+    fin = True
+    for i in range(n):
+        for kk in range(n):
+            fin = fin and np.isfinite(D[i, kk])
+    if n == 2:
+        Da, Db, Dc, Dd = D[0, 0], D[0, 1], D[1, 0], D[1, 1]
+        fro2 = Da * Da + Db * Db + Dc * Dc + Dd * Dd
+        det = Da * Dd - Db * Dc
+        adet = abs(det)
+        disc = fro2 * fro2 - dv[D_TWO] * dv[D_TWO] * adet * adet
+        smax2 = dv[D_HALF] * (fro2 + np.sqrt(clamp_lo(disc, dv[D_ZERO])))
+        bad = not fin or not (adet / clamp_lo(smax2, tiny) >= rcond)
+        u[0] = dv[D_NAN] if bad else (Dd * r[0] - Db * r[1]) / det
+        u[1] = dv[D_NAN] if bad else (Da * r[1] - Dc * r[0]) / det
+        return
+    bad = not fin or not (recip_cond(D, n, tiny, A) >= rcond)
+    if bad:
+        u[:] = dv[D_NAN]
+    else:
+        solve_small(D, r, u, n)
+
+
+@njit(**dict(_JIT, inline='always'))
+def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, ff, active, diag, wk, wm, cf):
+    """One discrete step of the law (21)–(25) with the discrete projection rescale, in closed
+    form over the dot products (``θ̇_i = R_i⁻¹ w s_i − coef_i θ_i`` is rank-one in the rules).
+    When ``active`` and the stepped θ is finite, α is updated in place and the step of θ_c and
+    ω is left in ``cf`` for the next pass over θ (:func:`theta_pass`); returns whether it was.
+    ``diag``: in_dead_zone, projecting, |s|, max_i |θ_i|; ``wk: (WORK_ROWS, n)``,
+    ``wm: (5, n, 2 + n)`` work rows (``wk[W_D_M]``, ``wk[W_SCALE]`` and ``wk[W_THETA]`` hold
+    each joint's ``d_M``, rescale factor and ``|θ_i|`` afterwards)."""
+    zero, one, half, two = dv[D_ZERO], dv[D_ONE], dv[D_HALF], dv[D_TWO]
+    cp, tiny, radius, eps_star, cap0 = dv[D_CP], dv[D_TINY], dv[D_RADIUS], dv[D_EPS_STAR], dv[D_CAP]
+    alpha_live, sym = iv[I_ALPHA_LIVE], iv[I_SYMMETRIC]
+    K = 2 + n
+    ss = zero
+    for i in range(n):
+        wk[W_S, i] = P1[i, 0] * e[i, 0] + P1[i, 1] * e[i, 1]  # s_i = bᵀ P_i e_i
+        ss += wk[W_S, i] * wk[W_S, i]
+    inside = ss <= dv[D_D0_SQ]  # dead-zone
+    gate = zero if inside else one
+    for i in range(n):
+        for kk in range(K):
+            wm[M_C, i, kk] = (ri[i, kk] * wk[W_S, i]) * gate  # θ̇_iK = c_iK w_K   (21)
+    for i in range(n):
+        in_w, sw = zero, zero
+        for kk in range(n):
+            wm[M_CU, i, kk] = wm[M_C, i, 2 + kk] * u[kk]
+            in_w += wm[M_CU, i, kk] * Gw[i, kk]
+            sw += Sw[i, kk]
+        inner = -wm[M_C, i, 0] * Gc[i] + in_w  # θ_iᵀ θ̇_i before projection
+        if alpha_live:
+            inner = inner + wm[M_C, i, 1] * Aa[i]
+        wk[W_SQ, i] = Sc[i] + sw
+        wk[W_NORM, i] = np.sqrt(wk[W_SQ, i])
+        dist = clamp_lo(wk[W_NORM, i] - radius, zero)
+        wk[W_D_M, i] = clamp_hi(dist / eps_star, one) if inner > 0 else zero  # (22)-(23)
+        wk[W_COEF, i] = wk[W_D_M, i] * inner / clamp_lo(wk[W_SQ, i], tiny)
+        wk[W_A, i] = one - cp * wk[W_COEF, i]
+        wk[W_BC, i] = -cp * wm[M_C, i, 0]
+        wk[W_BA, i] = cp * wm[M_C, i, 1] if alpha_live else zero
+        # |θ_c + α part|² after the step; Sc holds |θ_c|² + |α|² (the α cross terms below)
+        a_i, bc_i, ba_i = wk[W_A, i], wk[W_BC, i], wk[W_BA, i]
+        wk[W_NSQ, i] = a_i * a_i * Sc[i] + two * a_i * bc_i * Gc[i] + bc_i * bc_i * gg
+        if alpha_live:
+            wk[W_NSQ, i] = wk[W_NSQ, i] + two * a_i * ba_i * Aa[i] + ba_i * ba_i * ff
+    for i in range(n):
+        wk[W_SQ_W, i] = zero
+    for i in range(n):
+        for kk in range(n):
+            if sym:  # (25): ω̇_ik ← ½(ω̇_ik + ω̇_ki)
+                wm[M_P, i, kk] = one - half * cp * wk[W_COEF, i]
+                wm[M_R, i, kk] = -half * cp * wk[W_COEF, kk]
+                wm[M_BW, i, kk] = half * cp * (wm[M_CU, i, kk] + wm[M_CU, kk, i])
+                p_, r_, b_ = wm[M_P, i, kk], wm[M_R, i, kk], wm[M_BW, i, kk]
+                nw = (p_ * p_ * Sw[i, kk] + r_ * r_ * Sw[kk, i] + b_ * b_ * gg + two * p_ * r_ * X[i, kk]
+                      + two * p_ * b_ * Gw[i, kk] + two * r_ * b_ * Gw[kk, i])
+            else:
+                wm[M_P, i, kk] = wk[W_A, i]
+                wm[M_R, i, kk] = zero
+                wm[M_BW, i, kk] = cp * wm[M_CU, i, kk]
+                p_, b_ = wm[M_P, i, kk], wm[M_BW, i, kk]
+                nw = p_ * p_ * Sw[i, kk] + two * p_ * b_ * Gw[i, kk] + b_ * b_ * gg
+            wk[W_SQ_W, i] += nw
+    keep = active
+    smin = one
+    for i in range(n):
+        ns = clamp_lo(wk[W_NSQ, i] + wk[W_SQ_W, i], zero)
+        if not np.isfinite(ns):
+            keep = False
+        nn = np.sqrt(ns)
+        cap = clamp_lo(wk[W_NORM, i], cap0)
+        wk[W_SCALE, i] = cap / clamp_lo(nn, tiny) if nn > cap else one  # discrete projection rescale
+        sc = wk[W_SCALE, i]
+        smin = sc if (i == 0 or sc < smin or sc != sc) else smin  # torch's amin: NaN propagates
+    if keep:  # the step of θ_c and ω, applied by the next pass over θ (theta_pass)
+        for i in range(n):
+            cf[0, i, 0], cf[0, i, 1] = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BC, i]
+            si = smin if sym else wk[W_SCALE, i]
+            for kk in range(n):
+                cf[1 + i, kk, 0], cf[1 + i, kk, 1] = si * wm[M_P, i, kk], si * wm[M_R, i, kk]
+                cf[1 + i, kk, 2] = si * wm[M_BW, i, kk]
+    if keep and alpha_live:
+        for i in range(n):
+            Ai, ab = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BA, i]
+            for j in range(m):
+                al[i, j] = _scale_add(al[i, j], Ai, ab, ft[j])
+    tmax = zero
+    proj = False
+    for i in range(n):
+        sw_i = smin if sym else wk[W_SCALE, i]
+        v = wk[W_SCALE, i] * wk[W_SCALE, i] * wk[W_NSQ, i] + sw_i * sw_i * wk[W_SQ_W, i]
+        t = np.sqrt(clamp_lo(v, zero)) if keep else wk[W_NORM, i]
+        wk[W_THETA, i] = t
+        tmax = t if i == 0 else (t if (t > tmax or t != t) else tmax)
+        proj = proj or wk[W_D_M, i] > 0
+    diag[0] = one if inside else zero
+    diag[1] = one if proj else zero
+    diag[2] = np.sqrt(ss)
+    diag[3] = tmax
+    return keep
+
+
+# ---------------------------------------------------------------------------- baselines
+@njit(**_JIT)
+def slotine_regressor(q, qd, qr_dot, qr_ddot, paper, Y, dv):
+    """``Y (2, 6)`` with ``Y a = M q̈_r + C q̇_r + g`` (``baselines.two_link_regressor``)."""
+    c2, s2 = np.cos(q[1]), np.sin(q[1])
+    c12 = np.cos(q[0] + q[1])
+    gam = c2 if paper else np.cos(q[0])
+    v1, v2, r1, r2 = qr_ddot[0], qr_ddot[1], qr_dot[0], qr_dot[1]
+    zero = dv[D_ZERO]
+    Y[0, 0], Y[0, 1], Y[0, 2], Y[0, 3], Y[0, 4], Y[0, 5] = (
+        v1, c2 * (dv[D_TWO] * v1 + v2) - s2 * (qd[1] * r1 + (qd[0] + qd[1]) * r2), v2, zero, gam, c12)
+    Y[1, 0], Y[1, 1], Y[1, 2], Y[1, 3], Y[1, 4], Y[1, 5] = zero, c2 * v1 + s2 * qd[0] * r1, v1, v2, zero, c12
+
+
+# ---------------------------------------------------------------------------- per-period step statistics
+#: Rows of the statistics arrays (``neurofuzzy.sim.period_stats``): ``sf: (B, 5, P, n)`` float64,
+#: ``si: (B, 3, P, n)`` and ``sc: (B, 3, P)`` int64.
+SF_E_SQ, SF_E_MAX, SF_U_SQ, SF_U_PEAK, SF_THETA = range(5)
+SI_SATURATED, SI_PROJECTING, SI_RESCALED = range(3)
+SC_STEPS, SC_LAW, SC_DEAD_ZONE = range(3)
+
+
+@njit(cache=True, error_model="numpy", boundscheck=False, nogil=True, _nrt=False)  # no fast-math: float64 sums as torch's
+def add_step_stats(sf, si, sc, b, p, n, q, rf, u, sat, law, inside, wk):
+    """Add one counted control step of robot ``b`` to period column ``p``: ``e = q − q_d``,
+    the applied ``u``, ``sat[i]`` (1 where joint i's torque was clipped) and, when ``law``
+    ran, the dead-zone test ``inside`` and the law's per-joint ``d_M``, rescale and ``|θ_i|``
+    from ``wk``."""
+    sc[b, SC_STEPS, p] += 1
+    for i in range(n):
+        e = np.float64(q[i] - rf[0, i])
+        ua = np.float64(u[i])
+        sf[b, SF_E_SQ, p, i] += e * e
+        sf[b, SF_U_SQ, p, i] += ua * ua
+        if abs(e) > sf[b, SF_E_MAX, p, i]:
+            sf[b, SF_E_MAX, p, i] = abs(e)
+        if abs(ua) > sf[b, SF_U_PEAK, p, i]:
+            sf[b, SF_U_PEAK, p, i] = abs(ua)
+        si[b, SI_SATURATED, p, i] += sat[i]
+    if law:
+        sc[b, SC_LAW, p] += 1
+        if inside:
+            sc[b, SC_DEAD_ZONE, p] += 1
+        for i in range(n):
+            if wk[W_D_M, i] > 0:
+                si[b, SI_PROJECTING, p, i] += 1
+            if wk[W_SCALE, i] < 1:
+                si[b, SI_RESCALED, p, i] += 1
+            th = np.float64(wk[W_THETA, i])
+            if th > sf[b, SF_THETA, p, i]:
+                sf[b, SF_THETA, p, i] = th
+
+
+# ---------------------------------------------------------------------------- the address table
+#: The arrays of ``run_packed`` (``ControlStep``'s entry), each given by one row of its address
+#: table ``tab: (len(PACK), 5)`` int64: the address of its first element, then its shape (C order).
+#: ``(name, ndim, dtype)``, dtype ``"f"`` the working one, ``"d"`` float64, ``"i"`` int64, ``"u"``
+#: uint8. ``numba_engine.KernelCall.packed`` writes the table; the arrays it names must outlive
+#: every call.
+PACK = (("iv", 1, "i"), ("xs", 1, "f"), ("cen", 3, "f"), ("slo", 3, "f"), ("wid", 3, "f"), ("gains", 3, "f"),
+        ("bias", 3, "f"), ("P1", 3, "f"), ("ri", 3, "f"), ("kgain", 3, "f"), ("model", 2, "f"), ("plant", 2, "f"),
+        ("dK", 2, "f"), ("dkt", 1, "f"), ("q", 2, "f"), ("qd", 2, "f"), ("ref", 3, "f"), ("sint", 3, "f"),
+        ("rec", 4, "f"), ("diag", 3, "f"), ("w", 1, "f"), ("reason", 1, "i"), ("step_of", 1, "i"), ("wi", 1, "i"),
+        ("pidx", 1, "i"), ("sf", 4, "d"), ("si", 4, "i"), ("sc", 3, "i"), ("frozen", 1, "u"), ("is_sig", 2, "u"),
+        ("mkeys", 1, "i"), ("msig", 2, "d"), ("dline", 4, "f"), ("umax", 2, "f"), ("thc", 3, "f"), ("al", 3, "f"),
+        ("om", 4, "f"), ("integ", 2, "f"), ("a_hat", 2, "f"))
+(S_IV, S_XS, S_CEN, S_SLO, S_WID, S_GAINS, S_BIAS, S_P1, S_RI, S_KGAIN, S_MODEL, S_PLANT, S_DK, S_DKT, S_Q, S_QD,
+ S_REF, S_SINT, S_REC, S_DIAG, S_W, S_REASON, S_STEP_OF, S_WI, S_PIDX, S_SF, S_SI, S_SC, S_FROZEN, S_IS_SIG,
+ S_MKEYS, S_MSIG, S_DLINE, S_UMAX, S_THC, S_AL, S_OM, S_INTEG, S_A_HAT) = range(len(PACK))
+
+
+@intrinsic
+def _pointer(typingctx, addr, like):
+    """The int64 ``addr`` as a pointer to elements of ``like``'s dtype (``like``: an array, or a
+    NumPy scalar type such as ``np.uint8``)."""
+    dtype = like.dtype if isinstance(like, types.Array) else like.instance_type
+    sig = types.CPointer(dtype)(addr, like)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return sig, codegen
+
+
+# The views are made where reference counting is on (``run_packed``): ``carray`` is not
+# compiled without it. They own nothing; the table's arrays do.
+_VIEW = dict(_DRIVER, inline="always")
+
+
+@njit(**_VIEW)
+def view1(tab, k, like):
+    """Row ``k`` of the address table as an array of ``like``'s dtype (``view2`` … ``view4``: of
+    that many dimensions)."""
+    return carray(_pointer(tab[k, 0], like), (tab[k, 1],))
+
+
+@njit(**_VIEW)
+def view2(tab, k, like):
+    return carray(_pointer(tab[k, 0], like), (tab[k, 1], tab[k, 2]))
+
+
+@njit(**_VIEW)
+def view3(tab, k, like):
+    return carray(_pointer(tab[k, 0], like), (tab[k, 1], tab[k, 2], tab[k, 3]))
+
+
+@njit(**_VIEW)
+def view4(tab, k, like):
+    return carray(_pointer(tab[k, 0], like), (tab[k, 1], tab[k, 2], tab[k, 3], tab[k, 4]))
+
+
+# ---------------------------------------------------------------------------- one robot, one segment
+@njit(**_JIT)
+def work_len(n, m, L, kind, alpha_live):
+    """Length of :func:`robot_segment`'s work buffer ``w`` (the sum of the arrays it carves)."""
+    mg = m if kind == ADAPTIVE else 1
+    mf = m if kind == ADAPTIVE and alpha_live else 1
+    ms = m // L if kind == ADAPTIVE and m >= L else 1
+    d = 2 * n
+    return (5 * n + d + 6 * n + 4 + 2 * mg + mf + (PLANT_ROWS + 2 * n) * n + WORK_ROWS * n + 5 * n * (2 + n) + 2 * ms
+            + d * L + 2 * n + 5 * n * n + 3 * n * (1 + n) + 12 + 2 * n + N_DBLS)
+
+
+@njit(**_JIT)
+def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_all, step_all, ref, sint, rec,
+                  diag_rec, plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc_all, al_all, om_all,
+                  kgain, integ, model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi):
+    """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints, controller
+    ``kind``, plant kind ``pk``, ``L`` labels per input: compile-time constants, see
+    :func:`segment_kernels`): torque, recording, the
+    controller's state update (law / integral / estimates), ``nsub`` plant substeps with the
+    torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and is
+    not adapted). The law's step of θ_c and ω is applied by the next step's pass over θ and,
+    for the segment's last step, at its end (see "passes over θ"): θ is up to date when it
+    returns.
+
+    The loop's optional parts, switched at run time (one compiled variant serves runs with and
+    without them; a loop-invariant test per step, no measurable cost): with ``iv[I_STATS]``
+    the per-period statistics of every step into ``sf, si, sc`` (:func:`add_step_stats`; ``pidx[s]`` is the
+    period column of step ``s``); with ``iv[I_MEAS]`` the controller sees the measured state
+    (:func:`neurofuzzy.sim.engines.noise.measure_robot`: keys ``mkeys (B,)``, settings
+    ``msig (3, n)``, delay line ``dline (B, max(delay, 1), 2, n)``), the plant, the record
+    and the statistics the true one; with ``iv[I_SAT]`` the torque is clipped to
+    ``± umax[b]`` (``(1 | B, n)``) before the law and the plant see it.
+
+    ``w: (work_len(n, m, L),)`` (the dtype) and ``wi: (n,)`` int64: work buffers."""
+    m = iv[I_M]
+    d = 2 * n
+    nsteps, k0, rec_every, T_rec, nsub = iv[I_NSTEPS], iv[I_K0], iv[I_REC_EVERY], iv[I_T_REC], iv[I_NSUB]
+    integrator, paper, dist = iv[I_INTEGRATOR], iv[I_PAPER], iv[I_DIST]
+    adapt = iv[I_ADAPT] != 0
+    dt, cp, q_limit, qd_limit = dv[D_DT], dv[D_CP], dv[D_Q_LIMIT], dv[D_QD_LIMIT]
+    zero = dv[D_ZERO]
+    # work arrays: views of the driver's buffers ``w`` (dtype) and ``wi`` (int64), carved in the
+    # order of :func:`work_len`; zeroed, as every robot starts from zeros
+    w[:] = zero
+    wi[:] = 0
+    sat = wi[:n]
+    mg = m if kind == ADAPTIVE else 1
+    mf = m if kind == ADAPTIVE and iv[I_ALPHA_LIVE] else 1
+    ms = m // L if kind == ADAPTIVE and m >= L else 1
+    o = 0
+    q, qd, u, q1, qd1 = w[o:o + n], w[o + n:o + 2 * n], w[o + 2 * n:o + 3 * n], w[o + 3 * n:o + 4 * n], w[o + 4 * n:o + 5 * n]
+    o += 5 * n
+    x, rv, vv, sl, Gc, Sc, Aa = (w[o:o + d], w[o + d:o + d + n], w[o + d + n:o + d + 2 * n], w[o + d + 2 * n:o + d + 3 * n],
+                                 w[o + d + 3 * n:o + d + 4 * n], w[o + d + 4 * n:o + d + 5 * n],
+                                 w[o + d + 5 * n:o + d + 6 * n])
+    o += d + 6 * n
+    diag = w[o:o + 4]
+    o += 4
+    ws = w[o:o + (PLANT_ROWS + 2 * n) * n].reshape((PLANT_ROWS + 2 * n, n))
+    o += (PLANT_ROWS + 2 * n) * n
+    wk = w[o:o + WORK_ROWS * n].reshape((WORK_ROWS, n))
+    o += WORK_ROWS * n
+    wm = w[o:o + 5 * n * (2 + n)].reshape((5, n, 2 + n))
+    o += 5 * n * (2 + n)
+    mu = w[o:o + d * L].reshape((d, L))
+    o += d * L
+    e = w[o:o + 2 * n].reshape((n, 2))
+    o += 2 * n
+    Gw, Sw, X, D, A = (w[o:o + n * n].reshape((n, n)), w[o + n * n:o + 2 * n * n].reshape((n, n)),
+                       w[o + 2 * n * n:o + 3 * n * n].reshape((n, n)), w[o + 3 * n * n:o + 4 * n * n].reshape((n, n)),
+                       w[o + 4 * n * n:o + 5 * n * n].reshape((n, n)))
+    o += 5 * n * n
+    cf = w[o:o + 3 * n * (1 + n)].reshape((1 + n, n, 3))  # the law's pending step of θ (theta_pass)
+    o += 3 * n * (1 + n)
+    Y = w[o:o + 12].reshape((2, 6))
+    o += 12
+    ym = w[o:o + 2 * n].reshape((2, n))  # the measured state
+    o += 2 * n
+    dvr = w[o:o + N_DBLS]  # this robot's copy of ``dv`` where a row has scalars of its own
+    o += N_DBLS
+    # last, the rule-sized arrays: every array above sits at an offset known at compile time
+    g, hp, ft = w[o:o + mg], w[o + mg:o + 2 * mg], w[o + 2 * mg:o + 2 * mg + mf]  # ĝ now, ĝ of the pending step
+    o += 2 * mg + mf
+    stage = w[o:o + 2 * ms].reshape((2, ms))
+    for i in range(n):
+        q[i], qd[i] = q_all[b, i], qd_all[b, i]
+    fz = frozen_all[b] != 0
+    reason, step_of = reason_all[b], step_all[b]
+    cb = b if iv[I_CTRL_BATCHED] else 0
+    lb = b if iv[I_LABELS_BATCHED] else 0
+    if kind == ADAPTIVE or kind == SLOTINE_LI:  # this row's own scalars: d0² or (Λ, K_D, Γ) in kgain[cb, :, 0]
+        for j in range(N_DBLS):
+            dvr[j] = dv[j]
+        dv = dvr
+        if kind == ADAPTIVE:
+            dv[D_D0_SQ] = kgain[cb, 0, 0]
+        else:
+            dv[D_LAM], dv[D_KD], dv[D_GAMMA] = kgain[cb, 0, 0], kgain[cb, 1, 0], kgain[cb, 2, 0]
+    kplant = plant[b if iv[I_PLANT_BATCHED] else 0]
+    if kind == ADAPTIVE:
+        thc, al, om = thc_all[cb], al_all[cb], om_all[cb]
+    else:
+        thc, al, om = thc_all[0], al_all[0], om_all[0]
+    stats_on, meas, sat_on = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0
+    delay, j0 = iv[I_DELAY], iv[I_J0]
+    umax_b = umax[b if iv[I_UMAX_BATCHED] else 0]
+    alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
+    mk = model[b if iv[I_MODEL_BATCHED] else 0]
+    ab = cb if kind == ADAPTIVE else 0  # the adaptive controller's arrays are placeholders otherwise
+    cen_b, slo_b, wid_b = cen[lb], slo[lb], wid[lb]
+    gains_b, bias_b, P1_b, ri_b = gains[ab], bias[ab], P1[ab], ri[ab]
+    sym = iv[I_SYMMETRIC] != 0
+    pend = False  # a step of θ_c, ω left in cf by the law (made with ĝ = hp)
+    for s in range(nsteps):
+        k = k0 + s
+        rf = ref[s]  # (3, n): q_d, q̇_d, q̈_d
+        live = not fz
+        gg = ff = zero
+        # ---- the state the controller sees
+        qc, qdc = q, qd
+        if meas:
+            measure_robot(q, qd, mkeys[b], j0 + k, msig, delay, dline[b], ym)
+            qc, qdc = ym[0], ym[1]
+        # ---- torque
+        if kind == ADAPTIVE:  # layers 1–4 (eqs. 8–12): ĝ, the dot products, u = D⁻¹(F + h); here, not in a
+            # function of its own: a call with its forty array arguments cost ~6 % of the step (numba's
+            # inliner does not take this body)
+            for i in range(n):
+                x[i] = qc[i] * xs[i]
+                x[n + i] = qdc[i] * xs[n + i]
+            firing(x, cen_b, slo_b, wid_b, is_sig, d, L, m, iv[I_NORMALIZE], iv[I_TNORM_MIN], iv[I_PROD_SUMS],
+                   dv[D_NORM_EPS], mu, g, stage, dv)
+            if not adapt:
+                dots_fixed(thc, om, g, n, m, Gc, Gw)
+            elif n == 2 and sym:  # upd a constant in each call, so each inlined loop has no branch
+                if pend:
+                    gg = theta_pass_two(thc, om, hp, g, m, True, cf, Gc, Gw, Sc, Sw, X)
+                else:
+                    gg = theta_pass_two(thc, om, hp, g, m, False, cf, Gc, Gw, Sc, Sw, X)
+            else:
+                gg = theta_pass(thc, om, hp, g, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
+            pend = False
+            if alpha_live:  # f̃ = √(ĝ(1 − ĝ)) into ft, for the law too
+                for j in range(m):
+                    ft[j] = np.sqrt(clamp_lo(g[j] * (dv[D_ONE] - g[j]), zero))
+                    ff += ft[j] * ft[j]
+                for i in range(n):
+                    Aa[i] = _dot(al[i], ft, m)
+                    if adapt:
+                        Sa = zero
+                        for j in range(m):
+                            Sa += al[i, j] * al[i, j]
+                        Sc[i] += Sa  # |θ_c|² + |α|²: the law only needs their sum
+            for i in range(n):
+                e[i, 0] = qc[i] - rf[0, i]
+                e[i, 1] = qdc[i] - rf[1, i]
+                h = rf[2, i] - (gains_b[i, 0] * e[i, 0] + gains_b[i, 1] * e[i, 1])
+                rv[i] = (Gc[i] - Aa[i] if alpha_live else Gc[i]) + h
+                for kk in range(n):
+                    D[i, kk] = Gw[i, kk] + bias_b[i, kk]
+            gain_solve(D, rv, u, n, dv[D_RCOND], dv[D_TINY], A, dv)
+        elif kind == PID:  # u = −K_p e − K_v ė − K_i ∫e
+            for i in range(n):
+                u[i] = (-kgain[cb, 0, i] * (qc[i] - rf[0, i]) - kgain[cb, 1, i] * (qdc[i] - rf[1, i])
+                        - kgain[cb, 2, i] * integ[cb, i])
+        elif kind == COMPUTED_TORQUE:  # u = M̂(q) v + ĉ + ĝ, v = q̈_d − k_p e − k_v ė − k_i ∫e
+            for i in range(n):
+                vv[i] = (rf[2, i] - kgain[cb, 0, i] * (qc[i] - rf[0, i]) - kgain[cb, 1, i] * (qdc[i] - rf[1, i])
+                         - kgain[cb, 2, i] * integ[cb, i])
+            for i in range(n):
+                ws[R_Q, i], ws[R_QD, i] = qc[i], qdc[i]
+            plant_terms(iv[I_MODEL_KIND], mk, iv[I_MODEL_PAPER], n, ws, R_Q, R_QD, dv)
+            for i in range(n):
+                acc_u = ws[R_H, i]
+                for j in range(n):
+                    acc_u += ws[R_M + i, j] * vv[j]
+                u[i] = acc_u
+        else:  # SLOTINE_LI: q̇_r = q̇_d − Λe, s = ė + Λe, u = Y â − K_D s
+            lam = dv[D_LAM]
+            for i in range(2):
+                ei, edi = qc[i] - rf[0, i], qdc[i] - rf[1, i]
+                vv[i] = rf[1, i] - lam * ei  # q̇_r
+                x[i] = rf[2, i] - lam * edi  # q̈_r
+                sl[i] = edi + lam * ei
+            slotine_regressor(qc, qdc, vv, x, iv[I_MODEL_PAPER], Y, dv)
+            for i in range(2):
+                acc_u = zero
+                for j in range(6):
+                    acc_u += Y[i, j] * a_hat[cb, j]
+                u[i] = acc_u - dv[D_KD] * sl[i]
+        u_fin = True
+        for i in range(n):
+            u_fin = u_fin and np.isfinite(u[i])
+        bad_u = (not u_fin) and not fz
+        active = not (fz or bad_u)
+        if not active:
+            u[:] = zero
+        if sat_on:  # the torque the plant receives: |u_i| ≤ u_max,i
+            for i in range(n):
+                lim = umax_b[i]
+                sat[i] = 0
+                if u[i] > lim:
+                    u[i], sat[i] = lim, 1
+                elif u[i] < -lim:
+                    u[i], sat[i] = -lim, 1
+        # ---- record sample k / rec_every of each robot-major (B, T, ...) field
+        rec_now = k % rec_every == 0
+        at = k // rec_every
+        if rec_now:
+            for i in range(n):
+                rec[b, 0, at, i], rec[b, 1, at, i] = q[i], qd[i]
+                rec[b, 2, at, i], rec[b, 3, at, i] = rf[0, i], rf[1, i]
+                rec[b, 4, at, i] = u[i]
+                rec[b, 5, at, i], rec[b, 6, at, i] = q[i] - rf[0, i], qd[i] - rf[1, i]
+        # ---- the controller's state update over the control period
+        if adapt:
+            if kind == ADAPTIVE:
+                pend = adaptive_law(n, m, iv, dv, P1_b, ri_b, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa,
+                                    gg, ff, active, diag, wk, wm, cf)
+                g, hp = hp, g
+                if rec_now:
+                    for j in range(4):
+                        diag_rec[b, j, at] = diag[j]
+            elif kind == SLOTINE_LI:  # â ← â − dt Γ Yᵀ s
+                ok = active
+                for j in range(6):
+                    v = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
+                    vv_ok = np.isfinite(v)
+                    ok = ok and vv_ok
+                if ok:
+                    for j in range(6):
+                        a_hat[cb, j] = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
+            elif active:  # PID / computed torque: ∫e ← ∫e + dt e
+                for i in range(n):
+                    integ[cb, i] = integ[cb, i] + cp * (qc[i] - rf[0, i])
+        if stats_on and live:
+            add_step_stats(sf, si, sc, b, pidx[s], n, q, rf, u, sat, adapt and kind == ADAPTIVE, diag[0] != 0, wk)
+        # ---- plant: zero-order hold over the substeps, then the divergence check
+        if nsub == 0:  # ControlStep: no plant
+            if bad_u:
+                fz, reason, step_of = True, DIV_NONFINITE_TORQUE, k
+            continue
+        for i in range(n):
+            q1[i], qd1[i] = q[i], qd[i]
+        for j in range(nsub):
+            plant_step(pk, kplant, paper, dist, dK, dkt, n, integrator, q1, qd1, u, sint, s, j, dt, ws, dv)
+        bad_x = False
+        over = False
+        for i in range(n):
+            bad_x = bad_x or not (np.isfinite(q1[i]) and np.isfinite(qd1[i]))
+            over = over or abs(q1[i]) > q_limit or abs(qd1[i]) > qd_limit
+        new = DIV_NONFINITE_STATE if bad_x else (DIV_STATE_LIMIT if over else DIV_NONE)
+        if bad_u:
+            new = DIV_NONFINITE_TORQUE
+        if fz:
+            new = DIV_NONE
+        if new > 0:
+            fz, reason, step_of = True, new, k
+        elif not fz:
+            for i in range(n):
+                q[i], qd[i] = q1[i], qd1[i]
+    if pend:  # the last step of θ (its dot products are not needed)
+        if n == 2 and sym:
+            theta_pass_two(thc, om, hp, hp, m, True, cf, Gc, Gw, Sc, Sw, X)
+        else:
+            theta_pass(thc, om, hp, hp, n, m, sym, True, cf, Gc, Gw, Sc, Sw, X)
+    for i in range(n):
+        q_all[b, i], qd_all[b, i] = q[i], qd[i]
+    frozen_all[b] = 1 if fz else 0
+    reason_all[b], step_all[b] = reason, step_of
+
+
+def _make_segment(n, kind, pk, L):
+    """The drivers of one (joints, controller kind, plant kind, labels):
+    :func:`robot_segment` is compiled with them as constants, so loops over joints unroll
+    and the branches of the other kinds fold away."""
+
+    @njit(parallel=True, **_DRIVER)
+    def run_parallel(b0, b1, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
+                     cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat, pidx, sf, si,
+                     sc, mkeys, msig, dline, umax):
+        """:func:`robot_segment` for robots ``b0 .. b1 − 1``, spread over numba's threads."""
+        nw = work_len(n, iv[I_M], L, kind, iv[I_ALPHA_LIVE])
+        for b in prange(b0, b1):
+            w = np.empty(nw, q.dtype)
+            wi = np.empty(n, np.int64)
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec,
+                          plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ,
+                          model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi)
+
+    @njit(**_DRIVER)
+    def run_serial(b0, b1, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
+                   cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat, pidx, sf, si, sc,
+                   mkeys, msig, dline, umax):
+        """:func:`robot_segment` for robots ``b0 .. b1 − 1`` on the calling thread."""
+        w = np.empty(work_len(n, iv[I_M], L, kind, iv[I_ALPHA_LIVE]), q.dtype)
+        wi = np.empty(n, np.int64)
+        for b in range(b0, b1):
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec,
+                          plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ,
+                          model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi)
+
+    @njit(**_DRIVER)
+    def run_packed(dv, tab, q_in, qd_in, q_ref, qd_ref, qdd_ref):
+        """One control period of every robot with no plant (``ControlStep``), on the calling
+        thread, from few arguments (each array argument of a call from Python costs about
+        0.1 µs to unbox): ``dv`` (the working dtype's scalars), the address table ``tab``
+        (:data:`PACK`) of every other array, and the addresses of the state ``q, q̇: (B, n)`` and
+        of the reference ``(n,)`` each (C-contiguous, of the working dtype: the caller checks).
+
+        The state and the reference are copied in; a NaN or infinite entry among them makes it
+        return their count before anything is changed. Else it runs :func:`robot_segment` (the
+        same compiled code as :func:`run_serial`) and returns 0; a robot whose torque came out
+        non-finite gets ``u = NaN`` in the record and is not frozen (the next call starts
+        afresh)."""
+        q, qd, ref = view2(tab, S_Q, dv), view2(tab, S_QD, dv), view3(tab, S_REF, dv)
+        B = q.shape[0]
+        qi, qdi = carray(_pointer(q_in, dv), (B, n)), carray(_pointer(qd_in, dv), (B, n))
+        r0, r1, r2 = carray(_pointer(q_ref, dv), (n,)), carray(_pointer(qd_ref, dv), (n,)), carray(_pointer(qdd_ref, dv), (n,))
+        bad = 0
+        for b in range(B):
+            for i in range(n):
+                bad += (not np.isfinite(qi[b, i])) + (not np.isfinite(qdi[b, i]))
+        for i in range(n):
+            bad += (not np.isfinite(r0[i])) + (not np.isfinite(r1[i])) + (not np.isfinite(r2[i]))
+        if bad:
+            return bad
+        for b in range(B):
+            for i in range(n):
+                q[b, i], qd[b, i] = qi[b, i], qdi[b, i]
+        for i in range(n):
+            ref[0, 0, i], ref[0, 1, i], ref[0, 2, i] = r0[i], r1[i], r2[i]
+        iv = view1(tab, S_IV, tab)
+        frozen, reason, step_of = view1(tab, S_FROZEN, np.uint8), view1(tab, S_REASON, tab), view1(tab, S_STEP_OF, tab)
+        rec = view4(tab, S_REC, dv)
+        for b in range(B):
+            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref,
+                          view3(tab, S_SINT, dv), rec, view3(tab, S_DIAG, dv), view2(tab, S_PLANT, dv),
+                          view2(tab, S_DK, dv), view1(tab, S_DKT, dv), view1(tab, S_XS, dv),
+                          view3(tab, S_CEN, dv), view3(tab, S_SLO, dv), view3(tab, S_WID, dv),
+                          view2(tab, S_IS_SIG, np.uint8), view3(tab, S_GAINS, dv), view3(tab, S_BIAS, dv),
+                          view3(tab, S_P1, dv), view3(tab, S_RI, dv), view3(tab, S_THC, dv), view3(tab, S_AL, dv),
+                          view4(tab, S_OM, dv), view3(tab, S_KGAIN, dv), view2(tab, S_INTEG, dv),
+                          view2(tab, S_MODEL, dv), view2(tab, S_A_HAT, dv), view1(tab, S_PIDX, tab),
+                          view4(tab, S_SF, np.float64), view4(tab, S_SI, tab), view3(tab, S_SC, tab),
+                          view1(tab, S_MKEYS, tab), view2(tab, S_MSIG, np.float64), view4(tab, S_DLINE, dv),
+                          view2(tab, S_UMAX, dv), view1(tab, S_W, dv), view1(tab, S_WI, tab))
+            if reason[b] == DIV_NONFINITE_TORQUE:  # a singular gain: u = NaN, as on_singular="nan"
+                for i in range(n):
+                    rec[b, 4, 0, i] = dv[D_NAN]
+                frozen[b], reason[b], step_of[b] = 0, DIV_NONE, -1
+        return 0
+
+    return run_parallel, run_serial, run_packed
+
+
+_made: dict[tuple[int, int, int, int], tuple] = {}
+
+
+def segment_kernels(n: int, kind: int, plant_kind: int, L: int = 1) -> tuple:
+    """``(run_parallel, run_serial, run_packed)`` for ``n`` joints, a controller kind, a plant kind and ``L``
+    labels per input (the adaptive controller's; 1 for the others).
+
+    ``run_parallel(b0, b1, iv, dv, …)`` runs :func:`robot_segment` for robots ``b0 .. b1 − 1``
+    spread over numba's threads; ``run_serial`` on the calling thread; ``run_packed`` is
+    ``ControlStep``'s entry (compiled on its first call only). Each combination is
+    compiled on first use (numba caches it on disk: about 10–30 s once per machine)."""
+    key = (int(n), int(kind), int(plant_kind), int(L))
+    if key not in _made:
+        _made[key] = _make_segment(*key)
+    return _made[key]

@@ -1,0 +1,522 @@
+"""The CPU engine (``simulate(..., engine="numba")``): robot-major numba kernels.
+
+The torch engines advance all ``B`` robots one control period at a time, so every period
+streams each robot's adapted parameters (1536 numbers for the paper's 256 rules) through
+memory several times. Robots are independent, so the loops can be swapped:
+:mod:`neurofuzzy.sim.engines.kernels` runs a whole segment of control periods for one robot
+before it moves to the next, and the robot's parameters stay in cache. Robots are spread
+over numba's threads (``prange``; at most ``torch.get_num_threads()``, and one thread per
+``MIN_ROBOTS_PER_THREAD`` robots). The kernels are compiled on first use and cached on
+disk by numba (``cache=True``; ``NUMBA_CACHE_DIR`` moves the cache).
+
+Scope (:meth:`NumbaEngine.unsupported_reason` names what is outside it):
+
+- controllers: :class:`~neurofuzzy.AdaptiveFuzzyController` (one error rule per joint,
+  Sigmoid/Gaussian labels, product or min t-norm, ``on_singular="nan"``),
+  :class:`~neurofuzzy.PDController`, :class:`~neurofuzzy.PIDController`,
+  :class:`~neurofuzzy.ComputedTorqueController` (model a ``TwoLinkArm`` or ``PlanarArm``),
+  :class:`~neurofuzzy.SlotineLiController`, and a :class:`~neurofuzzy.ControllerBank` of them;
+- plants: :class:`~neurofuzzy.TwoLinkArm` (both presets) and :class:`~neurofuzzy.PlanarArm`
+  of any n, with no disturbance or a :class:`~neurofuzzy.FrictionDisturbance` (the paper's
+  among them);
+- every integrator; float32 and float64; a reference shared by all robots; the CPU;
+- the per-period statistics (``stats_period``), the measurement model (``measurement``) and
+  torque saturation (``u_max``), switched at run time in the same compiled kernels (``extras``
+  only says whether their arrays are passed; placeholders otherwise).
+
+Agreement: float64 runs agree with the eager engine to ~1e-12 (the summation order differs,
+and ``ĝ`` is normalised by the product of the per-input label sums).
+
+Shape symbols: ``B`` robots, ``n`` joints, ``d = 2n``, ``L`` labels, ``m`` rules, ``T``
+recorded samples, ``S`` control periods in a segment.
+"""
+from __future__ import annotations
+
+import contextlib
+import itertools
+import math
+
+import numba
+import numpy as np
+import torch
+
+from ...control.baselines import (
+    ComputedTorqueController,
+    ControllerBank,
+    PDController,
+    PIDController,
+    SlotineLiController,
+)
+from ...control.controller import AdaptiveFuzzyController
+from ...errors import ConfigError
+from ...plants.arms import PlanarArm, TwoLinkArm
+from ...plants.disturbances import FrictionDisturbance, NoDisturbance
+from ..metrics import period_index
+from ..period_stats import PeriodStats
+from ..trajectories import QuinticTrajectory, SinusoidTrajectory
+from .base import RECORD, Engine, Problem, SimulationResult, finish, fire_due
+from .jit import LazyModule
+from .torch_fused import direct_labels
+
+K = LazyModule("kernels")  # the numba kernels, loaded when a run first needs them
+
+__all__ = ["NumbaEngine", "KernelCall", "DIAGNOSTICS", "controller_unsupported_reason"]
+
+#: Control periods per kernel call: at most SEGMENT, and about SEGMENT_ROBOT_STEPS robot-steps
+#: (a second or two here), since Ctrl-C and progress are seen only between calls.
+SEGMENT = 1000
+SEGMENT_ROBOT_STEPS = 4_000_000
+MIN_ROBOTS_PER_THREAD = 32  # below this a second thread costs more than it brings
+DIAGNOSTICS = ("in_dead_zone", "projecting", "s_norm", "theta_norm")  # the adaptive law's, (T, B)
+MAX_LABELS = 64
+
+
+def _np(x: torch.Tensor) -> np.ndarray:
+    """A NumPy view of a CPU tensor (shares memory: in-place kernel writes reach the tensor)."""
+    x = x.detach()
+    if x.dtype == torch.bool:
+        x = x.view(torch.uint8)
+    return x.numpy()
+
+
+def _rows(x: torch.Tensor, item_dims: int) -> tuple[np.ndarray, int]:
+    """``(1 | B, *item)`` contiguous copy and whether it is per robot."""
+    batched = x.dim() > item_dims
+    x = x.detach().cpu().contiguous()
+    return np.ascontiguousarray(x.reshape(-1, *x.shape[x.dim() - item_dims:]).numpy()), int(batched)
+
+
+def plant_constants(robot, dtype) -> tuple[int, np.ndarray, int]:
+    """``(kind, constants (1 | B, W), batched)`` of a plant or a model robot."""
+    if type(robot) is TwoLinkArm:
+        k = robot.closed_form_constants()
+        consts = [k[name] for name in K.TWO_LINK_KEYS]
+        kind = K.TWO_LINK
+    else:
+        consts = [x for name in ("masses", "lengths", "armature") for x in getattr(robot, name).unbind(-1)]
+        consts.append(robot.g0)
+        kind = K.CHAIN
+    arr = torch.stack(torch.broadcast_tensors(*[torch.as_tensor(c) for c in consts]), -1).to(dtype)
+    batched = int(arr.dim() == 2)
+    return kind, np.ascontiguousarray(arr.reshape(-1, arr.shape[-1]).numpy()), batched
+
+
+def _robot_reason(robot, what="robot") -> str | None:
+    if type(robot) not in (TwoLinkArm, PlanarArm):
+        return f"{what} must be a TwoLinkArm or a PlanarArm, got {type(robot).__name__}"
+    return None
+
+
+def _disturbance_reason(robot) -> str | None:
+    dist = robot.disturbance
+    if type(dist) is NoDisturbance:
+        return None
+    if isinstance(dist, FrictionDisturbance):
+        if dist.time_gain.shape != (robot.n,) or dist.velocity_gain.dim() != 2:
+            return f"the disturbance's gains must be shared, (n, n) and (n,), for n = {robot.n}"
+        return None
+    return f"disturbance must be none or a FrictionDisturbance (the paper's is one), got {type(dist).__name__}"
+
+
+def _members(controller) -> list[tuple[slice, object]]:
+    if type(controller) is ControllerBank:
+        return list(zip(controller.slices, controller.members))
+    return [(slice(None), controller)]
+
+
+def controller_unsupported_reason(c, B: int, adapt: bool, n: int, dtype) -> str | None:
+    """Why the kernels cannot run controller ``c`` for ``B`` robots of ``n`` joints (``None`` when they can)."""
+    t = type(c)
+    if t is AdaptiveFuzzyController:
+        if c.on_singular != "nan":
+            return "controller.on_singular must be 'nan' (the 'raise' policy needs a check per step)"
+        if c.implication.num_error_rules != 1:
+            return "only one error rule per joint (m_e = 1)"
+        if c.n != n:
+            return f"controller has n = {c.n} joints, robot n = {n}"
+        bs = tuple(c.batch_shape)
+        if bs not in ((), (B,)) or (adapt and bs != (B,)):
+            return f"controller batch_shape must be (B,) = ({B},){'' if adapt else ' or ()'}, got {bs}"
+        rm = c.rule_matching
+        labels = direct_labels(rm.membership)
+        if labels is None:
+            return "memberships must be Sigmoid/Gaussian label sets (the paper's)"
+        if tuple(labels[0].shape[:-2]) not in ((), (B,)):
+            return f"membership batch_shape must be () or (B,), got {tuple(labels[0].shape[:-2])}"
+        if not 1 <= labels[0].shape[-1] <= MAX_LABELS:
+            return f"needs 1 to {MAX_LABELS} labels per input, got {labels[0].shape[-1]}"
+        if rm.tnorm not in ("product", "min"):
+            return f"t-norm must be 'product' or 'min', got {rm.tnorm!r}"
+        for name, x in (("theta_c", c.implication.theta_c), ("alpha", c.implication.alpha),
+                        ("omega", c.defuzzification.omega)):
+            if x.dtype != dtype or x.device.type != "cpu" or not x.is_contiguous():
+                return f"controller parameter {name} must be a contiguous CPU {dtype} tensor"
+        return None
+    if t in (PDController, PIDController, ComputedTorqueController, SlotineLiController):
+        if t is ComputedTorqueController:
+            why = _robot_reason(c.model, "the computed-torque model")
+            if why is not None:
+                return why
+            if c.model.n != n or tuple(c.model.batch_shape) not in ((), (B,)):
+                return f"the computed-torque model must have n = {n} and batch_shape () or (B,) = ({B},)"
+        if t is SlotineLiController and n != 2:
+            return "the Slotine–Li regressor is two-link only"
+        state = {PIDController: "integral", ComputedTorqueController: "integral", SlotineLiController: "a_hat"}
+        for name, x in c.named_buffers(recurse=False):
+            if x.dtype != dtype or x.device.type != "cpu":
+                return f"{t.__name__}.{name} must be a CPU {dtype} tensor"
+            lead = tuple(x.shape[:-1])
+            if lead not in ((), (B,)):
+                return f"{t.__name__}.{name} must have shape (n,) or (B, n) = ({B}, {n}), got {tuple(x.shape)}"
+            integrates = t is not SlotineLiController and bool((getattr(c, "ki", torch.zeros(1)) != 0).any())
+            if adapt and name == state.get(t) and lead != (B,) and (t is SlotineLiController or integrates):
+                return f"adapting {t.__name__} needs one state row per robot: batch_shape (B,) = ({B},)"
+        return None
+    return (f"controller must be an AdaptiveFuzzyController, PD/PID, computed-torque or Slotine–Li "
+            f"controller (or a ControllerBank of them), got {t.__name__}")
+
+
+class KernelCall:
+    """The kernel arguments of one controller over its robots: built once, then
+    :meth:`run` advances a segment. Used by :class:`NumbaEngine` (one per member of a bank)
+    and by :class:`~neurofuzzy.sim.control_step.ControlStep`.
+
+    Shape: the state arrays ``q, qd: (B, n)``, ``frozen: (B,)`` uint8, ``reason, step_of: (B,)``
+    int64 and the records ``rec: (B, 7, T, n)``, ``diag: (B, 4, T | 1)`` are NumPy views of
+    the caller's storage, rows of this controller only; so are the statistics
+    ``stats = (pidx (S,) int64, sf (B, 5, P, n) float64, si (B, 3, P, n), sc (B, 3, P) int64)``
+    (``extras`` only; ``kernels.SF_*``, ``SI_*``, ``SC_*`` name the rows), and
+    ``loop = (mkeys (B,) int64, msig (3, n) float64, dline (B, max(k, 1), 2, n), umax (1 | B, n))``
+    of the measurement model and the torque limits (``extras`` only; see ``kernels.robot_segment``).
+    """
+
+    def __init__(self, controller, robot, *, n: int, dtype: torch.dtype, integrator: str, dt: float,
+                 control_period: float, n_sub: int, adapt: bool, q_limit: float, qd_limit: float,
+                 rows: slice = slice(None), extras: bool = False):
+        self.controller, self.dtype, self.adapt, self.rows = controller, dtype, bool(adapt), rows
+        self.np_dtype = np.float32 if dtype == torch.float32 else np.float64
+        real = self.np_dtype
+        self.dbl = dict.fromkeys(K.DBLS, 0.0)
+        self.dbl.update(dt=dt, cp=control_period, q_limit=q_limit, qd_limit=qd_limit, tiny=torch.finfo(dtype).tiny,
+                        zero=0.0, half=0.5, one=1.0, two=2.0, six=6.0, nan=math.nan)
+        self.ints = dict.fromkeys(K.INTS, 0)
+        self.ints.update(n=n, nsub=n_sub, integrator=K.INTEGRATOR_CODES[integrator], adapt=int(adapt),
+                         rec_every=1)
+        self.stages = K.STAGES[integrator]
+        one = np.zeros((1, 1), real)
+        # every kernel argument exists (of its type); unused ones are 1-row placeholders
+        self.arrays = dict(xs=np.ones(2 * n, real), cen=np.zeros((1, 1, 1), real), slo=np.zeros((1, 1, 1), real),
+                           wid=np.ones((1, 1, 1), real), is_sig=np.zeros((1, 1), np.uint8),
+                           gains=np.zeros((1, n, 2), real), bias=np.zeros((1, n, n), real),
+                           P1=np.zeros((1, n, 2), real), ri=np.zeros((1, n, 2 + n), real),
+                           thc=np.zeros((1, 1, 1), real), al=np.zeros((1, 1, 1), real),
+                           om=np.zeros((1, 1, 1, 1), real), kgain=np.zeros((1, 3, n), real),
+                           integ=np.zeros((1, n), real), model=one, a_hat=np.zeros((1, 6), real))
+        self._controller_arrays(controller)
+        self.set_robot(robot)
+        self.kernels = K.segment_kernels(n, self.ints["kind"], self.ints["plant_kind"],
+                                         self.ints["L"] if self.ints["kind"] == K.ADAPTIVE else 1)
+        # placeholders of the statistics when they are off (never written)
+        self.no_stats = (np.zeros(1, np.int64), np.zeros((1, 5, 1, n)), np.zeros((1, 3, 1, n), np.int64),
+                         np.zeros((1, 3, 1), np.int64))
+        self.no_loop = (np.zeros(1, np.int64), np.zeros((3, n)), np.zeros((1, 1, 2, n), self.np_dtype),
+                        np.zeros((1, n), self.np_dtype))
+
+    def _controller_arrays(self, c) -> None:
+        a, i, d, real = self.arrays, self.ints, self.dbl, self.dtype
+        t = type(c)
+        if t is AdaptiveFuzzyController:
+            rm = c.rule_matching
+            centre, slope, width, is_sig = direct_labels(rm.membership)
+            a["cen"], i["labels_batched"] = _rows(centre.to(real), 2)
+            a["slo"], _ = _rows(slope.to(real), 2)
+            a["wid"], _ = _rows(width.to(real), 2)
+            a["is_sig"] = np.ascontiguousarray(is_sig.reshape(-1, *is_sig.shape[-2:])[0].to(torch.uint8).numpy())
+            a["xs"] = np.ascontiguousarray(torch.as_tensor(c.input_layer.x_scale).to(real).expand(2 * c.n).numpy())
+            a["gains"], i["ctrl_batched"] = _rows(c.implication.gains.detach()[..., 0, :].to(real), 2)
+            a["bias"], _ = _rows(c.defuzzification.bias.to(real), 2)
+            a["P1"], _ = _rows(c.P[..., 1, :].to(real), 2)
+            a["ri"], _ = _rows(c.r_inv.to(real), 2)
+            # θ: the controller's own storage, updated in place
+            a["thc"] = _np(c.implication.theta_c).reshape(-1, c.n, c.m)
+            a["al"] = _np(c.implication.alpha).reshape(-1, c.n, c.m)
+            a["om"] = _np(c.defuzzification.omega).reshape(-1, c.n, c.n, c.m)
+            L = centre.shape[-1]
+            i.update(kind=K.ADAPTIVE, L=L, m=c.m, normalize=int(bool(rm.normalize)), tnorm_min=int(rm.tnorm == "min"),
+                     prod_sums=int(rm.tnorm == "product" and bool(rm.normalize)), symmetric=int(bool(c.symmetric)),
+                     alpha_live=int(bool((c.r_inv[..., 1] != 0).any()) or bool((c.implication.alpha != 0).any())))
+            d.update(radius=c.radius, eps_star=c.eps_star, cap=c.radius + c.eps_star,
+                     rcond=c.rcond, norm_eps=float(rm.eps if rm.eps is not None else torch.finfo(real).tiny))
+            # d0 (one number or one per element): d0² in kgain[·, 0, 0], one row per controller row
+            d0 = torch.as_tensor(c.d0, dtype=torch.float64).expand(c.batch_shape)
+            a["kgain"] = np.ascontiguousarray((d0 * d0).to(real).reshape(-1, 1, 1).expand(-1, 3, c.n).numpy())
+            return
+        if t in (PDController, PIDController, ComputedTorqueController):
+            ki = c.ki if t is not PDController else torch.zeros_like(c.kp)
+            gains = torch.stack(torch.broadcast_tensors(c.kp, c.kv, ki), -2)  # (*, 3, n)
+            a["kgain"], i["ctrl_batched"] = _rows(gains.to(real), 2)
+            i["kind"] = K.PID
+            a["integ"] = np.zeros((a["kgain"].shape[0], a["kgain"].shape[-1]), self.np_dtype)  # PD: z = 0
+            if t is not PDController:
+                a["integ"] = _np(c.integral).reshape(-1, c.integral.shape[-1])
+                i["ctrl_batched"] = int(c.integral.dim() > 1 or i["ctrl_batched"])
+                if c.integral.dim() == 1 and self.adapt:  # shared z, k_i = 0 (checked): nothing to integrate
+                    i["adapt"] = 0
+            if t is ComputedTorqueController:
+                i["kind"] = K.COMPUTED_TORQUE
+                i["model_kind"], a["model"], i["model_batched"] = plant_constants(c.model, real)
+                i["model_paper"] = int(getattr(c.model, "preset", None) == "paper")
+            return
+        # Slotine–Li: â is the controller's own buffer (updated in place); (Λ, K_D, Γ) per row in kgain[·, :, 0]
+        a["a_hat"] = _np(c.a_hat).reshape(-1, 6)
+        i.update(kind=K.SLOTINE_LI, ctrl_batched=int(c.a_hat.dim() > 1), model_paper=int(c.preset == "paper"))
+        gains = torch.stack(torch.broadcast_tensors(c.lam, c.kd, c.gamma), -2)  # (*, 3, 1)
+        gains = gains.expand(*c.a_hat.shape[:-1], 3, 2).to(real).reshape(-1, 3, 2)  # two-link only
+        a["kgain"] = np.ascontiguousarray(gains.numpy())
+
+    def set_robot(self, robot) -> None:
+        """(Re)read the plant's constants (rows ``self.rows`` of a batched plant): at set-up and
+        after an event changed them. ``None``: no plant (``ControlStep``, ``n_sub = 0``)."""
+        i, n = self.ints, self.ints["n"]
+        if robot is None:
+            i.update(plant_kind=K.CHAIN, plant_batched=0, paper=0, dist=0)
+            self.plant = np.zeros((1, 3 * n + 1), self.np_dtype)
+            self.dK, self.dkt = np.zeros((n, n), self.np_dtype), np.zeros(n, self.np_dtype)
+            return
+        why = _robot_reason(robot) or _disturbance_reason(robot)
+        if why is not None:
+            raise ConfigError(f"engine='numba' does not support the robot (after an event changed it?): {why}; "
+                              f"use engine='eager'")
+        i["plant_kind"], plant, i["plant_batched"] = plant_constants(robot, self.dtype)
+        self.plant = np.ascontiguousarray(plant[self.rows]) if i["plant_batched"] else plant
+        i["paper"] = int(getattr(robot, "preset", None) == "paper")
+        dist = robot.disturbance
+        i["dist"] = int(isinstance(dist, FrictionDisturbance))
+        if i["dist"]:
+            self.dK = np.ascontiguousarray(dist.velocity_gain.detach().to(self.dtype).numpy())
+            self.dkt = np.ascontiguousarray(dist.time_gain.detach().to(self.dtype).numpy())
+        else:
+            self.dK, self.dkt = np.zeros((n, n), self.np_dtype), np.zeros(n, self.np_dtype)
+
+    def written(self) -> list[torch.Tensor]:
+        """The controller's tensors this call updates in place."""
+        return written_by_kernel(self.controller)
+
+    def iv_dv(self, **ints) -> tuple[np.ndarray, np.ndarray]:
+        vals = dict(self.ints, **ints)
+        return (np.array([vals[k] for k in K.INTS], np.int64),
+                np.array([self.dbl[k] for k in K.DBLS], self.np_dtype))
+
+    def run(self, iv, dv, state: tuple, ref, sint, rec, diag, threads: int | None = None,
+            stats: tuple | None = None, loop: tuple | None = None) -> None:
+        """Advance robots ``0 .. len(q) − 1`` of ``state = (q, qd, frozen, reason, step_of)``
+        (``stats``, ``loop``: see the class docstring; ``None``: none).
+
+        ``threads``: run the ``prange`` kernel on that many of numba's threads (the same
+        compiled ``robot_segment`` for any split, so results do not depend on it); 1 or
+        ``None``: the serial kernel on this thread."""
+        a = self.arrays
+        args = (iv, dv, *state, ref, sint, rec, diag, self.plant, self.dK, self.dkt, a["xs"], a["cen"], a["slo"],
+                a["wid"], a["is_sig"], a["gains"], a["bias"], a["P1"], a["ri"], a["thc"], a["al"], a["om"],
+                a["kgain"], a["integ"], a["model"], a["a_hat"], *(stats or self.no_stats), *(loop or self.no_loop))
+        B = state[0].shape[0]
+        run_parallel, run_serial, _ = self.kernels
+        if threads is not None and threads > 1:
+            numba.set_num_threads(threads)
+            run_parallel(0, B, *args)
+        else:  # one thread: no parallel region to open
+            run_serial(0, B, *args)
+
+    def packed(self, B: int) -> tuple[tuple, dict]:
+        """``ControlStep``'s leading arguments of ``kernels.run_packed`` for ``B`` robots, one
+        control period and no plant: ``(args, views)``, ``args = (dv, tab)`` with the address
+        table ``tab`` (``kernels.PACK``), ``views`` every array the table points at, by name
+        (``q``, ``rec``, ``diag``, …; the caller keeps them alive). The controller's constants
+        are copies; θ, the integral and the estimates its own storage."""
+        a, i, n, real = self.arrays, self.ints, self.ints["n"], self.np_dtype
+        L = i["L"] if i["kind"] == K.ADAPTIVE else 1
+        iv, dv = self.iv_dv(k0=0, nsteps=1, rec_every=1, T_rec=1)
+        views = {name: (x if name in ("thc", "al", "om", "integ", "a_hat") else x.copy()) for name, x in a.items()}
+        views.update(iv=iv, plant=self.plant.copy(), dK=self.dK.copy(), dkt=self.dkt.copy(), q=np.zeros((B, n), real),
+                     qd=np.zeros((B, n), real), ref=np.zeros((1, 3, n), real), sint=np.zeros((1, 1, 1), real),
+                     rec=np.zeros((B, len(RECORD), 1, n), real), diag=np.zeros((B, len(DIAGNOSTICS), 1), real),
+                     w=np.zeros(K.work_len(n, i["m"], L, i["kind"], i["alpha_live"]), real),
+                     reason=np.zeros(B, np.int64), step_of=np.full(B, -1, np.int64), wi=np.zeros(n, np.int64),
+                     pidx=self.no_stats[0], sf=self.no_stats[1], si=self.no_stats[2], sc=self.no_stats[3],
+                     frozen=np.zeros(B, np.uint8), mkeys=self.no_loop[0], msig=self.no_loop[1], dline=self.no_loop[2],
+                     umax=self.no_loop[3])
+        dtypes = {"f": real, "d": np.float64, "i": np.int64, "u": np.uint8}
+        tab = np.zeros((len(K.PACK), 5), np.int64)
+        for k, (name, ndim, kind) in enumerate(K.PACK):
+            x = views[name]
+            if x.ndim != ndim or x.dtype != dtypes[kind] or not x.flags.c_contiguous:  # the kernel would misread it
+                raise AssertionError(f"run_packed's {name}: got {x.dtype} {x.shape}, contiguous={x.flags.c_contiguous}")
+            tab[k, 0], tab[k, 1:1 + ndim] = x.ctypes.data, x.shape
+        views["tab"] = tab
+        return (dv, tab), views
+
+
+def _threads(B: int) -> int:
+    return max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, B // MIN_ROBOTS_PER_THREAD))
+
+
+class NumbaEngine(Engine):
+    name = "numba"
+    element_exact = True
+    summary = ("robot-major numba kernels: every controller and plant of the package, on the CPU; "
+               "the fastest engine there")
+
+    def unsupported_reason(self, p: Problem) -> str | None:
+        if p.device.type != "cpu":
+            return f"it runs on the CPU, the state is on {p.device}"
+        if p.dtype not in (torch.float32, torch.float64):
+            return f"dtype must be float32 or float64, got {p.dtype}"
+        why = _robot_reason(p.robot) or _disturbance_reason(p.robot)
+        if why is not None:
+            return why
+        for buf in p.robot.buffers():
+            if buf.dtype != p.dtype:
+                return f"robot buffers must be {p.dtype}"
+        for s, c in _members(p.controller):
+            B = len(range(p.B)[s])
+            why = controller_unsupported_reason(c, B, p.adapt, p.n, p.dtype)
+            if why is not None:
+                return why
+        try:
+            ref = p.trajectory(torch.zeros((), dtype=p.dtype))
+        except Exception as err:  # noqa: BLE001 - a trajectory that cannot be probed is out of scope
+            return f"the trajectory could not be evaluated at t = 0 ({type(err).__name__})"
+        if tuple(ref.q.shape) != (p.n,):
+            return f"the reference must be shared by all robots (shape (n,)), got {tuple(ref.q.shape)}"
+        return None
+
+    def run(self, p: Problem) -> SimulationResult:
+        B, n, T, cp, dtype = p.B, p.n, p.T, p.control_period, p.dtype
+        real = dict(dtype=dtype)
+        stats, m = p.new_stats(), p.measurement
+        extras = stats is not None or m is not None or p.u_max is not None
+        calls = [(s, KernelCall(c, p.robot, n=n, dtype=dtype, integrator=p.integrator, dt=p.dt,
+                                control_period=cp, n_sub=p.n_sub, adapt=p.adapt, q_limit=p.q_limit,
+                                qd_limit=p.qd_limit, rows=s, extras=extras)) for s, c in _members(p.controller)]
+        loop_ints = {}
+        if extras:  # the measurement model and the torque limits (placeholders where off)
+            line = p.delay_line.clone() if m is not None else torch.zeros(B, 1, 2, n, **real)
+            umax = p.u_max.cpu() if p.u_max is not None else torch.ones(1, n, **real)
+            loop = (m.keys.numpy() if m is not None else np.zeros(B, np.int64),
+                    m.sigma_table() if m is not None else np.zeros((3, n)), _np(line), _np(umax))
+            loop_ints = dict(stats=int(stats is not None), meas=int(m is not None),
+                             delay=m.delay if m is not None else 0, j0=p.step0, sat=int(p.u_max is not None),
+                             umax_batched=int(umax.shape[0] > 1))
+        adaptive = p.adapt and any(call.ints["kind"] == K.ADAPTIVE for _, call in calls)
+        # robot-major storage; the result holds (T, B, ...) views of it
+        rec = torch.empty(B, len(RECORD), T, n, **real)
+        diag = torch.zeros(B, len(DIAGNOSTICS), T if adaptive else 1, **real)
+        q, qd = p.q0.clone().contiguous(), p.qd0.clone().contiguous()
+        frozen, reason, step_of = (x.clone().contiguous() for x in (p.frozen, p.reason, p.step_of))
+        views = [(_np(q), _np(qd), _np(frozen), _np(reason), _np(step_of)), _np(rec), _np(diag)]
+        if stats is not None:  # robot-major storage of the statistics; PeriodStats holds views of it
+            P = stats.steps.shape[1]
+            sf = torch.zeros(B, 5, P, n, dtype=torch.float64)
+            si = torch.zeros(B, 3, P, n, dtype=torch.int64)
+            sc = torch.zeros(B, 3, P, dtype=torch.int64)
+            stat_views = (_np(sf), _np(si), _np(sc))
+        t_py, k, times = p.t0, 0, []
+        seg_len = min(SEGMENT, max(16, SEGMENT_ROBOT_STEPS // max(B, 1)))
+        threads = [_threads(len(range(B)[s])) for s, _ in calls]
+        while k < p.n_steps:
+            if fire_due(p.pending, t_py, cp, p.robot):
+                for _, call in calls:
+                    call.set_robot(p.robot)
+            # Start times of this segment's steps: up to seg_len, none at or past a due event. The
+            # times accumulate cp one step at a time, as the other engines do.
+            seg = list(itertools.accumulate(itertools.repeat(cp, min(seg_len, p.n_steps - k)), initial=t_py))
+            if p.pending:  # stop before the first later step an event is due at (it starts the next segment)
+                seg = seg[:next((i for i in range(1, len(seg)) if p.pending[0][0] <= seg[i] + cp / 2),
+                                len(seg) - 1) + 1]
+            t_py = seg.pop()
+            times.extend(seg[(-k) % p.record_every::p.record_every])  # steps with (k + i) % record_every == 0
+            ref, sint = self._tables(p, seg, calls[0][1].stages)
+            if stats is not None:
+                pidx = (period_index(torch.tensor(seg, dtype=torch.float64), p.stats_period) - stats.first).numpy()
+            for (s, call), nt in zip(calls, threads):
+                iv, dv = call.iv_dv(k0=k, nsteps=len(seg), rec_every=p.record_every, T_rec=T, **loop_ints)
+                state = tuple(x[s] for x in views[0])
+                st = None if stats is None else (pidx, *(x[s] for x in stat_views))
+                lp = None if not extras else (loop[0][s], loop[1], loop[2][s],
+                                              loop[3][s] if umax.shape[0] > 1 else loop[3])
+                call.run(iv, dv, state, ref, sint, views[1][s], views[2][s], nt, st, lp)
+            k += len(seg)
+            if p.progress is not None and k < p.n_steps:  # snapshots: the kernel updates q and frozen in place
+                p.progress(k, p.n_steps, {"t": t_py, "q": q.clone(), "diverged": frozen.clone()})
+        if p.progress is not None:
+            p.progress(p.n_steps, p.n_steps, {"t": t_py, "q": q, "diverged": frozen})
+        if p.adapt:
+            _bump_versions(p.controller)
+        fields = {key: rec[:, j].transpose(0, 1) for j, key in enumerate(RECORD)}
+        diagnostics = {}
+        if adaptive and T > 0:
+            dd = diag.transpose(0, 2)  # (T, 4, B)
+            diagnostics = {"in_dead_zone": dd[:, 0] != 0, "projecting": dd[:, 1] != 0, "s_norm": dd[:, 2],
+                           "theta_norm": dd[:, 3]}
+        if stats is not None:
+            stats = PeriodStats(
+                stats.period, stats.first, steps=sc[:, K.SC_STEPS], law_steps=sc[:, K.SC_LAW],
+                dead_zone=sc[:, K.SC_DEAD_ZONE], e_sq=sf[:, K.SF_E_SQ], e_max=sf[:, K.SF_E_MAX], u_sq=sf[:, K.SF_U_SQ],
+                u_peak=sf[:, K.SF_U_PEAK], theta_max=sf[:, K.SF_THETA], saturated=si[:, K.SI_SATURATED],
+                projecting=si[:, K.SI_PROJECTING], rescaled=si[:, K.SI_RESCALED])
+        return finish(p, fields, times, q, qd, frozen, reason, step_of, t_py, diagnostics, stats,
+                      line if m is not None else None)
+
+    @staticmethod
+    def _tables(p: Problem, times: list[float], stages: int) -> tuple[np.ndarray, np.ndarray]:
+        """Reference ``(S, 3, n)`` and the sines of the plant's stage times ``(S, n_sub, stages)``
+        (torch on one thread: see :func:`one_torch_thread`)."""
+        dtype, S, n = p.dtype, len(times), p.n
+        with one_torch_thread():
+            t = torch.tensor(times, dtype=torch.float64)
+            if isinstance(p.trajectory, (SinusoidTrajectory, QuinticTrajectory)):  # documented to take a vector of times
+                ref = torch.stack([x.to(dtype).expand(S, n) for x in p.trajectory(t.to(dtype))], 1)
+            else:  # any other callable is called per step with a 0-dim time, as the torch engines do
+                ref = torch.stack([torch.stack([x.to(dtype).reshape(n) for x in p.trajectory(tk)])
+                                   for tk in t.to(dtype)])
+            ref = ref.contiguous()
+            tj = (t[:, None] + torch.arange(p.n_sub, dtype=torch.float64) * p.dt).to(dtype)  # (S, n_sub)
+            h = 0.5 * p.dt
+            st = [tj] if stages == 1 else [tj, tj + h, tj + p.dt]
+            sint = torch.sin(torch.stack(st, -1)).contiguous()
+        return ref.numpy(), sint.numpy()
+
+
+def written_by_kernel(c) -> list[torch.Tensor]:
+    """The tensors of controller ``c`` that the kernels update in place."""
+    if type(c) is AdaptiveFuzzyController:
+        return [c.implication.theta_c, c.implication.alpha, c.defuzzification.omega]
+    return [getattr(c, name) for name in ("integral", "a_hat") if hasattr(c, name)]
+
+
+@contextlib.contextmanager
+def one_torch_thread():
+    """torch's operations on one thread inside the block (the thread count restored after).
+
+    The per-segment tables are torch operations on a few thousand elements, which torch
+    spreads over its OpenMP threads; on a machine whose other cores are busy each of them
+    waits for a descheduled thread. Measured on the 2-core development machine with one core
+    busy: ``torch.sin`` of 2500 float32 values took 6 µs on one thread and 1.2 to 7 ms on two,
+    which made a one-robot ``simulate`` cost 18 µs per step of which the kernel took 1.3.
+    """
+    n = torch.get_num_threads()
+    if n == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
+def _bump_versions(controller) -> None:
+    """The kernels wrote θ, integrals or estimates behind autograd's back: let it see the change."""
+    for _, c in _members(controller):
+        for x in written_by_kernel(c):
+            torch.autograd.graph.increment_version(x)

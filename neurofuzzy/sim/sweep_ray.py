@@ -1,0 +1,202 @@
+"""The Ray backend of :mod:`neurofuzzy.sim.sweep`: every shard is a Ray task.
+
+Ray is an optional extra (``pip install -e ".[distributed]"``); only this module imports
+it, and only when a :class:`RayBackend` is made. Where to run is a spec string (the
+``--ray`` option of ``python -m train`` and ``python -m eval``):
+
+* ``local`` or ``local:N`` — start Ray in this process with ``N`` worker CPUs (default all);
+* an address (``HOST:PORT``, ``ray://HOST:PORT``, ``auto``) — join that cluster;
+* ``env`` — join the cluster in ``RAY_ADDRESS``.
+
+If Ray is already initialised in this process (a notebook, a test session), that session
+is used as it is and left running. Every node must have the same ``neurofuzzy`` and torch
+installed; the numba kernels are compiled (and cached) on each node on first use.
+
+Each task needs one CPU (Ray runs its workers with one torch thread), so ``workers`` is the
+cluster's CPU count and :class:`~neurofuzzy.sim.sweep.Sweep` makes that many shards per job by
+default. A task whose worker dies (killed, out of memory, node lost) is retried by Ray up to
+``max_retries`` times; a task that raises is not (the code is deterministic, it would raise
+again). Either way the shard is reported by the sweep with its element range.
+
+Progress: each task sends its control-step count to a small actor at most every
+``interval`` seconds; the driver reads it while it waits and passes it to the sweep.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import time
+from typing import Callable, Sequence
+
+from ..errors import ConfigError
+from .sweep import Sweep, TaskFailed
+
+__all__ = ["RayBackend", "INSTALL", "parse_spec", "open_sweep", "sweep_for"]
+
+#: What to install for ``--ray``.
+INSTALL = 'pip install -e ".[distributed]"  (or: pip install "ray>=2.9")'
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(f"--ray needs Ray, which is not installed; install the distributed extra: "
+                          f"{INSTALL}") from None
+    return ray
+
+
+def parse_spec(spec: str) -> tuple[str | None, int | None]:
+    """``spec`` → ``(address, num_cpus)``: ``local[:N]`` → ``(None, N or None)``, else ``(address, None)``."""
+    spec = (spec or "").strip()
+    if spec == "local" or spec.startswith("local:"):
+        n = spec.partition(":")[2]
+        if n == "":
+            return None, None
+        if not n.isdigit() or int(n) < 1:
+            raise ConfigError(f"--ray local:N needs a positive number of workers N, got {spec!r}")
+        return None, int(n)
+    if spec == "env":
+        address = os.environ.get("RAY_ADDRESS", "").strip()
+        if not address:
+            raise ConfigError("--ray env joins the cluster in RAY_ADDRESS, which is not set; "
+                              "give --ray ADDRESS or --ray local[:N]")
+        return address, None
+    if "=" in spec:
+        raise ConfigError(f"--ray got {spec!r}, a config override; put --ray after the KEY=VALUE overrides "
+                          f"or give it a value (local, local:N, env or an address)")
+    if not spec:
+        raise ConfigError("--ray needs local, local:N, env or a cluster address (HOST:PORT, ray://HOST:PORT, auto)")
+    return spec, None
+
+
+class _Board:
+    """Control steps done per task, written by the tasks, read by the driver (a Ray actor)."""
+
+    def __init__(self):
+        self.steps: dict[int, int] = {}
+
+    def report(self, i: int, k: int) -> None:
+        self.steps[i] = max(self.steps.get(i, 0), k)
+
+    def read(self) -> dict[int, int]:
+        return dict(self.steps)
+
+
+def _task(fn: Callable, job, index: int, board, interval: float):
+    """Runs on a worker: ``fn(job, report)``, reporting progress to ``board`` every ``interval`` s."""
+    report = None
+    if board is not None:
+        last = [0.0]
+
+        def report(k: int) -> None:
+            now = time.monotonic()
+            if now - last[0] >= interval:
+                last[0] = now
+                board.report.remote(index, k)
+    return fn(job, report)
+
+
+class RayBackend:
+    """Run sweep shards as Ray tasks (see the module docstring for ``spec``).
+
+    Args:
+        spec: where to run: ``local``, ``local:N``, ``env`` or a cluster address.
+        max_retries: Ray retries of a task whose worker died.
+        interval: seconds between progress reports of a task (and polls of the driver).
+
+    Use it as a context manager (or call :meth:`close`): a Ray it started is shut down.
+    """
+
+    remote = True
+
+    def __init__(self, spec: str = "local", *, max_retries: int = 3, interval: float = 0.5):
+        ray = _ray()
+        address, num_cpus = parse_spec(spec)
+        self.owner = not ray.is_initialized()
+        if self.owner:
+            kw = dict(include_dashboard=False, logging_level=logging.WARNING)
+            try:
+                if address is None:  # "local" starts a new Ray here even where RAY_ADDRESS is set
+                    ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), **kw)
+                else:
+                    ray.init(address=address, **kw)
+            except (ConnectionError, RuntimeError, ValueError) as err:
+                raise ConfigError(f"--ray {spec}: could not start or join Ray: {' '.join(str(err).split())}") from None
+        self.ray = ray
+        self.spec = spec
+        self.max_retries = int(max_retries)
+        self.interval = float(interval)
+        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._task = ray.remote(_task).options(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)
+
+    def run(self, fn: Callable, tasks: Sequence, report: Callable[[int, int], None] | None = None) -> list:
+        """``fn(task, report_k)`` on a worker for every task; results in task order (``TaskFailed`` for failures)."""
+        ray = self.ray
+        board = ray.remote(_Board).options(num_cpus=0).remote() if report is not None else None
+        refs = [self._task.remote(fn, task, i, board, self.interval) for i, task in enumerate(tasks)]
+        where = {ref: i for i, ref in enumerate(refs)}
+        out: list = [None] * len(refs)
+        pending = list(refs)
+        try:
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1, timeout=self.interval)
+                for ref in ready:
+                    out[where[ref]] = self._outcome(ref)
+                if board is not None:
+                    for i, k in ray.get(board.read.remote()).items():
+                        report(i, k)
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+        finally:
+            if board is not None:
+                ray.kill(board)
+        return out
+
+    def _outcome(self, ref):
+        ray = self.ray
+        try:
+            return ray.get(ref)
+        except ray.exceptions.RayTaskError as err:  # the task raised: not retried
+            cause = err.cause if isinstance(getattr(err, "cause", None), BaseException) else err
+            return TaskFailed(f"{type(cause).__name__}: {' '.join(str(cause).split())[:300]}", 1)
+        except ray.exceptions.RayError as err:  # the worker or its node died, each retry too
+            name = type(err).__name__
+            return TaskFailed(f"its worker died ({name}), also in each of {self.max_retries} retries",
+                              self.max_retries + 1)
+
+    def close(self) -> None:
+        """Shut Ray down if this backend started it."""
+        if self.owner and self.ray.is_initialized():
+            self.ray.shutdown()
+        self.owner = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def sweep_for(spec: str | None, **kw) -> Sweep | None:
+    """A :class:`~neurofuzzy.sim.sweep.Sweep` on Ray for ``spec``, or ``None`` (nothing imported) without one.
+
+    For a command line: a Ray it starts stays up until the process exits (Ray shuts it
+    down then); in a long-lived process use :func:`open_sweep`.
+    """
+    return None if spec is None else Sweep(RayBackend(spec, **kw))
+
+
+@contextlib.contextmanager
+def open_sweep(spec: str | None, **kw):
+    """``with open_sweep("local:2") as sweep:``: a :class:`~neurofuzzy.sim.sweep.Sweep` on Ray (``None`` without a spec);
+    a Ray it started is shut down at the end of the block."""
+    if spec is None:
+        yield None
+        return
+    with RayBackend(spec, **kw) as backend:
+        yield Sweep(backend)
