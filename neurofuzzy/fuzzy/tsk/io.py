@@ -1,18 +1,18 @@
 """Save and load a whole TSK model: its :class:`TSKConfig` and ``state_dict`` in one file.
 
-The file is a plain dict of tensors, numbers and strings written atomically
-(temporary file, fsync, ``os.replace``: a crash or full disk leaves any previous
-file intact) and read back with ``torch.load(..., weights_only=True)``, so
+The file is a plain dict of tensors, numbers and strings written atomically by the
+package's one writer (``neurofuzzy._files.atomic_write``: temporary file, fsync,
+``os.replace``; a crash or full disk leaves any previous file intact; the ordinary mode
+of a new file, ``0o666`` less the umask) and read back with ``torch.load(..., weights_only=True)``, so
 loading a model never runs code from the file.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 
+from ..._files import atomic_write
 from ...errors import ConfigError
 from .model import TSK, TSKConfig, build_tsk
 
@@ -27,18 +27,7 @@ def save_model(model: TSK, path) -> Path:
         raise ConfigError("save_model needs a TSK built from a TSKConfig (build_tsk or tsk_from_data)")
     payload = {"format": MODEL_FORMAT, "config": model.config.to_dict(),
                "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}}
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda f: torch.save(payload, f))
 
 
 def load_model(path, map_location="cpu") -> TSK:
