@@ -1,5 +1,5 @@
 """The evaluation's derived quantities: the d0-from-noise rule, the n ≥ 3 radius rule, the seed
-generators, and the target bullets read off synthetic metrics."""
+generators, and the comparison bullets read off synthetic metrics."""
 import math
 
 import pytest
@@ -7,7 +7,8 @@ import torch
 
 from neurofuzzy.app import evaluate as ev
 from neurofuzzy.experiments import scenarios as ex
-from neurofuzzy.experiments.report.comparisons import targets_markdown
+from neurofuzzy.experiments.report.comparisons import comparison_bullets
+from neurofuzzy.experiments.report.strict_json import strict_json
 
 
 def test_noise_dead_zone_is_three_sigma_of_the_noise_in_s():
@@ -48,15 +49,17 @@ def _row(e, u, tuned=None):
     return row
 
 
-def test_target_bullet_says_reached_only_when_error_is_lower_at_no_more_torque():
+def test_tuned_bullet_counts_the_baselines_beaten_on_error_at_no_more_torque():
     cfg = {"periods": 10.0, "tolerance": 0.05}
     data = {"payload": {"config": cfg, "metrics": {"fuzzy (tuned)": _row(1e-3, 100.0, "fuzzy"),
                                                    "PD (tuned)": _row(2e-3, 120.0, "pd")}}}
-    assert "**reached**" in targets_markdown(data)
+    assert "**1 of 1 tuned baselines**" in comparison_bullets(data)
     data["payload"]["metrics"]["PID (tuned)"] = _row(5e-4, 200.0, "pid")  # lower error than the fuzzy one
-    assert "**not reached**" in targets_markdown(data)
+    assert "**1 of 2 tuned baselines**" in comparison_bullets(data)
     data["payload"]["metrics"]["PID (tuned)"] = _row(2e-3, 90.0, "pid")  # less torque than the fuzzy one
-    assert "**not reached**" in targets_markdown(data)
+    assert "**1 of 2 tuned baselines**" in comparison_bullets(data)
+    data["payload"]["metrics"]["PID (tuned)"] = _row(2e-3, 100.0, "pid")  # the same torque: no more for the fuzzy
+    assert "**2 of 2 tuned baselines**" in comparison_bullets(data)
 
 
 def test_evaluation_seeds_stay_below_the_tuning_seeds():
@@ -72,11 +75,11 @@ def test_evaluation_seeds_stay_below_the_tuning_seeds():
 def test_metrics_json_keeps_infinities_apart_from_missing_values(tmp_path):
     """+inf (a diverged seed's cost, "never") survives metrics.json, so a table re-rendered from the
     file says what the fresh one said; NaN is written as null."""
-    assert ev.strict_json([math.nan, math.inf, -math.inf, 1.5]) == [None, "inf", "-inf", 1.5]
+    assert strict_json([math.nan, math.inf, -math.inf, 1.5]) == [None, "inf", "-inf", 1.5]
     cfg = {"periods": 10.0, "tolerance": 0.05}
     data = {"payload": {"config": cfg, "metrics": {"fuzzy (tuned)": _row(1e-3, 100.0, "fuzzy"),
                                                    "PD (tuned)": _row(math.inf, 120.0, "pd")}}}
     ev._write_json(tmp_path / "metrics.json", data)
     back = ev._kept(tmp_path / "metrics.json", [])
     assert back == data and back["payload"]["metrics"]["PD (tuned)"]["summary"]["rms_last_period"][0]["median"] == math.inf
-    assert targets_markdown(back) == targets_markdown(data)
+    assert comparison_bullets(back) == comparison_bullets(data)

@@ -264,8 +264,9 @@ def _eval_parser() -> argparse.ArgumentParser:
 def _eval(argv) -> int:
     from datetime import datetime
 
+    from ..experiments.report.tables import update_readme
     from ..sim.sweep_ray import sweep_for
-    from .evaluate import evaluate_to, trained_from_checkpoint, update_readme
+    from .evaluate import evaluate_to, trained_from_checkpoint
 
     args = _eval_parser().parse_args(argv)
     if args.scenarios is None:

@@ -1,9 +1,9 @@
-"""The README's targets, read off the metrics of an evaluation (nothing typed by hand).
+"""Comparisons between controllers, read off the metrics of an evaluation (nothing typed by hand).
 
-:func:`targets_markdown` turns the ``metrics.json`` data of :func:`neurofuzzy.app.evaluate.evaluate_to`
-into one bullet per target or claim, each with the numbers it rests on (medians over the
-seeds with their 95 % interval of the median) and a verdict that follows from them by the
-comparison it states. A scenario that was not run leaves its bullets out.
+:func:`comparison_bullets` turns the ``metrics.json`` data of :func:`neurofuzzy.app.evaluate.evaluate_to`
+into one bullet per comparison, each with the numbers it rests on (medians over the seeds with
+their 95 % interval of the median) and what the comparison it states gives, counted (on how
+many joints, against how many baselines). A scenario that was not run leaves its bullets out.
 
 A comparison says "lower" or "higher" by the medians and adds whether the two intervals of
 the median overlap or lie apart, so a reader sees which differences the seeds resolve.
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["targets_markdown", "fmt", "FUZZY_NO_PRIOR"]
+__all__ = ["comparison_bullets", "fmt", "FUZZY_NO_PRIOR"]
 
 #: Label prefix of the fuzzy controller without prior knowledge (random c_u(0)).
 FUZZY_NO_PRIOR = "fuzzy ρ="
@@ -81,7 +81,7 @@ def _long_horizon(data: dict) -> list[str]:
     if len(rhos) >= 2:
         a, b = (lh[r]["periods_to_band"] for r in rhos[:2])
         faster = rhos[0] if a["median"] < b["median"] else rhos[1] if b["median"] < a["median"] else None
-        out.append(f"`paper_long`, which ρ enters the band sooner: "
+        out.append("`paper_long`, which ρ enters the band sooner: "
                    + (f"**{faster}** (median {_f(min(a['median'], b['median']), '.0f')} against "
                       f"{_f(max(a['median'], b['median']), '.0f')} periods)." if faster else
                       f"neither (both medians {_f(a['median'], '.0f')})."))
@@ -126,12 +126,12 @@ def _half_ablation(data: dict) -> list[str]:
         return []
     f, a = m[fuzzy[0]], m[abl[0]]
     n = len(f["summary"]["rms_last_period"])
-    ok = all(_iv(f, "rms_last_period", j)["hi"] < 0.5 * _iv(a, "rms_last_period", j)["median"] for j in range(n))
+    below = sum(_iv(f, "rms_last_period", j)["hi"] < 0.5 * _iv(a, "rms_last_period", j)["median"] for j in range(n))
     nums = "; ".join(f"joint {j + 1}: {_ivs(_iv(f, 'rms_last_period', j))} against half of "
                      f"{_f(_iv(a, 'rms_last_period', j)['median'])}" for j in range(n))
-    return [f"`physical`, half the ablation's last-period RMS error after {res['config']['periods']:g} periods "
-            f"(the upper end of the fuzzy interval below half the ablation's median, every joint): "
-            f"**{'reached' if ok else 'not reached'}** — {nums}."]
+    return [f"`physical`, {fuzzy[0]} against half the no-learning ablation's last-period RMS error after "
+            f"{res['config']['periods']:g} periods: the upper end of its interval lies below half the ablation's "
+            f"median on **{below} of {n} joints** — {nums}."]
 
 
 def _prior_vs_ct(data: dict) -> list[str]:
@@ -146,16 +146,16 @@ def _prior_vs_ct(data: dict) -> list[str]:
     n = len(p["summary"]["rms_last_period"])
     parts = [f"joint {j + 1}: {_ivs(_iv(p, 'rms_last_period', j))} vs {_ivs(_iv(c, 'rms_last_period', j))}, "
              f"{_cmp(_iv(p, 'rms_last_period', j), _iv(c, 'rms_last_period', j))}" for j in range(n)]
-    return [f"`physical`, prior-knowledge init against computed torque with the nominal model, last-period RMS "
-            f"error: " + "; ".join(parts) + "."]
+    return ["`physical`, prior-knowledge init against computed torque with the nominal model, last-period RMS "
+            "error: " + "; ".join(parts) + "."]
 
 
 def _medians(row: dict, key: str, n: int) -> list[float]:
     return [_iv(row, key, j)["median"] for j in range(n)]
 
 
-def _tuned_target(data: dict) -> list[str]:
-    """The issue's target: fuzzy without prior knowledge, tuned, against every tuned baseline."""
+def _tuned_comparison(data: dict) -> list[str]:
+    """The tuned fuzzy controller without prior knowledge against each tuned baseline: error and torque."""
     out = []
     for name in ("payload", "montecarlo"):
         res = data.get(name)
@@ -170,18 +170,18 @@ def _tuned_target(data: dict) -> list[str]:
         f = m[fuzzy[0]]
         n = len(f["summary"]["rms_last_period"])
         e_f, u_f = _medians(f, "rms_last_period", n), _medians(f, "rms_torque", n)
-        wins, parts = True, []
+        wins, parts = 0, []
         for label in tuned:
             b = m[label]
             e_b, u_b = _medians(b, "rms_last_period", n), _medians(b, "rms_torque", n)
             lower = sum(x * x for x in e_f) < sum(x * x for x in e_b)
             cheaper = sum(x * x for x in u_f) <= sum(x * x for x in u_b)
-            wins &= lower and cheaper
+            wins += lower and cheaper
             parts.append(f"{label}: e {', '.join(_f(x) for x in e_b)} rad, u {', '.join(_f(x, '.3g') for x in u_b)} N m "
                          f"({'lower' if lower else 'not lower'} error, {'no more' if cheaper else 'more'} torque for the fuzzy)")
-        out.append(f"`{name}`, target *fuzzy without prior knowledge (tuned) below every tuned baseline in median "
-                   f"last-period RMS error at no more whole-run RMS torque* (RMS over the joints of the medians): "
-                   f"**{'reached' if wins else 'not reached'}** — {fuzzy[0]}: e {', '.join(_f(x) for x in e_f)} rad, "
+        out.append(f"`{name}`, the tuned fuzzy controller without prior knowledge has the lower median last-period "
+                   f"RMS error at no more whole-run RMS torque (RMS over the joints of the medians) than "
+                   f"**{wins} of {len(tuned)} tuned baselines** — {fuzzy[0]}: e {', '.join(_f(x) for x in e_f)} rad, "
                    f"u {', '.join(_f(x, '.3g') for x in u_f)} N m; " + "; ".join(parts) + ".")
     return out
 
@@ -240,10 +240,10 @@ def _divergence(data: dict) -> list[str]:
     return out
 
 
-def targets_markdown(data: dict) -> str:
-    """The bullets (markdown) of every target and claim that ``data``'s scenarios allow."""
+def comparison_bullets(data: dict) -> str:
+    """The bullets (markdown) of every comparison that ``data``'s scenarios allow."""
     lines = (_long_horizon(data) + _bias(data) + _half_ablation(data) + _prior_vs_ct(data) + _payload(data)
-             + _tuned_target(data) + _robust(data) + _divergence(data))
+             + _tuned_comparison(data) + _robust(data) + _divergence(data))
     if not lines:
         return ""
     return "**Read off the tables below** (generated with them):\n\n" + "\n".join(f"- {x}" for x in lines) + "\n"

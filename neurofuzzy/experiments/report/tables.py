@@ -1,0 +1,148 @@
+"""The results as markdown: one table per scenario, its long-horizon, theorem and measurement tables.
+
+:func:`markdown_tables` is what ``python -m eval`` writes to ``results.md``; :func:`update_readme`
+puts the same text between the README's ``<!-- results:start -->`` / ``<!-- results:end -->``
+markers. Cells are ``median [lo, hi]`` over the seeds, the interval the 95 % order-statistic
+interval of the median (:mod:`neurofuzzy.experiments.intervals`).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from ...errors import ConfigError
+from .. import results as R
+from .comparisons import fmt as _fmt
+from .comparisons import comparison_bullets
+
+__all__ = ["markdown_tables", "update_readme", "README_START", "README_END"]
+
+README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
+
+
+def _cell(intervals: list[dict], spec: str) -> str:
+    """``median [lo, hi]`` per joint, joints separated by ``<br>``."""
+    return "<br>".join(f"{_fmt(iv['median'], spec)} [{_fmt(iv['lo'], spec)}, {_fmt(iv['hi'], spec)}]"
+                       for iv in intervals)
+
+
+def _periods(iv: dict) -> str:
+    """``median [lo, hi]`` of a count of periods; ``+inf`` (never) reads "never"."""
+    def one(v):
+        return "never" if v is None or v == math.inf else _fmt(v, ".0f")
+    return f"{one(iv['median'])} [{one(iv['lo'])}, {one(iv['hi'])}]"
+
+
+def _range_cell(r: dict) -> str:
+    if r["reached"] == 0:
+        return f"never (0/{r['seeds']})"
+    med = "never" if r["median"] == math.inf else _fmt(r["median"], ".0f")
+    return f"{med}, range {_fmt(r['min'], '.0f')}–{_fmt(r['max'], '.0f')} ({r['reached']}/{r['seeds']} seeds)"
+
+
+def _coverage_note(metrics: dict) -> str:
+    covs = sorted({iv["coverage"] for row in metrics.values() for iv in row["summary"]["rms_last_period"]})
+    seeds = sorted({row["seeds"] for row in metrics.values()})
+    return (f"seeds per entry: {', '.join(map(str, seeds))}; cells: median [95 % interval of the median] "
+            f"(order statistics, exact coverage {', '.join(f'{100 * c:.1f} %' for c in covs)})")
+
+
+def markdown_tables(results: dict) -> str:
+    """Per scenario: the metrics table (median and interval per joint), then the long-horizon and
+    theorem tables where the scenario has them, then its measured explanations."""
+    bullets = comparison_bullets(results)
+    out = [bullets] if bullets else []
+    for scenario, res in results.items():
+        cfg, metrics = res["config"], res["metrics"]
+        head = ["controller", "seeds"] + [h for _, h, _ in R.METRICS] + \
+            [f"periods to abs e < {cfg['tolerance']:g}", "diverged"]
+        title = f"**{scenario}** — robot `{cfg['robot']}`, trajectory `{cfg['trajectory']}`, " \
+                f"{cfg['periods']:g} periods; {_coverage_note(metrics)}"
+        lines = [title, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for label, row in metrics.items():
+            cells = [label, str(row["seeds"])] + [_cell(row["summary"][k], spec) for k, _, spec in R.METRICS]
+            cells += [_periods(row["summary"]["periods_to_band"][0]),
+                      f"{sum(bool(d) for d in row['diverged'])}/{row['seeds']}"]
+            lines.append("| " + " | ".join(cells) + " |")
+        out.append("\n".join(lines))
+        if res.get("long_horizon"):
+            out.append(_long_horizon_table(scenario, res["long_horizon"], cfg))
+        theorem = {label: row["theorem"] for label, row in metrics.items() if "theorem" in row}
+        if theorem:
+            out.append(_theorem_table(scenario, theorem))
+        out += _measured_explanations(scenario, metrics)
+    return "\n\n".join(out) + "\n"
+
+
+def _long_horizon_table(scenario: str, lh: dict, cfg: dict) -> str:
+    ats = sorted({int(p) for e in lh.values() for p in e["rms_at"]})
+    head = ["controller", f"periods until max abs e stays < {cfg['tolerance']:g} rad",
+            "periods until it stays below the ablation"] + [f"RMS e in period {p} (rad)" for p in ats]
+    lines = [f"**{scenario}, long horizon** — per seed, the number of whole periods before the condition holds "
+             f"for every later period: median, range over the seeds that reach it", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, e in lh.items():
+        over = _range_cell(e["overtakes_ablation"]) if "overtakes_ablation" in e else "—"
+        cells = [label, _range_cell(e["periods_to_band"]), over] + \
+            [_cell(e["rms_at"][str(p)], ".2e") if str(p) in e["rms_at"] else "—" for p in ats]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _measured_explanations(scenario: str, metrics: dict) -> list[str]:
+    """Tables of the ``theta_drift`` / ``bTP`` and ``bias_difference`` measurements, where present."""
+    out = []
+    drift = {label: row for label, row in metrics.items() if "theta_drift" in row}
+    if drift:
+        keys = [k for k in ("10", "end") if any(k in r["theta_drift"] for r in drift.values())]
+        head = ["controller"] + [f"abs(θ − θ(0)) / abs(θ(0)) after {'period 10' if k == '10' else 'the last period'}"
+                                 for k in keys] + ["bᵀP per joint"]
+        lines = [f"**{scenario}, how far θ moved and bᵀP** — median [95 % interval of the median] over the seeds", "",
+                 "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for label, row in drift.items():
+            cells = [label] + [_cell([R.median_interval(row["theta_drift"][k]).to_dict()], ".3g")
+                               if k in row["theta_drift"] else "—" for k in keys]
+            cells.append("; ".join("(" + ", ".join(f"{x:.4g}" for x in p) + ")" for p in row["bTP"]))
+            lines.append("| " + " | ".join(cells) + " |")
+        out.append("\n".join(lines))
+    bias = {label: row["bias_difference"] for label, row in metrics.items() if "bias_difference" in row}
+    if bias:
+        head = ["run against its C = mean G0 twin", "seeds", "max over t of abs(e_C=1 − e_mean) (rad)",
+                "the same / max abs e"]
+        lines = [f"**{scenario}, C = 1 against C = mean G0** — the same seeds, every control step; "
+                 "median [95 % interval of the median]", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for label, d in bias.items():
+            lines.append(f"| {label} | {len(d['max_abs'])} | "
+                         f"{_cell([R.median_interval(d['max_abs']).to_dict()], '.2e')} | "
+                         f"{_cell([R.median_interval(d['relative']).to_dict()], '.2e')} |")
+        out.append("\n".join(lines))
+    return out
+
+
+def _theorem_table(scenario: str, theorem: dict) -> str:
+    head = ["controller", "time in the dead-zone, whole run", "time in the dead-zone, last period",
+            "seeds whose e stays in the dead-zone set for the whole last period (d0)", "max over i of abs θ_i",
+            "seeds within radius + ε*", "time projecting"]
+    lines = [f"**{scenario}, the theorem measured** — median [95 % interval of the median] over the seeds", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, t in theorem.items():
+        S = len(t["theta_max"])
+        sm = t["summary"]
+        cells = [label, _cell([sm["dead_zone_fraction"]], ".3f"), _cell([sm["dead_zone_fraction_last"]], ".3f"),
+                 f"{t['in_residual_set']}/{S} ({t['d0']:g})",
+                 _cell([sm["theta_max"]], ".4g"), f"{t['theta_within_bound']}/{S} ({t['theta_bound']:g})",
+                 _cell([sm["projection_fraction"]], ".3f")]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def update_readme(path, markdown: str) -> None:
+    """Replace the text between :data:`README_START` and :data:`README_END` in ``path``."""
+    p = Path(path)
+    text = p.read_text()
+    i, j = text.find(README_START), text.find(README_END)
+    if i < 0 or j < i:
+        raise ConfigError(f"{p} has no '{README_START}' ... '{README_END}' markers")
+    body = f"{README_START}\n<!-- generated by `python -m eval --update-readme {p.name}`; do not edit -->\n\n" \
+           f"{markdown}\n"
+    p.write_text(text[:i] + body + text[j:])
