@@ -131,6 +131,58 @@ def solve_inertia(m: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     return torch.linalg.solve_ex(m, rhs, check_errors=False)[0][..., 0]
 
 
+def two_link_inertia(c2: torch.Tensor, k: dict) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(M11, M12, M22)`` of the two-link arm (paper notes §1) from ``cos q2`` and the
+    constants ``k`` of :meth:`TwoLinkArm.closed_form_constants`:
+    ``M11 = m11c + a2 cos q2 + J1``, ``M12 = b + a cos q2``, ``M22 = m22``.
+
+    Shape: ``c2: (*)``, constants ``(*batch_shape,)`` -> three broadcast ``(*)``.
+    """
+    return k["m11c"] + k["a2"] * c2 + k["J1"], k["b"] + k["a"] * c2, k["m22"]
+
+
+def two_link_coriolis(s2: torch.Tensor, qd: torch.Tensor, k: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(c1, c2)`` of eq. (1) for the two-link arm: ``h = −a sin q2``,
+    ``c1 = h (2 q̇1 q̇2 + q̇2²)``, ``c2 = −h q̇1²``.
+
+    Shape: ``s2: (*)`` (``sin q2``), ``qd: (*, 2)`` -> two ``(*)``.
+    """
+    h = -k["a"] * s2
+    qd1, qd2 = qd[..., 0], qd[..., 1]
+    return h * (2 * qd1 * qd2 + qd2 * qd2), -h * qd1 * qd1
+
+
+def two_link_gravity(gamma: torch.Tensor, c12: torch.Tensor, k: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(g1, g2)`` of eq. (1): ``g2 = g2c cos(q1 + q2)``, ``g1 = g1c γ + g2`` with ``γ = cos q2``
+    (``"paper"`` preset) or ``cos q1`` (``"physical"``).
+
+    Shape: ``gamma, c12: (*)`` -> two ``(*)``.
+    """
+    g2 = k["g2c"] * c12
+    return k["g1c"] * gamma + g2, g2
+
+
+def two_link_acceleration(q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor, k: dict,
+                          paper_gravity: bool) -> torch.Tensor:
+    """``q̈ = M⁻¹(τ − c − g)`` of the two-link arm (eqs. 1–2, ``τ = u + d``): the terms of
+    :func:`two_link_inertia`, :func:`two_link_coriolis` and :func:`two_link_gravity` with one
+    ``sin``/``cos`` of ``q2`` and the closed-form 2×2 inverse. The one definition of the
+    closed form: ``TwoLinkArm.forward_dynamics`` and the fused engine call it.
+
+    Shape: ``q, qd, tau: (*, 2)``; constants ``k`` (:meth:`TwoLinkArm.closed_form_constants`)
+    ``(*batch_shape,)`` -> ``(*, 2)``.
+    """
+    q1, q2 = q[..., 0], q[..., 1]
+    c2, s2 = torch.cos(q2), torch.sin(q2)
+    m11, m12, m22 = two_link_inertia(c2, k)
+    cor1, cor2 = two_link_coriolis(s2, qd, k)
+    g1, g2 = two_link_gravity(c2 if paper_gravity else torch.cos(q1), torch.cos(q1 + q2), k)
+    rhs1 = tau[..., 0] - cor1 - g1
+    rhs2 = tau[..., 1] - cor2 - g2
+    det = m11 * m22 - m12 * m12
+    return torch.stack(((m22 * rhs1 - m12 * rhs2) / det, (m11 * rhs2 - m12 * rhs1) / det), -1)
+
+
 # --------------------------------------------------------------------------- modules
 
 
@@ -398,18 +450,13 @@ class TwoLinkArm(PlanarArm):
         return k
 
     def inertia(self, q):
-        m1, m2 = self.masses[..., 0], self.masses[..., 1]
-        r1, r2 = self.lengths[..., 0], self.lengths[..., 1]
-        c2 = torch.cos(q[..., 1])
-        m22 = m2 * r2 * r2
-        m12 = m22 + m2 * r1 * r2 * c2
-        m11 = (m1 + m2) * r1 * r1 + m22 + 2 * m2 * r1 * r2 * c2 + self.armature[..., 0]
-        m11, m12, m22 = torch.broadcast_tensors(m11, m12, m22 + self.armature[..., 1])
+        m11, m12, m22 = two_link_inertia(torch.cos(q[..., 1]), self.closed_form_constants())
+        m11, m12, m22 = torch.broadcast_tensors(m11, m12, m22)
         return torch.stack((torch.stack((m11, m12), -1), torch.stack((m12, m22), -1)), -2)
 
     def _h(self, q):
         """``h = −m2 r1 r2 sin q2``.  Shape: ``(*, 2) -> (*)``."""
-        return -self.masses[..., 1] * self.lengths[..., 0] * self.lengths[..., 1] * torch.sin(q[..., 1])
+        return -self.closed_form_constants()["a"] * torch.sin(q[..., 1])
 
     def coriolis_matrix(self, q, qd):
         h = self._h(q)
@@ -418,48 +465,21 @@ class TwoLinkArm(PlanarArm):
                             torch.stack((-h * qd1, torch.zeros_like(h * qd1)), -1)), -2)
 
     def coriolis(self, q, qd):
-        h = self._h(q)
-        qd1, qd2 = qd[..., 0], qd[..., 1]
-        return torch.stack((h * (2 * qd1 * qd2 + qd2 * qd2), -h * qd1 * qd1), -1)
+        return torch.stack(two_link_coriolis(torch.sin(q[..., 1]), qd, self.closed_form_constants()), -1)
 
     def gravity(self, q):
-        m1, m2 = self.masses[..., 0], self.masses[..., 1]
-        c12 = torch.cos(q[..., 0] + q[..., 1])
-        if self.preset == "paper":
-            l1, l2 = self.link_lengths[..., 0], self.link_lengths[..., 1]
-            g2 = m2 * l2 * c12
-            return torch.stack(((m1 + m2) * l1 * torch.cos(q[..., 1]) + g2, g2), -1)
-        r1, r2 = self.lengths[..., 0], self.lengths[..., 1]
-        g2 = self.g0 * m2 * r2 * c12
-        return torch.stack((self.g0 * (m1 + m2) * r1 * torch.cos(q[..., 0]) + g2, g2), -1)
+        k = self.closed_form_constants()
+        gamma = torch.cos(q[..., 1] if self.preset == "paper" else q[..., 0])
+        return torch.stack(torch.broadcast_tensors(*two_link_gravity(gamma, torch.cos(q[..., 0] + q[..., 1]), k)), -1)
 
     def forward_dynamics(self, q, qd, u, t):
-        """``q̈ = M⁻¹(u + d − c − g)`` (eqs. 1–2) with the paper notes §1 terms fused: one
-        ``sin``/``cos`` of ``q2`` and the closed-form 2×2 inverse (the simulation hot path).
+        """``q̈ = M⁻¹(u + d − c − g)`` (eqs. 1–2): :func:`two_link_acceleration` of this robot's
+        constants with ``τ = u + d`` (the simulation hot path).
 
         Shape: ``q, qd, u: (*, 2)`` -> ``(*, 2)``.
         """
-        m1, m2 = self.masses[..., 0], self.masses[..., 1]
-        r1, r2 = self.lengths[..., 0], self.lengths[..., 1]
-        q1, q2, qd1, qd2 = q[..., 0], q[..., 1], qd[..., 0], qd[..., 1]
-        c2, s2 = torch.cos(q2), torch.sin(q2)
-        a = m2 * r1 * r2
-        b = m2 * r2 * r2
-        m12 = b + a * c2
-        m11 = (m1 + m2) * r1 * r1 + b + 2 * a * c2 + self.armature[..., 0]
-        m22 = b + self.armature[..., 1]
-        c12 = torch.cos(q1 + q2)
-        if self.preset == "paper":
-            g2 = m2 * self.link_lengths[..., 1] * c12
-            g1 = (m1 + m2) * self.link_lengths[..., 0] * c2 + g2
-        else:
-            g2 = self.g0 * m2 * r2 * c12
-            g1 = self.g0 * (m1 + m2) * r1 * torch.cos(q1) + g2
-        d = self.disturbance(q, qd, t)
-        rhs1 = u[..., 0] + d[..., 0] + a * s2 * (2 * qd1 * qd2 + qd2 * qd2) - g1
-        rhs2 = u[..., 1] + d[..., 1] - a * s2 * qd1 * qd1 - g2
-        det = m11 * m22 - m12 * m12
-        return torch.stack(((m22 * rhs1 - m12 * rhs2) / det, (m11 * rhs2 - m12 * rhs1) / det), -1)
+        tau = u + self.disturbance(q, qd, t)
+        return two_link_acceleration(q, qd, tau, self.closed_form_constants(), self.preset == "paper")
 
     def potential(self, q):
         if self.preset == "paper":
