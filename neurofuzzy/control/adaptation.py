@@ -12,8 +12,11 @@ every joint: ``w: (*, K, m)``. The inverse adaptation gains ``R_i⁻¹`` are
 block-scalar (the paper's ``R_i`` are ``blkdiag(r I_m, …)``): ``r_inv: (n, K)``
 or ``(*, n, K)``; a zero entry holds that block fixed (the paper holds α = 0).
 
-Nothing here changes a tensor in place; the discrete update is the caller's
-(see :meth:`neurofuzzy.AdaptiveFuzzyController.adapt_`).
+:func:`law_rates` composes (21) → dead-zone → (22)–(23) → (25); :func:`discrete_step` is the
+Euler step ``θ ← θ + dt θ̇`` with the discrete projection rescale (module docstring of
+:mod:`neurofuzzy.control.controller`); :func:`law_step` is both, the one torch definition of a
+step of the law (``AdaptiveFuzzyController.adapt_`` and the fused engine call it).
+Nothing here changes a tensor in place; writing the new θ is the caller's.
 """
 from __future__ import annotations
 
@@ -22,8 +25,15 @@ from typing import NamedTuple
 import torch
 
 __all__ = [
+    "LawStep",
     "Projected",
+    "Rates",
+    "Stepped",
     "dead_zone",
+    "discrete_step",
+    "law_diagnostics",
+    "law_rates",
+    "law_step",
     "gradient_law",
     "in_dead_zone",
     "lyapunov_function",
@@ -120,6 +130,106 @@ def symmetrise(theta_dot: torch.Tensor) -> torch.Tensor:
     om = theta_dot[..., 2:, :]  # (*, n, n, m)
     sym = 0.5 * (om + om.transpose(-2, -3))
     return torch.cat([theta_dot[..., :2, :], sym], dim=-2)
+
+
+class Rates(NamedTuple):
+    """Result of :func:`law_rates`."""
+
+    theta_dot: torch.Tensor  # (*, n, K, m)
+    inside: torch.Tensor  # (*) bool: in the dead-zone
+    d_m: torch.Tensor  # (*, n)
+    s: torch.Tensor  # (*, n)
+
+
+def law_rates(theta: torch.Tensor, w: torch.Tensor, e: torch.Tensor, P: torch.Tensor, r_inv: torch.Tensor, *,
+              d0, radius, eps_star, symmetric: bool) -> Rates:
+    """``θ̇`` of the modified law: gradient law (21) → dead-zone (Sec. 4.2) → projection
+    (22)–(23) → symmetric-G average (25) when ``symmetric``.
+
+    Shape:
+        theta: ``(*, n, K, m)``; w: ``(*, K, m)`` (:func:`regressor`); e: ``(*, n, 2)``;
+        P: ``(*, n, 2, 2)``; r_inv: ``(*, n, K)``; d0: float or ``(*)`` → :class:`Rates`.
+    """
+    s = tracking_signal(e, P)  # (*, n)
+    td = gradient_law(w, s, r_inv)
+    inside = in_dead_zone(s, d0)
+    td = dead_zone(td, inside)
+    proj = projection(theta, td, radius, eps_star)
+    td = symmetrise(proj.theta_dot) if symmetric else proj.theta_dot
+    return Rates(td, inside, proj.d_m, s)
+
+
+class Stepped(NamedTuple):
+    """Result of :func:`discrete_step`."""
+
+    theta: torch.Tensor  # (*, n, K, m): θ after the step (unchanged where not kept)
+    scale: torch.Tensor  # (*, n): the discrete rescale factor (< 1 where it shrank θ_i)
+    norms: torch.Tensor  # (*, n): |θ_i| after the step
+
+
+def discrete_step(theta: torch.Tensor, theta_dot: torch.Tensor, dt, *, radius, eps_star, symmetric: bool,
+                  active: torch.Tensor | None = None) -> Stepped:
+    """``θ ← θ + dt θ̇``, rescaled so that ``|θ_i|`` does not grow beyond ``max(|θ_i(t)|, radius + ε*)``
+    (the discrete projection; with the symmetric law every ω block takes the smallest joint's
+    scale, so ``ω_ik = ω_ki`` survives). Elements whose new θ is not finite, or not ``active``,
+    keep their θ.
+
+    Shape:
+        theta, theta_dot: ``(*, n, K, m)``; active: ``(*)`` bool or None → :class:`Stepped`.
+    """
+    new = theta + dt * theta_dot
+    old_norm = theta.flatten(-2).norm(dim=-1)  # (*, n)
+    new_norm = new.flatten(-2).norm(dim=-1)
+    cap = torch.clamp_min(old_norm, radius + eps_star)
+    scale = torch.where(new_norm > cap, cap / new_norm.clamp_min(torch.finfo(new.dtype).tiny), torch.ones_like(new_norm))
+    # Symmetric law: one scale for every ω block keeps ω_ik = ω_ki (and ≤ each joint's own scale).
+    scale_w = scale.amin(-1, keepdim=True).expand_as(scale) if symmetric else scale
+    new = torch.cat([new[..., :2, :] * scale[..., None, None], new[..., 2:, :] * scale_w[..., None, None]], -2)
+    keep = torch.isfinite(new).flatten(-3).all(-1)
+    if active is not None:
+        keep = keep & active
+    new = torch.where(keep[..., None, None, None], new, theta)
+    return Stepped(new, scale, new.flatten(-2).norm(dim=-1))
+
+
+class LawStep(NamedTuple):
+    """Result of :func:`law_step`: :class:`Stepped` and :class:`Rates` without ``θ̇``."""
+
+    theta: torch.Tensor  # (*, n, K, m)
+    scale: torch.Tensor  # (*, n)
+    norms: torch.Tensor  # (*, n)
+    inside: torch.Tensor  # (*)
+    d_m: torch.Tensor  # (*, n)
+    s: torch.Tensor  # (*, n)
+
+
+def law_step(theta: torch.Tensor, w: torch.Tensor, e: torch.Tensor, P: torch.Tensor, r_inv: torch.Tensor, dt, *,
+             d0, radius, eps_star, symmetric: bool, active: torch.Tensor | None = None) -> LawStep:
+    """One discrete step of the law: :func:`law_rates`, then :func:`discrete_step`.
+
+    Shape: as :func:`law_rates`; active: ``(*)`` bool or None → :class:`LawStep`.
+    """
+    r = law_rates(theta, w, e, P, r_inv, d0=d0, radius=radius, eps_star=eps_star, symmetric=symmetric)
+    st = discrete_step(theta, r.theta_dot, dt, radius=radius, eps_star=eps_star, symmetric=symmetric, active=active)
+    return LawStep(st.theta, st.scale, st.norms, r.inside, r.d_m, r.s)
+
+
+def law_diagnostics(inside: torch.Tensor, d_m: torch.Tensor, s: torch.Tensor, scale: torch.Tensor,
+                    norms: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The per-element diagnostics of a law step (``(*)``): ``in_dead_zone``, ``projecting``
+    (``d_M > 0`` on some joint), ``s_norm`` (``|s|``), ``theta_norm`` (``max_i |θ_i|``); and per
+    joint (``(*, n)``): ``projecting_joints``, ``rescaled_joints`` (the discrete rescale shrank
+    ``θ_i``) and ``theta_norms`` (``|θ_i|``)."""
+    projecting = d_m > 0  # (*, n)
+    return {
+        "in_dead_zone": inside,
+        "projecting": projecting.any(-1),
+        "s_norm": s.norm(dim=-1),
+        "theta_norm": norms.amax(-1),
+        "projecting_joints": projecting,
+        "rescaled_joints": scale < 1,
+        "theta_norms": norms,
+    }
 
 
 def lyapunov_function(e: torch.Tensor, P: torch.Tensor, theta_err: torch.Tensor, r: torch.Tensor) -> torch.Tensor:

@@ -11,7 +11,8 @@ The four layers of Fig. 3 — :class:`~neurofuzzy.fuzzy.layers.InputLayer`,
 :meth:`AdaptiveFuzzyController.adapt_` applies the Lyapunov law once per control
 period ``dt`` (explicit Euler of (21), i.e. the discrete law (17)), separately for
 each batch element: gradient law (21) → dead-zone (Sec. 4.2) → projection
-(22)–(23) → symmetric-G average (25) when ``symmetric`` → ``θ ← θ + dt θ̇``.
+(22)–(23) → symmetric-G average (25) when ``symmetric`` → ``θ ← θ + dt θ̇``
+(:func:`~neurofuzzy.control.adaptation.law_rates`, :func:`~neurofuzzy.control.adaptation.discrete_step`).
 
 Discrete projection. In continuous time the projection keeps ``|θ_i|`` from
 growing once ``|θ_i| ≥ radius + ε*`` (``d_M = 1``). An Euler step still adds
@@ -81,6 +82,35 @@ def resolve_rho(rho: float, kp, kv, q_weight: float, *, infeasible: str = "raise
     if infeasible == "raise":
         raise InfeasibleAttenuationError(rho, gamma)
     raise ConfigError(f"infeasible must be 'raise' or 'nearest', got {infeasible!r}")
+
+
+def _riccati_solutions(rho, kp: float, kv: float, q_weight: float, bshape: tuple) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(ρ, P)``: the attenuation levels as given (a number or ``bshape``) and ``P`` of eq. (18)
+    for each, ``(*ρ.shape, 2, 2)`` float64 (one Riccati solve per distinct ρ)."""
+    A, b = tracking_error_matrices(kp, kv)
+    Q = q_weight * torch.eye(2, dtype=torch.float64)
+    rhos = torch.as_tensor(rho, dtype=torch.float64)
+    if rhos.dim() not in (0, len(bshape)) or (rhos.dim() and tuple(rhos.shape) != bshape):
+        raise ShapeError(f"rho must be a number or have shape batch_shape = {bshape}, got shape {tuple(rhos.shape)}")
+    unique = {float(r): solve_attenuation_riccati(A, b, Q, float(r)) for r in rhos.flatten().tolist()}
+    return rhos, torch.stack([unique[float(r)] for r in rhos.flatten().tolist()]).reshape(*rhos.shape, 2, 2)
+
+
+def _adaptation_weights(adaptation_weights, n: int, bshape: tuple, symmetric: bool) -> torch.Tensor:
+    """The checked block-scalar ``R_i`` (default: the paper's) as ``(*bshape, n, 2 + n)`` float64."""
+    weights = torch.as_tensor(
+        adaptation_weights if adaptation_weights is not None else paper_adaptation_weights(n), dtype=torch.float64
+    )
+    if weights.shape[-2:] != (n, 2 + n) or (weights.dim() > 2 and tuple(weights.shape[:-2]) != bshape):
+        raise ConfigError(
+            f"adaptation_weights must have shape (n, 2 + n) = ({n}, {2 + n}) or (*batch_shape, n, 2 + n), "
+            f"got {tuple(weights.shape)}"
+        )
+    if not bool((weights > 0).all()):
+        raise ConfigError("adaptation_weights R_i must be positive (use inf to hold a block fixed)")
+    if symmetric and not torch.allclose(weights[..., 2:], weights[..., 2:].transpose(-1, -2)):
+        raise ConfigError("the symmetric-G law (25) needs R_i^(j) = R_j^(i): adaptation_weights[..., 2:] must be symmetric")
+    return weights.expand(*bshape, n, 2 + n)
 
 
 class AdaptiveFuzzyController(nn.Module):
@@ -183,29 +213,11 @@ class AdaptiveFuzzyController(nn.Module):
             n, m, batch_shape=batch_shape, on_singular=on_singular, rcond=rcond, validate=False, **factory
         )
 
-        A, b = tracking_error_matrices(kp, kv)
-        Q = q_weight * torch.eye(2, dtype=torch.float64)
         bshape = tuple(self.batch_shape)
-        rhos = torch.as_tensor(rho, dtype=torch.float64)
-        if rhos.dim() not in (0, len(bshape)) or (rhos.dim() and tuple(rhos.shape) != bshape):
-            raise ShapeError(f"rho must be a number or have shape batch_shape = {bshape}, got shape {tuple(rhos.shape)}")
-        unique = {float(r): solve_attenuation_riccati(A, b, Q, float(r)) for r in rhos.flatten().tolist()}
-        P = torch.stack([unique[float(r)] for r in rhos.flatten().tolist()]).reshape(*rhos.shape, 2, 2)
+        rhos, P = _riccati_solutions(rho, kp, kv, q_weight, bshape)
         self.register_buffer("rho", rhos.to(**factory).expand(bshape).clone())  # ρ per element, (*batch)
         self.register_buffer("P", P.unsqueeze(-3).expand(*bshape, n, 2, 2).clone().to(**factory))  # (*batch, n, 2, 2)
-        weights = torch.as_tensor(
-            adaptation_weights if adaptation_weights is not None else paper_adaptation_weights(n), dtype=torch.float64
-        )
-        if weights.shape[-2:] != (n, 2 + n) or (weights.dim() > 2 and tuple(weights.shape[:-2]) != bshape):
-            raise ConfigError(
-                f"adaptation_weights must have shape (n, 2 + n) = ({n}, {2 + n}) or (*batch_shape, n, 2 + n), "
-                f"got {tuple(weights.shape)}"
-            )
-        if not bool((weights > 0).all()):
-            raise ConfigError("adaptation_weights R_i must be positive (use inf to hold a block fixed)")
-        if symmetric and not torch.allclose(weights[..., 2:], weights[..., 2:].transpose(-1, -2)):
-            raise ConfigError("the symmetric-G law (25) needs R_i^(j) = R_j^(i): adaptation_weights[..., 2:] must be symmetric")
-        weights = weights.expand(*bshape, n, 2 + n)
+        weights = _adaptation_weights(adaptation_weights, n, bshape, symmetric)
         self.register_buffer("adaptation_weights", weights.to(**factory).clone())  # R, (*batch, n, K)
         self.register_buffer("r_inv", (1.0 / weights).to(**factory))  # R⁻¹, (*batch, n, K); 0 where fixed
 
@@ -333,13 +345,9 @@ class AdaptiveFuzzyController(nn.Module):
         inp = self.input_layer(q, qd, ref.q, ref.qd, ref.qdd)
         g = self.rule_matching(inp.x)  # (*, m)
         w = law.regressor(g, spread_regressor(g), u)  # (*, K, m)
-        s = law.tracking_signal(inp.e, self.P)  # (*, n)
-        td = law.gradient_law(w, s, self.r_inv)
-        inside = law.in_dead_zone(s, self.d0)
-        td = law.dead_zone(td, inside)
-        proj = law.projection(self.theta, td, self.radius, self.eps_star)
-        td = law.symmetrise(proj.theta_dot) if self.symmetric else proj.theta_dot
-        return {"theta_dot": td, "in_dead_zone": inside, "d_m": proj.d_m, "s": s}
+        r = law.law_rates(self.theta, w, inp.e, self.P, self.r_inv, d0=self.d0, radius=self.radius,
+                          eps_star=self.eps_star, symmetric=self.symmetric)
+        return {"theta_dot": r.theta_dot, "in_dead_zone": r.inside, "d_m": r.d_m, "s": r.s}
 
     @torch.no_grad()
     def adapt_(self, t, q, qd, ref, u, dt, active=None) -> dict[str, torch.Tensor]:
@@ -356,32 +364,10 @@ class AdaptiveFuzzyController(nn.Module):
             raise ConfigError(f"dt (the control period the law integrates over) must be a finite positive number of "
                              f"seconds, got {dt!r}")
         r = self.rates(q, qd, ref, u)
-        theta = self.theta
-        new = theta + dt * r["theta_dot"]
-        # Discrete projection (module docstring): no growth beyond max(|θ(t)|, radius + ε*).
-        old_norm = theta.flatten(-2).norm(dim=-1)  # (*, n)
-        new_norm = new.flatten(-2).norm(dim=-1)
-        cap = torch.clamp_min(old_norm, self.radius + self.eps_star)
-        scale = torch.where(new_norm > cap, cap / new_norm.clamp_min(torch.finfo(new.dtype).tiny), torch.ones_like(new_norm))
-        # Symmetric law: one scale for every ω block keeps ω_ik = ω_ki (and ≤ each joint's own scale).
-        scale_w = scale.amin(-1, keepdim=True).expand_as(scale) if self.symmetric else scale
-        new = torch.cat([new[..., :2, :] * scale[..., None, None], new[..., 2:, :] * scale_w[..., None, None]], -2)
-        keep = torch.isfinite(new).flatten(-3).all(-1)
-        if active is not None:
-            keep = keep & active
-        new = torch.where(keep[..., None, None, None], new, theta)
-        self._write_theta_(new)
-        norms = new.flatten(-2).norm(dim=-1)  # (*, n)
-        projecting = r["d_m"] > 0  # (*, n)
-        return {
-            "in_dead_zone": r["in_dead_zone"],
-            "projecting": projecting.any(-1),
-            "s_norm": r["s"].norm(dim=-1),
-            "theta_norm": norms.amax(-1),
-            "projecting_joints": projecting,
-            "rescaled_joints": scale < 1,
-            "theta_norms": norms,
-        }
+        st = law.discrete_step(self.theta, r["theta_dot"], dt, radius=self.radius, eps_star=self.eps_star,
+                               symmetric=self.symmetric, active=active)
+        self._write_theta_(st.theta)
+        return law.law_diagnostics(r["in_dead_zone"], r["d_m"], r["s"], st.scale, st.norms)
 
     def extra_repr(self) -> str:
         return (
