@@ -1,5 +1,9 @@
 """What every engine shares: the result container, the divergence codes, the problem an
-engine is asked to run, event firing, and the engine interface.
+engine is asked to run, event firing, the engine interface, and the zero-order-hold loop of
+the Python engines: :class:`ControlPeriods` (the loop over control periods: events, record
+rows, progress, the float64 clock) and the divergence freeze (:func:`divergence_reason`,
+:func:`freeze`, :func:`hold`), which the eager, fused and MuJoCo engines run; the numba
+kernels (:mod:`.kernels`) are the same loop in compiled code.
 
 An engine runs one :func:`neurofuzzy.simulate` call. ``simulate`` checks the arguments,
 builds a :class:`Problem`, asks the registry (:mod:`neurofuzzy.sim.engines`) for an engine
@@ -21,7 +25,8 @@ from ..period_stats import PeriodStats
 from ..trajectories import Reference
 
 __all__ = ["Divergence", "SimulationResult", "Problem", "Engine", "EngineFallbackWarning", "fire_due",
-           "reference_like", "RECORD", "PeriodStats", "loop_extras_reason"]
+           "reference_like", "RECORD", "PeriodStats", "loop_extras_reason", "ControlPeriods", "divergence_reason",
+           "freeze", "hold"]
 
 #: The ``(T, B, n)`` fields of :class:`SimulationResult`, in the order engines record them.
 RECORD = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")
@@ -213,6 +218,76 @@ def fire_due(pending: list, t_py: float, control_period: float, robot) -> bool:
         pending.pop(0)[1](robot)
         fired = True
     return fired
+
+
+class ControlPeriods:
+    """The loop over the control periods of ``p``: ``for k, t, r in ControlPeriods(p, ...)``.
+
+    Before step ``k`` (at ``t = t0 + k · control_period``, accumulated in float64 as a Python
+    float) it fires the events due (:func:`fire_due`; then ``on_event()``), and on a recorded
+    step (``k % record_every == 0``) appends ``t`` to :attr:`times` and calls ``p.progress`` with
+    ``state(t)``, the state at the start of the step; ``r`` is the record row (``None`` on an
+    unrecorded step). After the last step :attr:`t` is ``t_final`` and ``progress`` is called
+    once more.
+    """
+
+    def __init__(self, p: Problem, *, on_event: Callable | None = None, state: Callable | None = None):
+        self.p, self.on_event, self.state = p, on_event, state
+        self.t = p.t0
+        self.times: list[float] = []
+
+    def __iter__(self):
+        p, cp = self.p, self.p.control_period
+        for k in range(p.n_steps):
+            if fire_due(p.pending, self.t, cp, p.robot) and self.on_event is not None:
+                self.on_event()
+            r = None
+            if k % p.record_every == 0:
+                r = k // p.record_every
+                self.times.append(self.t)
+                if p.progress is not None:
+                    p.progress(k, p.n_steps, self.state(self.t))
+            yield k, self.t, r
+            self.t += cp
+        if p.progress is not None:
+            p.progress(p.n_steps, p.n_steps, self.state(self.t))
+
+
+def divergence_reason(q1: torch.Tensor, qd1: torch.Tensor, bad_u: torch.Tensor, frozen: torch.Tensor, *,
+                      q_limit: float, qd_limit: float) -> torch.Tensor:
+    """The :class:`Divergence` code of each element after a control period: ``NONFINITE_TORQUE``
+    where its torque was not finite, else ``NONFINITE_STATE`` where the new state is not, else
+    ``STATE_LIMIT`` where ``|q| > q_limit`` or ``|q̇| > qd_limit``; ``NONE`` for the others and for
+    the elements already frozen. No host sync.
+
+    Shape: ``q1, qd1: (B, n)``; ``bad_u, frozen: (B,)`` bool → ``(B,)`` int64.
+    """
+    bad_x = ~(torch.isfinite(q1).all(-1) & torch.isfinite(qd1).all(-1))
+    over = (q1.abs() > q_limit).any(-1) | (qd1.abs() > qd_limit).any(-1)
+    reason = torch.where(bad_x, int(Divergence.NONFINITE_STATE),
+                         torch.where(over, int(Divergence.STATE_LIMIT), int(Divergence.NONE)))
+    reason = torch.where(bad_u, int(Divergence.NONFINITE_TORQUE), reason)
+    return torch.where(frozen, int(Divergence.NONE), reason)
+
+
+def freeze(new: torch.Tensor, k, frozen: torch.Tensor, reason: torch.Tensor, step_of: torch.Tensor):
+    """The divergence bookkeeping after control step ``k``: the elements with a ``new`` code
+    (:func:`divergence_reason`) freeze, with that reason and step. Returns
+    ``(frozen, reason, step_of)``.
+
+    Shape: ``new, frozen, reason, step_of: (B,)``; ``k`` an int or a 0-dim int64 tensor.
+    """
+    newly = new > 0
+    return frozen | newly, torch.where(newly, new, reason), torch.where(newly, k, step_of)
+
+
+def hold(stop: torch.Tensor, q: torch.Tensor, qd: torch.Tensor, q1: torch.Tensor, qd1: torch.Tensor):
+    """The state after a period: ``(q1, qd1)``, but ``(q, qd)`` (the last good state) where ``stop``.
+
+    Shape: ``stop: (B,)`` bool; states ``(B, n)``.
+    """
+    h = stop[:, None]
+    return torch.where(h, q, q1), torch.where(h, qd, qd1)
 
 
 def reference_like(trajectory, t: torch.Tensor, q: torch.Tensor) -> Reference:

@@ -19,12 +19,14 @@ from ..saturation import saturate
 from ..trajectories import Reference
 from .base import (
     RECORD,
-    Divergence,
+    ControlPeriods,
     Engine,
     Problem,
     SimulationResult,
+    divergence_reason,
     finish,
-    fire_due,
+    freeze,
+    hold,
     reference_like,
 )
 from .jit import load
@@ -76,14 +78,9 @@ def control_step(robot, controller, trajectory, step_fn: Callable, t: torch.Tens
     q1, qd1 = q, qd
     for j in range(offsets.shape[0]):
         q1, qd1 = step_fn(robot.forward_dynamics, (t + offsets[j]).to(q.dtype), q1, qd1, u, dt)
-    bad_x = ~(torch.isfinite(q1).all(-1) & torch.isfinite(qd1).all(-1))
-    over = (q1.abs() > q_limit).any(-1) | (qd1.abs() > qd_limit).any(-1)
-    reason = torch.where(bad_x, int(Divergence.NONFINITE_STATE),
-                         torch.where(over, int(Divergence.STATE_LIMIT), int(Divergence.NONE)))
-    reason = torch.where(bad_u, int(Divergence.NONFINITE_TORQUE), reason)
-    reason = torch.where(frozen, int(Divergence.NONE), reason)
-    hold = (frozen | (reason > 0))[:, None]  # (B, 1)
-    return StepOutput(torch.where(hold, q, q1), torch.where(hold, qd, qd1), u, ref, diagnostics, reason, saturated)
+    reason = divergence_reason(q1, qd1, bad_u, frozen, q_limit=q_limit, qd_limit=qd_limit)
+    q1, qd1 = hold(frozen | (reason > 0), q, qd, q1, qd1)
+    return StepOutput(q1, qd1, u, ref, diagnostics, reason, saturated)
 
 
 class EagerEngine(Engine):
@@ -96,54 +93,48 @@ class EagerEngine(Engine):
     def run(self, p: Problem) -> SimulationResult:
         B, n, T, dev = p.B, p.n, p.T, p.device
         rec = {k: torch.empty(T, B, n, dtype=p.dtype, device=dev) for k in RECORD}
-        rec_t = torch.empty(T, dtype=torch.float64, device=dev)
         diagnostics: dict[str, torch.Tensor] = {}
         step_fn = INTEGRATORS[p.integrator]
         offsets = torch.arange(p.n_sub, dtype=torch.float64, device=dev) * p.dt  # (S,)
         t = torch.tensor(p.t0, dtype=torch.float64, device=dev)
-        t_py, cp = p.t0, p.control_period
         q, qd, frozen, reason, step_of = p.q0.clone(), p.qd0.clone(), p.frozen, p.reason, p.step_of
         stats = p.new_stats()
         m = p.measurement
         if m is not None:  # the measurement model runs on the CPU (neurofuzzy.sim.engines.noise.measure_rows)
             keys, sig, line = m.keys.numpy(), m.sigma_table(), p.delay_line.clone()
             seen_np = np.empty((B, 2, n), line.numpy().dtype)
-        for k in range(p.n_steps):
-            fire_due(p.pending, t_py, cp, p.robot)
+        periods = ControlPeriods(p, state=lambda t_py: {"t": t_py, "q": q, "diverged": frozen})
+        for k, _, r in periods:
             seen = None
             if m is not None:
                 load("noise").measure_rows(q.detach().cpu().contiguous().numpy(), qd.detach().cpu().contiguous().numpy(), keys,
                              p.step0 + k, sig, m.delay, line.numpy(), seen_np)
-                seen = tuple(torch.from_numpy(seen_np[:, r].copy()).to(dev) for r in range(2))
+                seen = tuple(torch.from_numpy(seen_np[:, i].copy()).to(dev) for i in range(2))
             out = control_step(p.robot, p.controller, p.trajectory, step_fn, t, q, qd, frozen, offsets, dt=p.dt,
-                               control_period=cp, adapt=p.adapt, q_limit=p.q_limit, qd_limit=p.qd_limit, seen=seen,
-                               u_max=p.u_max)
-            if k % p.record_every == 0:
-                r = k // p.record_every
-                rec_t[r] = t
-                for key, x in (("q", q), ("qd", qd), ("q_ref", out.ref.q), ("qd_ref", out.ref.qd), ("u", out.u)):
-                    rec[key][r] = x
-                torch.sub(q, out.ref.q, out=rec["e"][r])
-                torch.sub(qd, out.ref.qd, out=rec["ed"][r])
-                for key, v in (out.diagnostics or {}).items():
-                    if key in STATS_ONLY:
-                        continue
-                    if key not in diagnostics:
-                        diagnostics[key] = torch.zeros(T, B, dtype=v.dtype, device=dev)
-                    diagnostics[key][r] = v
-                if p.progress is not None:
-                    p.progress(k, p.n_steps, {"t": t_py, "q": q, "diverged": frozen})
+                               control_period=p.control_period, adapt=p.adapt, q_limit=p.q_limit,
+                               qd_limit=p.qd_limit, seen=seen, u_max=p.u_max)
+            if r is not None:
+                _record(rec, diagnostics, r, q, qd, out)
             if stats is not None:
                 col = int(period_index(t.reshape(1), p.stats_period)) - stats.first
                 stats.add_step(col, ~frozen, q - out.ref.q, out.u, out.saturated, law=out.diagnostics)
-            newly = out.reason > 0
-            reason = torch.where(newly, out.reason, reason)
-            step_of = torch.where(newly, k, step_of)
-            frozen = frozen | newly
+            frozen, reason, step_of = freeze(out.reason, k, frozen, reason, step_of)
             q, qd = out.q, out.qd
-            t.add_(cp)
-            t_py += cp
-        if p.progress is not None:
-            p.progress(p.n_steps, p.n_steps, {"t": t_py, "q": q, "diverged": frozen})
-        return finish(p, rec, rec_t, q, qd, frozen, reason, step_of, t_py, diagnostics, stats,
+            t.add_(p.control_period)
+        return finish(p, rec, periods.times, q, qd, frozen, reason, step_of, periods.t, diagnostics, stats,
                       None if m is None else line)
+
+
+def _record(rec: dict, diagnostics: dict, r: int, q: torch.Tensor, qd: torch.Tensor, out: StepOutput) -> None:
+    """Write record row ``r``: the state at the start of the step, its reference, the torque and
+    the law's diagnostics (all but the statistics-only ones, ``(T, B)`` buffers made on first sight)."""
+    for key, x in (("q", q), ("qd", qd), ("q_ref", out.ref.q), ("qd_ref", out.ref.qd), ("u", out.u)):
+        rec[key][r] = x
+    torch.sub(q, out.ref.q, out=rec["e"][r])
+    torch.sub(qd, out.ref.qd, out=rec["ed"][r])
+    for key, v in (out.diagnostics or {}).items():
+        if key in STATS_ONLY:
+            continue
+        if key not in diagnostics:
+            diagnostics[key] = torch.zeros(rec["q"].shape[:2], dtype=v.dtype, device=rec["q"].device)
+        diagnostics[key][r] = v
