@@ -40,7 +40,7 @@ def _one_thread():
 
 def close(actual, expected, what=""):
     """``|actual − expected| ≤ 1e-12 · (1 + max |expected|)``."""
-    actual, expected = np.asarray(actual, float), np.asarray(expected, float)
+    actual, expected = (np.asarray(x.detach() if isinstance(x, torch.Tensor) else x, float) for x in (actual, expected))
     scale = 1.0 + float(np.nanmax(np.abs(expected))) if expected.size else 1.0
     np.testing.assert_allclose(actual, expected, rtol=0, atol=TOL * scale, err_msg=what)
 
@@ -219,6 +219,7 @@ def test_one_law_step_of_the_numba_kernel_is_adapt_(symmetric, weights):
 
 @pytest.mark.parametrize("symmetric, weights", [(True, None), (False, None), (True, LIVE_ALPHA)],
                          ids=["symmetric", "plain", "alpha_live"])
+@torch.no_grad()
 def test_one_fused_control_period_is_the_eager_control_period(symmetric, weights):
     """One control period of the fused step (torque, law, plant substep, diagnostics) and of
     the eager ``control_step`` (the controller's ``forward`` and ``adapt_``, ``forward_dynamics``)
@@ -319,7 +320,7 @@ def test_planar_chain_terms_are_the_numpy_plants():
     q, qd, u = (s * torch.randn(8, 3, dtype=F64, generator=gen) for s in (2.0, 3.0, 50.0))
     M, cc, g = robot.inertia(q), robot.coriolis(q, qd), robot.gravity(q)
     qdd = robot.forward_dynamics(q, qd, u, 0.0)
-    terms = lambda a, b: numpy_plant.planar_terms(a, b, robot.masses.tolist(), robot.lengths.tolist(),  # noqa: E731
+    terms = lambda a, b: numpy_plant.planar_terms(a, b, robot.masses.tolist(), robot.lengths.tolist(),
                                                   robot.armature.tolist(), float(robot.g0))
     for b in range(8):
         Mn, cn, gn = terms(q[b].numpy(), qd[b].numpy())

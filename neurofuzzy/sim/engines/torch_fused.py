@@ -3,38 +3,32 @@
 :func:`neurofuzzy.simulate` with ``engine="fused"`` (or ``"compile"``) runs this
 instead of the generic ``control_step`` (:mod:`.eager`). It is the same math as
 :meth:`AdaptiveFuzzyController.forward` + :meth:`~AdaptiveFuzzyController.adapt_`
-+ the integrator + the divergence check, written as one pure tensor function:
++ the integrator + the divergence check, as one pure tensor function per period that
+calls the same definitions:
 
-1. memberships (the four labels evaluated directly from the label modules'
-   centres / slopes / widths), rule firing, normalisation, ``f̃``;
-2. one pass over θ for every dot product the step needs — ``θ_c·ĝ``, ``ω_ik·ĝ``
-   (``F``, ``D`` and the projection inner product ``θᵀθ̇``), ``|θ_i|²`` and, for
-   the symmetric law, ``ω_ik·ω_ki``;
-3. ``u`` (closed-form 2×2 solve and conditioning for ``n = 2``; NaN where ``D``
-   is singular, as :func:`~neurofuzzy.fuzzy.functional.solve_gain` with ``"nan"``);
-4. the law (21)–(25) and the discrete projection rescale. θ̇ is never
-   materialised: ``θ̇_i = R_i⁻¹ w s_i − coef_i θ_i`` has rank-one structure
-   (``w = (−ĝ, f̃, ĝu_1..ĝu_n)``), so ``θᵀθ̇`` and ``|θ + dt θ̇|²`` follow in
-   closed form from the dot products of step 2, and the update is one fused
-   ``θ ← A θ (+ Γ θᵀ) + b ĝ`` per block, written in place into the
-   controller's own Parameters (``state_dict`` sees it);
-5. the plant substeps (RK4 / Euler / semi-implicit) with ``TwoLinkArm``'s closed
-   form (per-robot constants hoisted out of the loop) or ``PlanarArm``'s
-   ``forward_dynamics``; then the divergence check and freezing of ``simulate``.
+1. memberships (the four labels evaluated directly from the label modules' centres /
+   slopes / widths), rule firing and normalisation: :mod:`neurofuzzy.fuzzy.functional`;
+2. ``F``, ``D`` as products over the rule axis (batched matrix products in eager mode) and
+   ``u = D⁻¹(F + h)`` by :func:`~neurofuzzy.fuzzy.functional.solve_gain` (NaN where ``D``
+   is singular);
+3. the law (21)–(25) and the discrete projection rescale:
+   :func:`neurofuzzy.control.adaptation.law_step`, written in place into the controller's
+   own Parameters (``state_dict`` sees it);
+4. the plant substeps (RK4 / Euler / semi-implicit) with ``TwoLinkArm``'s
+   :func:`~neurofuzzy.plants.arms.two_link_acceleration` (per-robot constants hoisted out of
+   the loop) or ``PlanarArm``'s ``forward_dynamics``; then the divergence check and freeze of
+   :mod:`.base` (:func:`~.base.divergence_reason`, :func:`~.base.freeze`, :func:`~.base.hold`).
 
-Agreement: float64 results match the eager path to ~1e-12 and the NumPy
-reference to 1e-9 (``tests/test_fused.py``); only the summation order differs.
-The CPU kernels (:mod:`.kernels`, numba) run this same math robot by robot; a change to the
-law must be made in each language's one definition (``adaptation.py`` for torch,
-``engines/kernels.py`` for numba); the shared tests catch a mismatch.
-
-Blocks that are held fixed and zero (the paper's α: ``R^{(a)} = ∞``, α = 0)
-contribute exact zeros to every sum and are skipped.
+The loop over the periods is :class:`~.base.ControlPeriods`, as for the eager engine.
+Agreement: float64 results match the eager engine and the numba kernels to ~1e-12
+(``tests/test_engines.py``; per function, ``tests/test_parity.py``); only the summation order of
+``F`` and ``D`` differs. The numba kernels (:mod:`.kernels`) are the other language's one
+definition of the same math.
 
 No host syncs in a step. ``torch.compile`` of the step (``engine="compile"``)
 is a pure tensor function (``fullgraph=True``, ``dynamic=False``).
 
-Shape symbols: ``B`` robots, ``n`` joints, ``d = 2n``, ``L`` labels, ``m`` rules.
+Shape symbols: ``B`` robots, ``n`` joints, ``d = 2n``, ``L`` labels, ``m`` rules, ``K = 2 + n``.
 """
 from __future__ import annotations
 
@@ -43,22 +37,25 @@ from typing import Callable
 
 import torch
 
+from ...control import adaptation as law
 from ...control.controller import AdaptiveFuzzyController
 from ...errors import ConfigError
-from ...fuzzy.functional import solve_gain
+from ...fuzzy import functional as Fn
 from ...fuzzy.membership import Gaussian, LabelSet, Sigmoid
-from ...plants.arms import PlanarArm, TwoLinkArm
+from ...plants.arms import PlanarArm, TwoLinkArm, two_link_acceleration
 from ...plants.disturbances import FrictionDisturbance, NoDisturbance
 from ..integrators import INTEGRATORS
 from .base import (
     RECORD,
-    Divergence,
+    ControlPeriods,
     Engine,
     EngineFallbackWarning,
     Problem,
     SimulationResult,
+    divergence_reason,
     finish,
-    fire_due,
+    freeze,
+    hold,
     loop_extras_reason,
     reference_like,
 )
@@ -139,7 +136,7 @@ class FusedLoop:
         self.step_fn: Callable = INTEGRATORS[integrator]
         self.dtype, self.device = dtype, device
         self.batched = tuple(c.batch_shape) == (B,)
-        # Eager: matmul/vector_norm reductions (fewer passes); compiled: mul+sum (inductor fuses them).
+        # F and D: batched matrix products uncompiled (fewer passes); compiled: mul+sum (inductor fuses them).
         self.eager_ops = (not compile) if eager_ops is None else eager_ops
         with torch.no_grad():
             self._setup_controller()
@@ -156,22 +153,18 @@ class FusedLoop:
         rm = c.rule_matching
         self.membership = rm.membership
         self.labels = direct_labels(rm.membership)
-        self.tnorm, self.normalize = rm.tnorm, rm.normalize
-        self.norm_eps = rm.eps if rm.eps is not None else torch.finfo(self.dtype).tiny
+        self.tnorm, self.normalize, self.norm_eps = rm.tnorm, rm.normalize, rm.eps
         self.x_scale = c.input_layer.x_scale
-        self.gains = c.implication.gains.detach()[..., 0, :]  # (*batch, n, 2)
+        self.gains = c.implication.gains.detach()  # (*batch, n, 1, 2)
         self.theta_c = c.implication.theta_c.detach()  # (*batch, n, m), updated in place
         self.alpha = c.implication.alpha.detach()  # (*batch, n, m)
         self.omega = c.defuzzification.omega.detach()  # (*batch, n, n, m)
         self.bias = c.defuzzification.bias  # (*batch, n, n)
-        self.P1 = c.P[..., 1, :]  # (*batch, n, 2): second row of P_i
-        self.r_inv = c.r_inv  # (*batch, n, K)
-        # α fixed and zero (paper): every α term is an exact zero; skip the block.
+        self.P, self.r_inv = c.P, c.r_inv  # (*batch, n, 2, 2), (*batch, n, K)
+        # α fixed and zero (paper): every α term is an exact zero; skip it in F.
         self.alpha_live = bool((c.r_inv[..., 1] != 0).any()) or bool((self.alpha != 0).any())
         self.rcond, self.radius, self.eps_star = c.rcond, c.radius, c.eps_star
         self.d0, self.symmetric = c.d0, c.symmetric
-        if self.adapt and self.symmetric:
-            self._omega_work = torch.empty_like(self.omega)  # preallocated: ω update reads ωᵀ
 
     @torch.no_grad()
     def refresh_robot(self) -> None:
@@ -190,53 +183,36 @@ class FusedLoop:
 
     # ------------------------------------------------------------------ plant
     def _dynamics(self, q, qd, u, t):
-        """``q̈`` of eq. (1); ``TwoLinkArm`` in closed form with hoisted constants
-        (same operation order as ``TwoLinkArm.forward_dynamics``)."""
+        """``q̈`` of eq. (1): ``TwoLinkArm``'s :func:`~neurofuzzy.plants.arms.two_link_acceleration`
+        with the hoisted constants and the paper disturbance from hoisted gains, or the robot's
+        ``forward_dynamics``."""
         if not self.closed_form:
             return self.robot.forward_dynamics(q, qd, u, t)
-        k = self.plant
-        q1, q2, qd1, qd2 = q[..., 0], q[..., 1], qd[..., 0], qd[..., 1]
-        c2, s2 = torch.cos(q2), torch.sin(q2)
-        m12 = k["b"] + k["a"] * c2
-        m11 = k["m11c"] + k["a2"] * c2 + k["J1"]
-        m22 = k["m22"]
-        c12 = torch.cos(q1 + q2)
-        g2 = k["g2c"] * c12
-        g1 = k["g1c"] * (c2 if self.robot.preset == "paper" else torch.cos(q1)) + g2
-        u1, u2 = u[..., 0], u[..., 1]
         if self.dist_kind == "paper":  # d = K sin(q̇) + k_t sin t
             K, kt = self.dist_K, self.dist_kt
-            sd1, sd2 = torch.sin(qd1), torch.sin(qd2)
+            sd1, sd2 = torch.sin(qd[..., 0]), torch.sin(qd[..., 1])
             st = torch.sin(torch.as_tensor(t, dtype=q.dtype, device=q.device))
-            u1 = u1 + (K[0][0] * sd1 + K[0][1] * sd2 + st * kt[0])
-            u2 = u2 + (K[1][0] * sd1 + K[1][1] * sd2 + st * kt[1])
+            tau = torch.stack((u[..., 0] + (K[0][0] * sd1 + K[0][1] * sd2 + st * kt[0]),
+                               u[..., 1] + (K[1][0] * sd1 + K[1][1] * sd2 + st * kt[1])), -1)
         elif self.dist_kind == "call":
-            d = self.robot.disturbance(q, qd, t)
-            u1, u2 = u1 + d[..., 0], u2 + d[..., 1]
-        rhs1 = u1 + k["a"] * s2 * (2 * qd1 * qd2 + qd2 * qd2) - g1
-        rhs2 = u2 - k["a"] * s2 * qd1 * qd1 - g2
-        det = m11 * m22 - m12 * m12
-        return torch.stack(((m22 * rhs1 - m12 * rhs2) / det, (m11 * rhs2 - m12 * rhs1) / det), -1)
+            tau = u + self.robot.disturbance(q, qd, t)
+        else:
+            tau = u
+        return two_link_acceleration(q, qd, tau, self.plant, self.robot.preset == "paper")
 
     # ------------------------------------------------------------------ controller
     def _firing(self, x):
-        """ĝ: ``(B, d) -> (B, m)`` (normalised or raw, as the controller)."""
+        """ĝ: ``(B, d) -> (B, m)`` (normalised or raw, as the controller): the labels from their
+        centres / slopes / widths (:func:`direct_labels`) or the membership module, then
+        :func:`~neurofuzzy.fuzzy.functional.rule_firing` and
+        :func:`~neurofuzzy.fuzzy.functional.normalize_firing`."""
         if self.labels is not None:
             centre, slope, width, is_sig = self.labels
-            z = x.unsqueeze(-1) - centre  # (B, d, L)
-            gz = z / width
-            mu = torch.where(is_sig, torch.sigmoid(slope * z), torch.exp(-gz * gz))
+            mu = torch.where(is_sig, Fn.sigmoid_membership(x, centre, slope), Fn.gaussian_membership(x, centre, width))
         else:
             mu = self.membership(x)
-        t = torch.mul if self.tnorm == "product" else torch.minimum
-        g = mu[..., 0, :]
-        for k in range(1, mu.shape[-2]):
-            g = t(g.unsqueeze(-1), mu[..., k, :].unsqueeze(-2)).flatten(-2)  # (B, L**(k+1))
-        if self.normalize:
-            s = g.sum(-1, keepdim=True)
-            fires = s > self.norm_eps
-            g = torch.where(fires, g / torch.where(fires, s, torch.ones_like(s)), torch.zeros_like(g))
-        return g
+        g = Fn.rule_firing(mu, self.tnorm)
+        return Fn.normalize_firing(g, self.norm_eps) if self.normalize else g
 
     def _dot(self, X, v):
         """``X·v`` over the rule axis. ``X: (*batch, r.., m)``, ``v: (B, m)`` → ``(B, r..)``."""
@@ -247,28 +223,6 @@ class FusedLoop:
             B = X.shape[0]
             return torch.bmm(v.unsqueeze(1), X.reshape(B, -1, X.shape[-1]).transpose(1, 2)).view(X.shape[:-1])
         return (v @ X.reshape(-1, X.shape[-1]).T).view(v.shape[0], *X.shape[:-1])
-
-    def _sq(self, X, dims):
-        if self.eager_ops:
-            return torch.linalg.vector_norm(X, dim=dims).square()
-        return (X * X).sum(dims)
-
-    def _solve(self, D, rhs):
-        """``u = D⁻¹ rhs`` with NaN where D is singular (``solve_gain``, ``"nan"``)."""
-        if self.n != 2:
-            return solve_gain(D, rhs, rcond=self.rcond, on_singular="nan")
-        Dv = D.flatten(-2)  # (B, 4)
-        a, b, c, d = Dv.unbind(-1)
-        finite = torch.isfinite(Dv).all(-1)
-        fro2 = Dv.square().sum(-1)
-        det = a * d - b * c
-        adet = det.abs()
-        tiny = torch.finfo(D.dtype).tiny
-        smax2 = 0.5 * (fro2 + (fro2 * fro2 - 4 * adet * adet).clamp_min(0).sqrt())
-        bad = ~finite | ~(adet / smax2.clamp_min(tiny) >= self.rcond)
-        r0, r1 = rhs[..., 0], rhs[..., 1]
-        u = torch.stack(((d * r0 - b * r1) / det, (a * r1 - c * r0) / det), -1)
-        return torch.where(bad.unsqueeze(-1), torch.full_like(u, float("nan")), u)
 
     def _step(self, t, k, q, qd, frozen, reason, step_of, theta_c, alpha, omega):
         """One control period. Pure except for the in-place θ update.
@@ -281,127 +235,40 @@ class FusedLoop:
         x = torch.cat([q, qd], -1) * self.x_scale  # (B, d)
         g = self._firing(x)  # (B, m)
         e = torch.stack((q - ref.q, qd - ref.qd), -1)  # (B, n, 2)
-        h = ref.qdd - (self.gains * e).sum(-1)  # (B, n)
-        Gc = self._dot(theta_c, g)  # (B, n)      θ_c·ĝ
-        Gw = self._dot(omega, g)  # (B, n, n)     ω_ik·ĝ
+        h = Fn.takagi_sugeno_output(e, ref.qdd, self.gains)  # (B, n)
+        F = self._dot(theta_c, g)  # (B, n)      θ_c·ĝ
         if self.alpha_live:
-            v = g * (1.0 - g)
-            ft = v.clamp_min(0.0).sqrt()  # f̃ = sqrt(ĝ(1 − ĝ)), 0 where ĝ(1 − ĝ) ≤ 0
-            Aa = self._dot(alpha, ft)  # (B, n)
-            F = Gc - Aa
-        else:
-            F = Gc
-        u = self._solve(Gw + self.bias, F + h)  # (B, n)
+            F = F - self._dot(alpha, Fn.spread_regressor(g))  # − α·f̃
+        D = self._dot(omega, g) + self.bias  # (B, n, n)     ω_ik·ĝ + c_ik
+        u = Fn.solve_gain(D, F + h, rcond=self.rcond, on_singular="nan")  # (B, n)
         bad_u = ~torch.isfinite(u).all(-1) & ~frozen
         active = ~(frozen | bad_u)
         u = torch.where(active[:, None], u, 0.0)
         parts = [q, qd, ref.q, ref.qd, u]
-        # ---- adaptation, eqs. (21)-(25) + discrete projection
-        if self.adapt:
-            parts += self._adapt(g, ft if self.alpha_live else None, e, u, active, Gc, Gw,
-                                 Aa if self.alpha_live else None, theta_c, alpha, omega)
+        if self.adapt:  # ---- adaptation, eqs. (21)-(25) + discrete projection
+            parts += self._adapt(g, e, u, active, theta_c, alpha, omega)
         # ---- plant: zero-order hold over the substeps
         q1, qd1 = q, qd
         for off in self.offsets:
             q1, qd1 = self.step_fn(self._dynamics, (t + off).to(q.dtype), q1, qd1, u, self.dt)
-        bad_x = ~(torch.isfinite(q1).all(-1) & torch.isfinite(qd1).all(-1))
-        over = (q1.abs() > self.q_limit).any(-1) | (qd1.abs() > self.qd_limit).any(-1)
-        new = torch.where(bad_x, int(Divergence.NONFINITE_STATE),
-                          torch.where(over, int(Divergence.STATE_LIMIT), int(Divergence.NONE)))
-        new = torch.where(bad_u, int(Divergence.NONFINITE_TORQUE), new)
-        new = torch.where(frozen, int(Divergence.NONE), new)
-        newly = new > 0
-        hold = (frozen | newly)[:, None]
+        new = divergence_reason(q1, qd1, bad_u, frozen, q_limit=self.q_limit, qd_limit=self.qd_limit)
+        frozen1, reason, step_of = freeze(new, k, frozen, reason, step_of)
+        q1, qd1 = hold(frozen1, q, qd, q1, qd1)
         row = torch.cat([p.to(q.dtype).reshape(q.shape[0], -1) for p in parts], -1)  # (B, row_width)
-        return (t + self.cp, k + 1, torch.where(hold, q, q1), torch.where(hold, qd, qd1), frozen | newly,
-                torch.where(newly, new, reason), torch.where(newly, k, step_of), row)
+        return t + self.cp, k + 1, q1, qd1, frozen1, reason, step_of, row
 
-    def _adapt(self, g, ft, e, u, active, Gc, Gw, Aa, theta_c, alpha, omega):
-        """The law in closed form over the dot products; θ updated in place. Returns diagnostics."""
-        n, dt, dtype = self.n, self.cp, g.dtype
-        tiny = torch.finfo(dtype).tiny
-        s = (self.P1 * e).sum(-1)  # (B, n)  s_i = bᵀ P_i e_i
-        inside = (s * s).sum(-1) <= self.d0 * self.d0  # (B,)
-        c = (self.r_inv * s[..., None]) * (~inside).to(dtype)[:, None, None]  # (B, n, K): θ̇_iK = c_iK w_K
-        gg = (g * g).sum(-1)  # (B,)
-        Sc = self._sq(theta_c, -1)  # (B, n)
-        Sw = self._sq(omega, -1)  # (B, n, n)
-        cu = c[..., 2:] * u[:, None, :]  # (B, n, n): coefficient of ĝ in ω̇_ik
-        inner = -c[..., 0] * Gc + (cu * Gw).sum(-1)  # θ_iᵀ θ̇_i before projection
-        sq = Sc + Sw.sum(-1)
-        if Aa is not None:
-            Sa = self._sq(alpha, -1)
-            inner = inner + c[..., 1] * Aa
-            sq = sq + Sa
-        norm = sq.sqrt()
-        dist = (norm - self.radius).clamp_min(0.0)
-        d_m = torch.where(inner > 0, (dist / self.eps_star).clamp_max(1.0), torch.zeros_like(dist))  # (B, n)
-        coef = d_m * inner / sq.clamp_min(tiny)  # θ̇_i ← θ̇_i − coef_i θ_i   (22)-(23)
-        # new_iK = a θ_iK (+ r θ_ki for symmetric ω) + b ĝ (or f̃); squared norms in closed form.
-        a = 1.0 - dt * coef  # (B, n)
-        bc = -dt * c[..., 0]
-        new_sq = a * a * Sc + 2 * a * bc * Gc + bc * bc * gg[:, None]
-        if Aa is not None:
-            ff = (ft * ft).sum(-1)
-            ba = dt * c[..., 1]
-            new_sq = new_sq + a * a * Sa + 2 * a * ba * Aa + ba * ba * ff[:, None]
-        if self.symmetric:  # (25): ω̇_ik ← ½(ω̇_ik + ω̇_ki)
-            X = self._cross(omega)  # (B, n, n)  ω_ik·ω_ki
-            p = (1.0 - 0.5 * dt * coef)[..., None].expand(-1, n, n)  # coefficient of ω_ik
-            r = (-0.5 * dt * coef)[:, None, :].expand(-1, n, n)  # coefficient of ω_ki
-            bw = 0.5 * dt * (cu + cu.transpose(-1, -2))
-            Sw_t, Gw_t = Sw.transpose(-1, -2), Gw.transpose(-1, -2)
-            new_w = (p * p * Sw + r * r * Sw_t + bw * bw * gg[:, None, None] + 2 * p * r * X
-                     + 2 * p * bw * Gw + 2 * r * bw * Gw_t)
-        else:
-            p = a[..., None].expand(-1, n, n)
-            bw = dt * cu
-            new_w = p * p * Sw + 2 * p * bw * Gw + bw * bw * gg[:, None, None]
-        sq_a, sq_w = new_sq, new_w.sum(-1)  # (θ_c, α) part and ω part of |θ_i(t + dt)|²
-        new_sq = (sq_a + sq_w).clamp_min(0.0)
-        new_norm = new_sq.sqrt()
-        cap = torch.clamp_min(norm, self.radius + self.eps_star)
-        scale = torch.where(new_norm > cap, cap / new_norm.clamp_min(tiny), torch.ones_like(new_norm))
-        # Symmetric law: one scale for every ω block keeps ω_ik = ω_ki (and ≤ each joint's own scale).
-        scale_w = scale.amin(-1, keepdim=True).expand_as(scale) if self.symmetric else scale
-        keep = torch.isfinite(new_sq).all(-1) & active  # (B,)
-        kk = keep[:, None]
-        # Kept elements: θ ← scale·(θ + dt θ̇); others: identity (A = 1, b = 0).
-        zero = torch.zeros_like(a)
-        one = torch.where(kk, scale * a, torch.ones_like(a))
-        self._axpy_(theta_c, one, torch.where(kk, scale * bc, zero), g)  # θ_c ← A θ_c + b ĝ
-        if Aa is not None:
-            self._axpy_(alpha, one, torch.where(kk, scale * ba, zero), ft)  # α ← A α + b f̃
-        kw, scw = kk[..., None], scale_w[..., None]
-        pk = torch.where(kw, scw * p, torch.ones_like(p))
-        bwk = torch.where(kw, scw * bw, torch.zeros_like(bw))[..., None]
-        gw = g[:, None, None, :]
-        if self.symmetric:  # ω_ik ← P ω_ik + R ω_ki + b ĝ (reads ωᵀ: through a work buffer)
-            rk = torch.where(kw, scw * r, torch.zeros_like(r))[..., None]
-            if self.eager_ops:
-                w = self._omega_work
-                torch.mul(omega, pk[..., None], out=w)
-                w.addcmul_(rk, omega.transpose(-2, -3)).addcmul_(bwk, gw)
-                omega.copy_(w)
-            else:
-                omega.copy_(omega * pk[..., None] + rk * omega.transpose(-2, -3) + bwk * gw)
-        else:
-            omega.mul_(pk[..., None]).addcmul_(bwk, gw)
-        theta_sq = torch.where(kk, (scale * scale * sq_a + scale_w * scale_w * sq_w).clamp_min(0.0), sq)
-        return [inside, (d_m > 0).any(-1), torch.linalg.vector_norm(s, dim=-1), theta_sq.sqrt().amax(-1)]
-
-    def _cross(self, omega):
-        """``X_ik = ω_ik·ω_ki``: ``(B, n, n, m) -> (B, n, n)``."""
-        if self.eager_ops and self.n == 2:
-            x01 = (omega[:, 0, 1] * omega[:, 1, 0]).sum(-1)
-            d = torch.linalg.vector_norm(torch.diagonal(omega, dim1=1, dim2=2), dim=1).square()  # (B, n)
-            return torch.stack((torch.stack((d[:, 0], x01), -1), torch.stack((x01, d[:, 1]), -1)), -2)
-        return (omega * omega.transpose(1, 2)).sum(-1)
-
-    @staticmethod
-    def _axpy_(X, A, b, v):
-        """In place ``X ← A X + b v``: ``X: (B, n, m)``, ``A, b: (B, n)``, ``v: (B, m)``."""
-        X.mul_(A[..., None]).addcmul_(b[..., None], v[:, None, :])
+    def _adapt(self, g, e, u, active, theta_c, alpha, omega):
+        """One step of the law (:func:`~neurofuzzy.control.adaptation.law_step`), θ written in
+        place into the controller's Parameters. Returns the diagnostics of ``DIAGNOSTICS``."""
+        theta = torch.cat([theta_c.unsqueeze(-2), alpha.unsqueeze(-2), omega], -2)  # (B, n, K, m)
+        w = law.regressor(g, Fn.spread_regressor(g), u)  # (B, K, m)
+        st = law.law_step(theta, w, e, self.P, self.r_inv, self.cp, d0=self.d0, radius=self.radius,
+                          eps_star=self.eps_star, symmetric=self.symmetric, active=active)
+        theta_c.copy_(st.theta[..., 0, :])
+        alpha.copy_(st.theta[..., 1, :])
+        omega.copy_(st.theta[..., 2:, :])
+        diagnostics = law.law_diagnostics(st.inside, st.d_m, st.s, st.scale, st.norms)
+        return [diagnostics[key] for key in self.DIAGNOSTICS]
 
     # ------------------------------------------------------------------ driver
     def step(self, t, k, q, qd, frozen, reason, step_of):
@@ -437,26 +304,16 @@ class FusedEngine(Engine):
         loop = FusedLoop(p.robot, p.controller, p.trajectory, integrator=p.integrator, dt=p.dt,
                          control_period=p.control_period, n_sub=p.n_sub, adapt=p.adapt, q_limit=p.q_limit,
                          qd_limit=p.qd_limit, B=p.B, dtype=p.dtype, device=p.device, compile=self.compile)
-        B, dev, dtype, cp = p.B, p.device, p.dtype, p.control_period
-        packed = torch.empty(p.T, B, loop.row_width, dtype=dtype, device=dev)  # one row copy per record
-        times = []
-        t = torch.tensor(p.t0, dtype=torch.float64, device=dev)
-        k_t = torch.zeros((), dtype=torch.int64, device=dev)
-        t_py = p.t0
+        packed = torch.empty(p.T, p.B, loop.row_width, dtype=p.dtype, device=p.device)  # one row copy per record
+        t = torch.tensor(p.t0, dtype=torch.float64, device=p.device)
+        k_t = torch.zeros((), dtype=torch.int64, device=p.device)
         q, qd, frozen, reason, step_of = p.q0.clone(), p.qd0.clone(), p.frozen, p.reason, p.step_of
-        for k in range(p.n_steps):
-            if fire_due(p.pending, t_py, cp, loop.robot):
-                loop.refresh_robot()
-            t_next, k_t, q1, qd1, frozen1, reason, step_of, row = loop.step(t, k_t, q, qd, frozen, reason, step_of)
-            if k % p.record_every == 0:
-                packed[k // p.record_every].copy_(row)
-                times.append(t_py)  # float64 accumulation, identical to ``t.add_``
-                if p.progress is not None:
-                    p.progress(k, p.n_steps, {"t": t_py, "q": q, "diverged": frozen})
-            t, q, qd, frozen = t_next, q1, qd1, frozen1
-            t_py += cp
-        if p.progress is not None:
-            p.progress(p.n_steps, p.n_steps, {"t": t_py, "q": q, "diverged": frozen})
+        periods = ControlPeriods(p, on_event=loop.refresh_robot,
+                                 state=lambda t_py: {"t": t_py, "q": q, "diverged": frozen})
+        for _, _, r in periods:
+            t, k_t, q, qd, frozen, reason, step_of, row = loop.step(t, k_t, q, qd, frozen, reason, step_of)
+            if r is not None:
+                packed[r].copy_(row)
         n = p.n
         fields = {key: x.contiguous() for key, x in zip(RECORD[:5], packed.split(n, -1)[:5])}
         fields["e"] = torch.sub(fields["q"], fields["q_ref"])
@@ -466,7 +323,7 @@ class FusedEngine(Engine):
             d = packed[..., 5 * n:]
             diagnostics = {"in_dead_zone": d[..., 0] != 0, "projecting": d[..., 1] != 0,
                            "s_norm": d[..., 2].contiguous(), "theta_norm": d[..., 3].contiguous()}
-        return finish(p, fields, times, q, qd, frozen, reason, step_of, t_py, diagnostics)
+        return finish(p, fields, periods.times, q, qd, frozen, reason, step_of, periods.t, diagnostics)
 
 
 class CompiledEngine(FusedEngine):
