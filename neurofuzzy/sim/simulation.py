@@ -158,7 +158,7 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
             loop: any controller and robot), ``"fused"`` / ``"compile"`` (the adaptive
             controller as one torch pass per period, uncompiled or under ``torch.compile``:
             the GPU engines), ``"numba"`` (robot-major CPU kernels for every controller and
-            plant of the package; ``"native"`` is its old name) — or ``"auto"`` (default):
+            plant of the package; ``"native"`` is an alias of it) — or ``"auto"`` (default):
             the first of ``numba``, ``fused``, ``eager`` that supports the setup. An engine
             named explicitly that cannot run the setup raises ``ConfigError`` naming why.
             Results, divergence freezing, events, diagnostics and resume are the same

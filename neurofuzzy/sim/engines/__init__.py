@@ -11,9 +11,11 @@ numba      robot-major numba kernels (:mod:`.numba_engine`, :mod:`.kernels`):
            every controller and plant of the package on the CPU
 =========  ==================================================================
 
-``engine="auto"`` takes the first of ``AUTO`` that supports the problem. ``"native"``, the
-name of the C kernel that numba replaced, is an alias of ``"numba"`` (``ALIASES``), so that
-old configs and scripts keep running.
+``engine="auto"`` takes the first of ``AUTO`` that supports the problem. ``"native"`` is an
+alias of ``"numba"`` (``ALIASES``): configs, checkpoints and scripts that name the compiled
+CPU engine ``"native"`` run the numba engine.
+The MuJoCo plant (:func:`.mujoco.simulate_mujoco`) is not in the registry; its module
+docstring says why.
 Each engine's ``unsupported_reason`` names the exact obstacle; :func:`select` raises it as a
 ``ConfigError`` when the engine was asked for by name. ``simulate`` depends on this
 package, never the reverse.
