@@ -246,17 +246,55 @@ def test_one_fused_control_period_is_the_eager_control_period(symmetric, weights
 
 def test_the_law_step_function_is_the_one_adapt_applies():
     """``adaptation.law_step`` (regressor → (21) → dead-zone → (22)–(23) → (25) → Euler step →
-    discrete rescale) gives exactly the θ that ``adapt_`` writes."""
+    discrete rescale, in closed form) gives exactly the θ that ``adapt_`` writes, and leaves its
+    inputs unchanged unless ``inplace``."""
     c = controller()
     q, qd, ref, u = law_inputs()
     theta0 = c.theta.clone()
     x = torch.cat([q, qd], -1)
     g = c.rule_matching(x).detach()
     e = torch.stack((q - ref.q, qd - ref.qd), -1)
-    step = law.law_step(theta0, law.regressor(g, Fn.spread_regressor(g), u), e, c.P, c.r_inv, 0.05, d0=c.d0,
+    blocks = [theta0[..., 0, :].clone(), theta0[..., 1, :].clone(), theta0[..., 2:, :].clone()]
+    step = law.law_step(*blocks, g, Fn.spread_regressor(g), u, e, c.P, c.r_inv, 0.05, d0=c.d0,
                         radius=c.radius, eps_star=c.eps_star, symmetric=c.symmetric)
+    assert torch.equal(torch.cat([blocks[0].unsqueeze(-2), blocks[1].unsqueeze(-2), blocks[2]], -2), theta0)
     _adapt(c, q, qd, ref, u, 0.05)
     assert torch.equal(step.theta, c.theta)
+
+
+@pytest.mark.parametrize("symmetric, weights", [(True, None), (False, None), (True, LIVE_ALPHA)],
+                         ids=["symmetric", "plain", "alpha_live"])
+def test_the_closed_form_law_is_the_composition_of_the_single_equations(symmetric, weights):
+    """The closed form over dot products (:func:`law_rates`, :func:`law_step`) against the single
+    equations on a materialised θ̇: :func:`gradient_law` → :func:`dead_zone` → :func:`projection` →
+    :func:`symmetrise`, then ``θ + dt θ̇`` rescaled to ``max(|θ_i|, radius + ε*)`` (the smallest joint's
+    scale on ω for the symmetric law)."""
+    c = controller(symmetric, weights)
+    q, qd, ref, u = law_inputs()
+    theta = c.theta.clone()
+    g = c.rule_matching(torch.cat([q, qd], -1)).detach()
+    ft = Fn.spread_regressor(g)
+    e = torch.stack((q - ref.q, qd - ref.qd), -1)
+    s = law.tracking_signal(e, c.P)
+    td = law.dead_zone(law.gradient_law(law.regressor(g, ft, u), s, c.r_inv), law.in_dead_zone(s, c.d0))
+    proj = law.projection(theta, td, c.radius, c.eps_star)
+    td = law.symmetrise(proj.theta_dot) if symmetric else proj.theta_dot
+    blocks = (theta[..., 0, :], theta[..., 1, :], theta[..., 2:, :])
+    kw = dict(d0=c.d0, radius=c.radius, eps_star=c.eps_star, symmetric=symmetric)
+    rates = law.law_rates(*blocks, g, ft, u, e, c.P, c.r_inv, **kw)
+    close(rates.theta_dot, td, "theta_dot")
+    close(rates.d_m, proj.d_m, "d_m")
+    dt = 0.05
+    new = theta + dt * td
+    cap = theta.flatten(-2).norm(dim=-1).clamp_min(c.radius + c.eps_star)
+    scale = torch.where(new.flatten(-2).norm(dim=-1) > cap, cap / new.flatten(-2).norm(dim=-1), torch.ones_like(cap))
+    scale_w = scale.amin(-1, keepdim=True).expand_as(scale) if symmetric else scale
+    new = torch.cat([new[..., :2, :] * scale[..., None, None], new[..., 2:, :] * scale_w[..., None, None]], -2)
+    step = law.law_step(*blocks, g, ft, u, e, c.P, c.r_inv, dt, **kw)
+    assert (step.scale < 1).any()
+    close(step.scale, scale, "scale")
+    close(step.theta, new, "theta")
+    close(step.norms, new.flatten(-2).norm(dim=-1), "norms")
 
 
 # ----------------------------------------------------------------------------- plant

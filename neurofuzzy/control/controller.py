@@ -12,7 +12,7 @@ The four layers of Fig. 3 — :class:`~neurofuzzy.fuzzy.layers.InputLayer`,
 period ``dt`` (explicit Euler of (21), i.e. the discrete law (17)), separately for
 each batch element: gradient law (21) → dead-zone (Sec. 4.2) → projection
 (22)–(23) → symmetric-G average (25) when ``symmetric`` → ``θ ← θ + dt θ̇``
-(:func:`~neurofuzzy.control.adaptation.law_rates`, :func:`~neurofuzzy.control.adaptation.discrete_step`).
+(:func:`~neurofuzzy.control.adaptation.law_step`, the law in closed form over dot products).
 
 Discrete projection. In continuous time the projection keeps ``|θ_i|`` from
 growing once ``|θ_i| ≥ radius + ε*`` (``d_M = 1``). An Euler step still adds
@@ -229,12 +229,6 @@ class AdaptiveFuzzyController(nn.Module):
         return torch.cat([imp.theta_c.unsqueeze(-2), imp.alpha.unsqueeze(-2), dfz.omega], dim=-2).detach()
 
     @torch.no_grad()
-    def _write_theta_(self, theta: torch.Tensor) -> None:
-        self.implication.theta_c.copy_(theta[..., 0, :])
-        self.implication.alpha.copy_(theta[..., 1, :])
-        self.defuzzification.omega.copy_(theta[..., 2:, :])
-
-    @torch.no_grad()
     def randomize_consequents_(self, low: float = -50.0, high: float = 50.0, generator: torch.Generator | None = None):
         """``c_u(0)`` uniform in ``(low, high)`` (Sec. 6), written as ``θ_c = ω_ii c_u`` with ``ω_ii``-credits 1."""
         tc = self.implication.theta_c
@@ -334,6 +328,12 @@ class AdaptiveFuzzyController(nn.Module):
         """Torque of eq. (12). Shape: ``q, qd: (*batch, n)`` → ``u: (*batch, n)``."""
         return self._terms(q, qd, ref)[2]
 
+    def _law_terms(self, q, qd, ref):
+        """ĝ (*, m), f̃ (*, m) and e (*, n, 2): what the law reads besides θ and u."""
+        inp = self.input_layer(q, qd, ref.q, ref.qd, ref.qdd)
+        g = self.rule_matching(inp.x)  # (*, m)
+        return g, spread_regressor(g), inp.e
+
     @torch.no_grad()
     def rates(self, q, qd, ref, u):
         """``θ̇`` of the modified law (21)–(25) and its diagnostics, without applying it.
@@ -342,16 +342,16 @@ class AdaptiveFuzzyController(nn.Module):
             dict with ``theta_dot: (*batch, n, K, m)``, ``in_dead_zone: (*batch)``
             bool, ``d_m: (*batch, n)``, ``s: (*batch, n)``.
         """
-        inp = self.input_layer(q, qd, ref.q, ref.qd, ref.qdd)
-        g = self.rule_matching(inp.x)  # (*, m)
-        w = law.regressor(g, spread_regressor(g), u)  # (*, K, m)
-        r = law.law_rates(self.theta, w, inp.e, self.P, self.r_inv, d0=self.d0, radius=self.radius,
-                          eps_star=self.eps_star, symmetric=self.symmetric)
+        g, ft, e = self._law_terms(q, qd, ref)
+        imp, dfz = self.implication, self.defuzzification
+        r = law.law_rates(imp.theta_c, imp.alpha, dfz.omega, g, ft, u, e, self.P, self.r_inv, d0=self.d0,
+                          radius=self.radius, eps_star=self.eps_star, symmetric=self.symmetric)
         return {"theta_dot": r.theta_dot, "in_dead_zone": r.inside, "d_m": r.d_m, "s": r.s}
 
     @torch.no_grad()
     def adapt_(self, t, q, qd, ref, u, dt, active=None) -> dict[str, torch.Tensor]:
-        """One discrete step of the law: ``θ ← θ + dt θ̇`` for the ``active`` elements.
+        """One discrete step of the law: ``θ ← θ + dt θ̇`` for the ``active`` elements
+        (:func:`~neurofuzzy.control.adaptation.law_step`, written in place into the Parameters).
 
         Returns per-element diagnostics (``(*batch)`` tensors): ``in_dead_zone``,
         ``projecting`` (``d_M > 0`` on some joint), ``s_norm`` (``|s|``) and
@@ -363,11 +363,12 @@ class AdaptiveFuzzyController(nn.Module):
         if not (math.isfinite(step) and step > 0):
             raise ConfigError(f"dt (the control period the law integrates over) must be a finite positive number of "
                              f"seconds, got {dt!r}")
-        r = self.rates(q, qd, ref, u)
-        st = law.discrete_step(self.theta, r["theta_dot"], dt, radius=self.radius, eps_star=self.eps_star,
-                               symmetric=self.symmetric, active=active)
-        self._write_theta_(st.theta)
-        return law.law_diagnostics(r["in_dead_zone"], r["d_m"], r["s"], st.scale, st.norms)
+        g, ft, e = self._law_terms(q, qd, ref)
+        imp, dfz = self.implication, self.defuzzification
+        st = law.law_step(imp.theta_c, imp.alpha, dfz.omega, g, ft, u, e, self.P, self.r_inv, dt, d0=self.d0,
+                          radius=self.radius, eps_star=self.eps_star, symmetric=self.symmetric, active=active,
+                          inplace=True)
+        return law.law_diagnostics(st.inside, st.d_m, st.s, st.scale, st.norms)
 
     def extra_repr(self) -> str:
         return (

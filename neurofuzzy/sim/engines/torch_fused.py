@@ -12,8 +12,9 @@ calls the same definitions:
    ``u = D⁻¹(F + h)`` by :func:`~neurofuzzy.fuzzy.functional.solve_gain` (NaN where ``D``
    is singular);
 3. the law (21)–(25) and the discrete projection rescale:
-   :func:`neurofuzzy.control.adaptation.law_step`, written in place into the controller's
-   own Parameters (``state_dict`` sees it);
+   :func:`neurofuzzy.control.adaptation.law_step` in closed form over the dot products (θ̇ is
+   never formed; ``θ_c·ĝ``, ``ω·ĝ`` and ``α·f̃`` of step 2 are reused), written in place into the
+   controller's own Parameters (``state_dict`` sees it);
 4. the plant substeps (RK4 / Euler / semi-implicit) with ``TwoLinkArm``'s
    :func:`~neurofuzzy.plants.arms.two_link_acceleration` (per-robot constants hoisted out of
    the loop) or ``PlanarArm``'s ``forward_dynamics``; then the divergence check and freeze of
@@ -161,10 +162,12 @@ class FusedLoop:
         self.omega = c.defuzzification.omega.detach()  # (*batch, n, n, m)
         self.bias = c.defuzzification.bias  # (*batch, n, n)
         self.P, self.r_inv = c.P, c.r_inv  # (*batch, n, 2, 2), (*batch, n, K)
-        # α fixed and zero (paper): every α term is an exact zero; skip it in F.
+        # α fixed and zero (paper): every α term is an exact zero; skip it in F and in the law.
         self.alpha_live = bool((c.r_inv[..., 1] != 0).any()) or bool((self.alpha != 0).any())
         self.rcond, self.radius, self.eps_star = c.rcond, c.radius, c.eps_star
         self.d0, self.symmetric = c.d0, c.symmetric
+        # The symmetric law's new ω is formed before it is written (it reads ω_ki): one buffer, not one per step.
+        self._omega_work = torch.empty_like(self.omega) if self.adapt and self.symmetric and self.eager_ops else None
 
     @torch.no_grad()
     def refresh_robot(self) -> None:
@@ -236,17 +239,19 @@ class FusedLoop:
         g = self._firing(x)  # (B, m)
         e = torch.stack((q - ref.q, qd - ref.qd), -1)  # (B, n, 2)
         h = Fn.takagi_sugeno_output(e, ref.qdd, self.gains)  # (B, n)
-        F = self._dot(theta_c, g)  # (B, n)      θ_c·ĝ
+        Gc, Gw = self._dot(theta_c, g), self._dot(omega, g)  # (B, n) θ_c·ĝ, (B, n, n) ω_ik·ĝ
+        ft = Aa = None
         if self.alpha_live:
-            F = F - self._dot(alpha, Fn.spread_regressor(g))  # − α·f̃
-        D = self._dot(omega, g) + self.bias  # (B, n, n)     ω_ik·ĝ + c_ik
-        u = Fn.solve_gain(D, F + h, rcond=self.rcond, on_singular="nan")  # (B, n)
+            ft = Fn.spread_regressor(g)
+            Aa = self._dot(alpha, ft)  # (B, n)     α·f̃
+        F = Gc - Aa if self.alpha_live else Gc
+        u = Fn.solve_gain(Gw + self.bias, F + h, rcond=self.rcond, on_singular="nan")  # (B, n)  D = ω·ĝ + c
         bad_u = ~torch.isfinite(u).all(-1) & ~frozen
         active = ~(frozen | bad_u)
         u = torch.where(active[:, None], u, 0.0)
         parts = [q, qd, ref.q, ref.qd, u]
         if self.adapt:  # ---- adaptation, eqs. (21)-(25) + discrete projection
-            parts += self._adapt(g, e, u, active, theta_c, alpha, omega)
+            parts += self._adapt(g, ft, e, u, active, (Gc, Gw, Aa), theta_c, alpha, omega)
         # ---- plant: zero-order hold over the substeps
         q1, qd1 = q, qd
         for off in self.offsets:
@@ -257,16 +262,14 @@ class FusedLoop:
         row = torch.cat([p.to(q.dtype).reshape(q.shape[0], -1) for p in parts], -1)  # (B, row_width)
         return t + self.cp, k + 1, q1, qd1, frozen1, reason, step_of, row
 
-    def _adapt(self, g, e, u, active, theta_c, alpha, omega):
-        """One step of the law (:func:`~neurofuzzy.control.adaptation.law_step`), θ written in
-        place into the controller's Parameters. Returns the diagnostics of ``DIAGNOSTICS``."""
-        theta = torch.cat([theta_c.unsqueeze(-2), alpha.unsqueeze(-2), omega], -2)  # (B, n, K, m)
-        w = law.regressor(g, Fn.spread_regressor(g), u)  # (B, K, m)
-        st = law.law_step(theta, w, e, self.P, self.r_inv, self.cp, d0=self.d0, radius=self.radius,
-                          eps_star=self.eps_star, symmetric=self.symmetric, active=active)
-        theta_c.copy_(st.theta[..., 0, :])
-        alpha.copy_(st.theta[..., 1, :])
-        omega.copy_(st.theta[..., 2:, :])
+    def _adapt(self, g, ft, e, u, active, forward, theta_c, alpha, omega):
+        """One step of the law (:func:`~neurofuzzy.control.adaptation.law_step`, reusing the torque's
+        products ``forward = (θ_c·ĝ, ω·ĝ, α·f̃)``), θ written in place into the controller's
+        Parameters. Returns the diagnostics of ``DIAGNOSTICS``."""
+        st = law.law_step(theta_c, alpha, omega, g, ft, u, e, self.P, self.r_inv, self.cp, d0=self.d0,
+                          radius=self.radius, eps_star=self.eps_star, symmetric=self.symmetric, active=active,
+                          alpha_live=self.alpha_live, forward=forward, inplace=True,
+                          work=self._omega_work)
         diagnostics = law.law_diagnostics(st.inside, st.d_m, st.s, st.scale, st.norms)
         return [diagnostics[key] for key in self.DIAGNOSTICS]
 
