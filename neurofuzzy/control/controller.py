@@ -11,7 +11,8 @@ The four layers of Fig. 3 — :class:`~neurofuzzy.fuzzy.layers.InputLayer`,
 :meth:`AdaptiveFuzzyController.adapt_` applies the Lyapunov law once per control
 period ``dt`` (explicit Euler of (21), i.e. the discrete law (17)), separately for
 each batch element: gradient law (21) → dead-zone (Sec. 4.2) → projection
-(22)–(23) → symmetric-G average (25) when ``symmetric`` → ``θ ← θ + dt θ̇``.
+(22)–(23) → symmetric-G average (25) when ``symmetric`` → ``θ ← θ + dt θ̇``
+(:func:`~neurofuzzy.control.adaptation.law_step`, the law in closed form over dot products).
 
 Discrete projection. In continuous time the projection keeps ``|θ_i|`` from
 growing once ``|θ_i| ≥ radius + ε*`` (``d_M = 1``). An Euler step still adds
@@ -81,6 +82,35 @@ def resolve_rho(rho: float, kp, kv, q_weight: float, *, infeasible: str = "raise
     if infeasible == "raise":
         raise InfeasibleAttenuationError(rho, gamma)
     raise ConfigError(f"infeasible must be 'raise' or 'nearest', got {infeasible!r}")
+
+
+def _riccati_solutions(rho, kp: float, kv: float, q_weight: float, bshape: tuple) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(ρ, P)``: the attenuation levels as given (a number or ``bshape``) and ``P`` of eq. (18)
+    for each, ``(*ρ.shape, 2, 2)`` float64 (one Riccati solve per distinct ρ)."""
+    A, b = tracking_error_matrices(kp, kv)
+    Q = q_weight * torch.eye(2, dtype=torch.float64)
+    rhos = torch.as_tensor(rho, dtype=torch.float64)
+    if rhos.dim() not in (0, len(bshape)) or (rhos.dim() and tuple(rhos.shape) != bshape):
+        raise ShapeError(f"rho must be a number or have shape batch_shape = {bshape}, got shape {tuple(rhos.shape)}")
+    unique = {float(r): solve_attenuation_riccati(A, b, Q, float(r)) for r in rhos.flatten().tolist()}
+    return rhos, torch.stack([unique[float(r)] for r in rhos.flatten().tolist()]).reshape(*rhos.shape, 2, 2)
+
+
+def _adaptation_weights(adaptation_weights, n: int, bshape: tuple, symmetric: bool) -> torch.Tensor:
+    """The checked block-scalar ``R_i`` (default: the paper's) as ``(*bshape, n, 2 + n)`` float64."""
+    weights = torch.as_tensor(
+        adaptation_weights if adaptation_weights is not None else paper_adaptation_weights(n), dtype=torch.float64
+    )
+    if weights.shape[-2:] != (n, 2 + n) or (weights.dim() > 2 and tuple(weights.shape[:-2]) != bshape):
+        raise ConfigError(
+            f"adaptation_weights must have shape (n, 2 + n) = ({n}, {2 + n}) or (*batch_shape, n, 2 + n), "
+            f"got {tuple(weights.shape)}"
+        )
+    if not bool((weights > 0).all()):
+        raise ConfigError("adaptation_weights R_i must be positive (use inf to hold a block fixed)")
+    if symmetric and not torch.allclose(weights[..., 2:], weights[..., 2:].transpose(-1, -2)):
+        raise ConfigError("the symmetric-G law (25) needs R_i^(j) = R_j^(i): adaptation_weights[..., 2:] must be symmetric")
+    return weights.expand(*bshape, n, 2 + n)
 
 
 class AdaptiveFuzzyController(nn.Module):
@@ -183,29 +213,11 @@ class AdaptiveFuzzyController(nn.Module):
             n, m, batch_shape=batch_shape, on_singular=on_singular, rcond=rcond, validate=False, **factory
         )
 
-        A, b = tracking_error_matrices(kp, kv)
-        Q = q_weight * torch.eye(2, dtype=torch.float64)
         bshape = tuple(self.batch_shape)
-        rhos = torch.as_tensor(rho, dtype=torch.float64)
-        if rhos.dim() not in (0, len(bshape)) or (rhos.dim() and tuple(rhos.shape) != bshape):
-            raise ShapeError(f"rho must be a number or have shape batch_shape = {bshape}, got shape {tuple(rhos.shape)}")
-        unique = {float(r): solve_attenuation_riccati(A, b, Q, float(r)) for r in rhos.flatten().tolist()}
-        P = torch.stack([unique[float(r)] for r in rhos.flatten().tolist()]).reshape(*rhos.shape, 2, 2)
+        rhos, P = _riccati_solutions(rho, kp, kv, q_weight, bshape)
         self.register_buffer("rho", rhos.to(**factory).expand(bshape).clone())  # ρ per element, (*batch)
         self.register_buffer("P", P.unsqueeze(-3).expand(*bshape, n, 2, 2).clone().to(**factory))  # (*batch, n, 2, 2)
-        weights = torch.as_tensor(
-            adaptation_weights if adaptation_weights is not None else paper_adaptation_weights(n), dtype=torch.float64
-        )
-        if weights.shape[-2:] != (n, 2 + n) or (weights.dim() > 2 and tuple(weights.shape[:-2]) != bshape):
-            raise ConfigError(
-                f"adaptation_weights must have shape (n, 2 + n) = ({n}, {2 + n}) or (*batch_shape, n, 2 + n), "
-                f"got {tuple(weights.shape)}"
-            )
-        if not bool((weights > 0).all()):
-            raise ConfigError("adaptation_weights R_i must be positive (use inf to hold a block fixed)")
-        if symmetric and not torch.allclose(weights[..., 2:], weights[..., 2:].transpose(-1, -2)):
-            raise ConfigError("the symmetric-G law (25) needs R_i^(j) = R_j^(i): adaptation_weights[..., 2:] must be symmetric")
-        weights = weights.expand(*bshape, n, 2 + n)
+        weights = _adaptation_weights(adaptation_weights, n, bshape, symmetric)
         self.register_buffer("adaptation_weights", weights.to(**factory).clone())  # R, (*batch, n, K)
         self.register_buffer("r_inv", (1.0 / weights).to(**factory))  # R⁻¹, (*batch, n, K); 0 where fixed
 
@@ -215,12 +227,6 @@ class AdaptiveFuzzyController(nn.Module):
         """Stacked adapted parameters ``θ = (θ_c, α, ω_i1..ω_in)`` per joint: ``(*batch, n, K, m)`` (a detached copy)."""
         imp, dfz = self.implication, self.defuzzification
         return torch.cat([imp.theta_c.unsqueeze(-2), imp.alpha.unsqueeze(-2), dfz.omega], dim=-2).detach()
-
-    @torch.no_grad()
-    def _write_theta_(self, theta: torch.Tensor) -> None:
-        self.implication.theta_c.copy_(theta[..., 0, :])
-        self.implication.alpha.copy_(theta[..., 1, :])
-        self.defuzzification.omega.copy_(theta[..., 2:, :])
 
     @torch.no_grad()
     def randomize_consequents_(self, low: float = -50.0, high: float = 50.0, generator: torch.Generator | None = None):
@@ -322,6 +328,12 @@ class AdaptiveFuzzyController(nn.Module):
         """Torque of eq. (12). Shape: ``q, qd: (*batch, n)`` → ``u: (*batch, n)``."""
         return self._terms(q, qd, ref)[2]
 
+    def _law_terms(self, q, qd, ref):
+        """ĝ (*, m), f̃ (*, m) and e (*, n, 2): what the law reads besides θ and u."""
+        inp = self.input_layer(q, qd, ref.q, ref.qd, ref.qdd)
+        g = self.rule_matching(inp.x)  # (*, m)
+        return g, spread_regressor(g), inp.e
+
     @torch.no_grad()
     def rates(self, q, qd, ref, u):
         """``θ̇`` of the modified law (21)–(25) and its diagnostics, without applying it.
@@ -330,20 +342,16 @@ class AdaptiveFuzzyController(nn.Module):
             dict with ``theta_dot: (*batch, n, K, m)``, ``in_dead_zone: (*batch)``
             bool, ``d_m: (*batch, n)``, ``s: (*batch, n)``.
         """
-        inp = self.input_layer(q, qd, ref.q, ref.qd, ref.qdd)
-        g = self.rule_matching(inp.x)  # (*, m)
-        w = law.regressor(g, spread_regressor(g), u)  # (*, K, m)
-        s = law.tracking_signal(inp.e, self.P)  # (*, n)
-        td = law.gradient_law(w, s, self.r_inv)
-        inside = law.in_dead_zone(s, self.d0)
-        td = law.dead_zone(td, inside)
-        proj = law.projection(self.theta, td, self.radius, self.eps_star)
-        td = law.symmetrise(proj.theta_dot) if self.symmetric else proj.theta_dot
-        return {"theta_dot": td, "in_dead_zone": inside, "d_m": proj.d_m, "s": s}
+        g, ft, e = self._law_terms(q, qd, ref)
+        imp, dfz = self.implication, self.defuzzification
+        r = law.law_rates(imp.theta_c, imp.alpha, dfz.omega, g, ft, u, e, self.P, self.r_inv, d0=self.d0,
+                          radius=self.radius, eps_star=self.eps_star, symmetric=self.symmetric)
+        return {"theta_dot": r.theta_dot, "in_dead_zone": r.inside, "d_m": r.d_m, "s": r.s}
 
     @torch.no_grad()
     def adapt_(self, t, q, qd, ref, u, dt, active=None) -> dict[str, torch.Tensor]:
-        """One discrete step of the law: ``θ ← θ + dt θ̇`` for the ``active`` elements.
+        """One discrete step of the law: ``θ ← θ + dt θ̇`` for the ``active`` elements
+        (:func:`~neurofuzzy.control.adaptation.law_step`, written in place into the Parameters).
 
         Returns per-element diagnostics (``(*batch)`` tensors): ``in_dead_zone``,
         ``projecting`` (``d_M > 0`` on some joint), ``s_norm`` (``|s|``) and
@@ -355,33 +363,12 @@ class AdaptiveFuzzyController(nn.Module):
         if not (math.isfinite(step) and step > 0):
             raise ConfigError(f"dt (the control period the law integrates over) must be a finite positive number of "
                              f"seconds, got {dt!r}")
-        r = self.rates(q, qd, ref, u)
-        theta = self.theta
-        new = theta + dt * r["theta_dot"]
-        # Discrete projection (module docstring): no growth beyond max(|θ(t)|, radius + ε*).
-        old_norm = theta.flatten(-2).norm(dim=-1)  # (*, n)
-        new_norm = new.flatten(-2).norm(dim=-1)
-        cap = torch.clamp_min(old_norm, self.radius + self.eps_star)
-        scale = torch.where(new_norm > cap, cap / new_norm.clamp_min(torch.finfo(new.dtype).tiny), torch.ones_like(new_norm))
-        # Symmetric law: one scale for every ω block keeps ω_ik = ω_ki (and ≤ each joint's own scale).
-        scale_w = scale.amin(-1, keepdim=True).expand_as(scale) if self.symmetric else scale
-        new = torch.cat([new[..., :2, :] * scale[..., None, None], new[..., 2:, :] * scale_w[..., None, None]], -2)
-        keep = torch.isfinite(new).flatten(-3).all(-1)
-        if active is not None:
-            keep = keep & active
-        new = torch.where(keep[..., None, None, None], new, theta)
-        self._write_theta_(new)
-        norms = new.flatten(-2).norm(dim=-1)  # (*, n)
-        projecting = r["d_m"] > 0  # (*, n)
-        return {
-            "in_dead_zone": r["in_dead_zone"],
-            "projecting": projecting.any(-1),
-            "s_norm": r["s"].norm(dim=-1),
-            "theta_norm": norms.amax(-1),
-            "projecting_joints": projecting,
-            "rescaled_joints": scale < 1,
-            "theta_norms": norms,
-        }
+        g, ft, e = self._law_terms(q, qd, ref)
+        imp, dfz = self.implication, self.defuzzification
+        st = law.law_step(imp.theta_c, imp.alpha, dfz.omega, g, ft, u, e, self.P, self.r_inv, dt, d0=self.d0,
+                          radius=self.radius, eps_star=self.eps_star, symmetric=self.symmetric, active=active,
+                          inplace=True)
+        return law.law_diagnostics(st.inside, st.d_m, st.s, st.scale, st.norms)
 
     def extra_repr(self) -> str:
         return (
