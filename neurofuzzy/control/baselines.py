@@ -1,7 +1,10 @@
 """Baseline controllers that share the simulation loop and batch with the fuzzy controller.
 
 All follow the controller protocol of :mod:`neurofuzzy.sim.simulation`:
-``forward(t, q, qd, ref) -> u`` and, for the adaptive ones, ``adapt_``.
+``forward(t, q, qd, ref) -> u`` and, for the adaptive ones, ``adapt_``; each declares what
+the compiled fast path needs to run it, ``numba_spec()`` (a
+:class:`~neurofuzzy.fuzzy.fast_path.FastPathSpec`; the kinds are listed in
+:mod:`neurofuzzy.sim.engines.numba_engine`).
 
 * :class:`PDController` — joint PD, no model: ``u = −K_p e − K_v ė``.
 * :class:`PIDController` — joint PID, no model: ``u = −K_p e − K_v ė − K_i z``,
@@ -30,6 +33,7 @@ import torch
 from torch import nn
 
 from ..errors import ConfigError, ShapeError
+from ..fuzzy.fast_path import FastPathSpec
 from .diagnostics import LAW_DIAGNOSTICS, LAW_ROWS
 
 __all__ = ["PDController", "PIDController", "ComputedTorqueController", "SlotineLiController", "ControllerBank",
@@ -91,6 +95,10 @@ class PDController(nn.Module):
     def forward(self, t, q, qd, ref):
         return -self.kp * (q - ref.q) - self.kv * (qd - ref.qd)
 
+    def numba_spec(self) -> FastPathSpec:
+        """Kind ``"pid"`` with ``kp``, ``kv`` (no integral: ``k_i = 0``)."""
+        return FastPathSpec("pid", arrays={"kp": self.kp, "kv": self.kv})
+
 
 class PIDController(_IntegralAction):
     """``u = −K_p e − K_v ė − K_i z``, ``z = ∫ e dt`` (no model); gains as :class:`PDController`."""
@@ -106,6 +114,11 @@ class PIDController(_IntegralAction):
 
     def forward(self, t, q, qd, ref):
         return -self.kp * (q - ref.q) - self.kv * (qd - ref.qd) - self.ki * self.integral
+
+    def numba_spec(self) -> FastPathSpec:
+        """Kind ``"pid"`` with ``kp``, ``kv``, ``ki`` and the ``integral`` it advances."""
+        return FastPathSpec("pid", arrays={"kp": self.kp, "kv": self.kv, "ki": self.ki, "integral": self.integral},
+                            state=("integral",))
 
 
 class ComputedTorqueController(_IntegralAction):
@@ -127,6 +140,12 @@ class ComputedTorqueController(_IntegralAction):
         v = ref.qdd - self.kp * (q - ref.q) - self.kv * (qd - ref.qd) - self.ki * self.integral
         M = self.model.inertia(q)
         return (M @ v[..., None])[..., 0] + self.model.coriolis(q, qd) + self.model.gravity(q)
+
+    def numba_spec(self) -> FastPathSpec:
+        """Kind ``"computed_torque"``: as ``"pid"``, with option ``model`` (the model robot)."""
+        return FastPathSpec("computed_torque",
+                            arrays={"kp": self.kp, "kv": self.kv, "ki": self.ki, "integral": self.integral},
+                            options={"model": self.model}, state=("integral",))
 
 
 def two_link_parameters(robot) -> torch.Tensor:
@@ -218,6 +237,13 @@ class SlotineLiController(nn.Module):
             return f"{float(x.flatten()[0]):g}" if bool((x == x.flatten()[0]).all()) else "per element"
         return f"lam={show(self.lam)}, kd={show(self.kd)}, gamma={show(self.gamma)}"
 
+    def numba_spec(self) -> FastPathSpec:
+        """Kind ``"slotine_li"``: the estimates ``a_hat`` it advances, ``lam``, ``kd``, ``gamma``
+        and option ``preset`` (the regressor's gravity)."""
+        return FastPathSpec("slotine_li", arrays={"a_hat": self.a_hat, "lam": self.lam, "kd": self.kd,
+                                                  "gamma": self.gamma},
+                            options={"preset": self.preset}, state=("a_hat",))
+
 
 BASELINES = {"pd": PDController, "pid": PIDController, "computed_torque": ComputedTorqueController, "slotine_li": SlotineLiController}
 
@@ -284,3 +310,8 @@ class ControllerBank(nn.Module):
             return None
         out[LAW_ROWS] = rows
         return out
+
+    def numba_spec(self) -> FastPathSpec:
+        """Kind ``"bank"``: option ``members``, ``(rows, controller)`` pairs (each member
+        declares its own)."""
+        return FastPathSpec("bank", options={"members": tuple(zip(self.slices, self.members))})

@@ -390,6 +390,28 @@ class AdaptiveFuzzyController(nn.Module):
             f"radius={self.radius:g}, eps_star={self.eps_star:g}, symmetric={self.symmetric}"
         )
 
+    def numba_spec(self):
+        """What the compiled fast path needs to run this controller: kind ``"adaptive_fuzzy"``
+        (a :class:`~neurofuzzy.fuzzy.fast_path.FastPathSpec`; the ``"raise"`` policy for a
+        singular gain refuses, it needs a check per step). Arrays: θ (``theta_c``, ``alpha``,
+        ``omega``, advanced in place), ``gains``, ``bias``, ``P``, ``r_inv``, ``x_scale``,
+        ``d0``; options: the rule base (``membership`` and its own ``labels`` declaration,
+        ``tnorm``, ``normalize``, ``norm_eps``, ``error_rules``) and the law's settings."""
+        from ..fuzzy.fast_path import FastPathSpec  # noqa: PLC0415 - the toolkit's declaration type
+
+        if self.on_singular != "nan":
+            return FastPathSpec.refuse("controller.on_singular must be 'nan' (the 'raise' policy needs a check per step)")
+        rm, imp, de = self.rule_matching, self.implication, self.defuzzification
+        labels = rm.membership.numba_spec() if hasattr(rm.membership, "numba_spec") else None
+        arrays = {"theta_c": imp.theta_c, "alpha": imp.alpha, "omega": de.omega, "gains": imp.gains,
+                  "bias": de.bias, "P": self.P, "r_inv": self.r_inv, "x_scale": self.input_layer.x_scale,
+                  "d0": self.d0}
+        options = {"n": self.n, "m": self.m, "batch_shape": tuple(self.batch_shape), "membership": rm.membership,
+                   "labels": labels, "tnorm": rm.tnorm, "normalize": bool(rm.normalize), "norm_eps": rm.eps,
+                   "error_rules": imp.num_error_rules, "symmetric": self.symmetric, "radius": self.radius,
+                   "eps_star": self.eps_star, "rcond": self.rcond}
+        return FastPathSpec("adaptive_fuzzy", arrays=arrays, options=options, state=("theta_c", "alpha", "omega"))
+
 
 def _dtype_of(robot) -> torch.dtype:
     for t in robot.buffers() if isinstance(robot, nn.Module) else ():

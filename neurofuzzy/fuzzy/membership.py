@@ -18,6 +18,11 @@ log of the degrees with ``log 0 = -inf`` (triangular, trapezoidal, Pi, S, Z).
 Init values broadcast to ``(d, L)``, or to ``(*batch_shape, d, L)`` to start
 each batch element from its own labels (for example per-seed cluster centres).
 
+Every family also declares what a compiled fast path needs to evaluate it,
+``numba_spec()`` (a :class:`~neurofuzzy.fuzzy.fast_path.FastPathSpec`: a kind and its
+parameter tensors, or the reason it cannot run there); :class:`LabelSet` declares its
+families'. The numba engine's docstring lists the kinds it evaluates.
+
 Shape symbols: ``B`` batch of controllers (or models), ``d`` rule inputs
 (``2n`` in the controller), ``L`` labels.
 """
@@ -31,6 +36,7 @@ from torch import nn
 from .._checks import check_input
 from ..errors import ConfigError
 from . import functional as Fn
+from .fast_path import FastPathSpec
 
 __all__ = [
     "Sigmoid",
@@ -104,6 +110,12 @@ class _Family(nn.Module):
     def extra_repr(self) -> str:
         return f"d={self.d}, num_labels={self.num_labels}, batch_shape={tuple(self.batch_shape)}"
 
+    def numba_spec(self) -> FastPathSpec:
+        """What the compiled fast path needs to evaluate these labels; by default none: a
+        family with no kernel form refuses, naming itself."""
+        return FastPathSpec.refuse(f"{type(self).__name__} labels have no kernel form on the numba fast path "
+                                   f"(it evaluates Sigmoid and Gaussian labels)")
+
 
 class Sigmoid(_Family):
     """Sigmoid labels ``mu(r) = 1 / (1 + exp(-s (r - c)))`` (Sec. 6: NB, PB).
@@ -149,6 +161,10 @@ class Sigmoid(_Family):
         self._check(x)
         return Fn.log_sigmoid_membership(x, self.centre, self.slope)
 
+    def numba_spec(self) -> FastPathSpec:
+        """Kind ``"sigmoid"``: ``centre`` and the signed ``slope``, ``(*batch_shape, d, L)``."""
+        return FastPathSpec("sigmoid", arrays={"centre": self.centre, "slope": self.slope})
+
 
 class Gaussian(_Family):
     """Gaussian labels ``mu(r) = exp(-((r - c)/σ)^2)`` (eq. 8 has ``σ = 1``).
@@ -184,6 +200,10 @@ class Gaussian(_Family):
     def log_forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check(x)
         return Fn.log_gaussian_membership(x, self.centre, self.width)
+
+    def numba_spec(self) -> FastPathSpec:
+        """Kind ``"gaussian"``: ``centre`` and ``width`` σ, ``(*batch_shape, d, L)``."""
+        return FastPathSpec("gaussian", arrays={"centre": self.centre, "width": self.width})
 
 
 class GeneralizedBell(_Family):
@@ -247,6 +267,12 @@ class PartitionBell(Gaussian):
     def log_forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check(x)
         return Fn.log_partition_bell_membership(x, self.centre, self.width)
+
+    def numba_spec(self) -> FastPathSpec:
+        """No kernel form: each degree is normalised over the family's labels (a softmax), which
+        the kernel's per-label evaluation does not do."""
+        return FastPathSpec.refuse("PartitionBell labels have no kernel form on the numba fast path "
+                                   "(each degree is normalised over the family's labels)")
 
 
 class _SpreadFamily(_Family):
@@ -413,6 +439,13 @@ class LabelSet(nn.Module):
 
     def extra_repr(self) -> str:
         return f"d={self.d}, num_labels={self.num_labels}, order={self.order.tolist()}"
+
+    def numba_spec(self) -> FastPathSpec:
+        """Kind ``"label_set"``: ``order`` (the output labels' permutation) and option
+        ``families``, each family's own ``numba_spec()`` (``None`` for a module without one)."""
+        specs = tuple(f.numba_spec() if hasattr(f, "numba_spec") else None for f in self.families)
+        return FastPathSpec("label_set", arrays={"order": self.order},
+                            options={"families": specs, "modules": tuple(self.families)})
 
 
 def paper_labels(d: int, device=None, dtype=None, *, batch_shape: Sequence[int] = (),

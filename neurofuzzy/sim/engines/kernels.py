@@ -598,18 +598,14 @@ def gain_solve(D, r, u, n, rcond, tiny, A, dv):
         solve_small(D, r, u, n)
 
 
-@njit(**dict(_JIT, inline='always'))
-def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, ff, active, diag, wk, wm, cf):
-    """One discrete step of the law (21)–(25) with the discrete projection rescale, in closed
-    form over the dot products (``θ̇_i = R_i⁻¹ w s_i − coef_i θ_i`` is rank-one in the rules).
-    When ``active`` and the stepped θ is finite, α is updated in place and the step of θ_c and
-    ω is left in ``cf`` for the next pass over θ (:func:`theta_pass`); returns whether it was.
-    ``diag``: in_dead_zone, projecting, |s|, max_i |θ_i|; ``wk: (WORK_ROWS, n)``,
-    ``wm: (5, n, 2 + n)`` work rows (``wk[W_D_M]``, ``wk[W_SCALE]`` and ``wk[W_THETA]`` hold
-    each joint's ``d_M``, rescale factor and ``|θ_i|`` afterwards)."""
-    zero, one, half, two = dv[D_ZERO], dv[D_ONE], dv[D_HALF], dv[D_TWO]
-    cp, tiny, radius, eps_star, cap0 = dv[D_CP], dv[D_TINY], dv[D_RADIUS], dv[D_EPS_STAR], dv[D_CAP]
-    alpha_live, sym = iv[I_ALPHA_LIVE], iv[I_SYMMETRIC]
+@njit(**_INLINE)
+def _law_theta_c(n, iv, dv, P1, ri, u, e, Gc, Gw, Sc, Sw, Aa, gg, ff, wk, wm):
+    """The law's rates (21) with the dead-zone and the projection (22)–(23), per joint, and the
+    step's coefficients of θ_c and α with the squared norm of their part after it (``wk``,
+    ``wm``; see :func:`adaptive_law`). Returns ``(Σ s_i², inside the dead-zone)``."""
+    zero, one, two = dv[D_ZERO], dv[D_ONE], dv[D_TWO]
+    cp, tiny, radius, eps_star = dv[D_CP], dv[D_TINY], dv[D_RADIUS], dv[D_EPS_STAR]
+    alpha_live = iv[I_ALPHA_LIVE]
     K = 2 + n
     ss = zero
     for i in range(n):
@@ -642,6 +638,14 @@ def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, 
         wk[W_NSQ, i] = a_i * a_i * Sc[i] + two * a_i * bc_i * Gc[i] + bc_i * bc_i * gg
         if alpha_live:
             wk[W_NSQ, i] = wk[W_NSQ, i] + two * a_i * ba_i * Aa[i] + ba_i * ba_i * ff
+    return ss, inside
+
+
+@njit(**_INLINE)
+def _law_omega(n, sym, dv, Gw, Sw, X, gg, wk, wm):
+    """The step's coefficients of ω (``wm[M_P]``, ``wm[M_R]``, ``wm[M_BW]``; the symmetric law (25)
+    averages ω̇_ik and ω̇_ki) and the squared norm of each joint's ω after it (``wk[W_SQ_W]``)."""
+    zero, one, half, two, cp = dv[D_ZERO], dv[D_ONE], dv[D_HALF], dv[D_TWO], dv[D_CP]
     for i in range(n):
         wk[W_SQ_W, i] = zero
     for i in range(n):
@@ -660,6 +664,14 @@ def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, 
                 p_, b_ = wm[M_P, i, kk], wm[M_BW, i, kk]
                 nw = p_ * p_ * Sw[i, kk] + two * p_ * b_ * Gw[i, kk] + b_ * b_ * gg
             wk[W_SQ_W, i] += nw
+
+
+@njit(**_INLINE)
+def _law_rescale(n, dv, active, wk):
+    """The discrete projection rescale of each joint (``wk[W_SCALE]``). Returns ``(keep, smin)``:
+    whether the step is kept (``active`` and finite) and the smallest rescale (NaN propagates,
+    as torch's ``amin``)."""
+    zero, one, tiny, cap0 = dv[D_ZERO], dv[D_ONE], dv[D_TINY], dv[D_CAP]
     keep = active
     smin = one
     for i in range(n):
@@ -671,7 +683,14 @@ def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, 
         wk[W_SCALE, i] = cap / clamp_lo(nn, tiny) if nn > cap else one  # discrete projection rescale
         sc = wk[W_SCALE, i]
         smin = sc if (i == 0 or sc < smin or sc != sc) else smin  # torch's amin: NaN propagates
-    if keep:  # the step of θ_c and ω, applied by the next pass over θ (theta_pass)
+    return keep, smin
+
+
+@njit(**_INLINE)
+def _law_commit(n, m, sym, alpha_live, keep, smin, al, ft, wk, wm, cf):
+    """A kept step: θ_c and ω's coefficients into ``cf`` (applied by the next pass over θ,
+    :func:`theta_pass`), α updated in place."""
+    if keep:
         for i in range(n):
             cf[0, i, 0], cf[0, i, 1] = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BC, i]
             si = smin if sym else wk[W_SCALE, i]
@@ -683,6 +702,23 @@ def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, 
             Ai, ab = wk[W_SCALE, i] * wk[W_A, i], wk[W_SCALE, i] * wk[W_BA, i]
             for j in range(m):
                 al[i, j] = _scale_add(al[i, j], Ai, ab, ft[j])
+
+
+@njit(**_INLINE)
+def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, ff, active, diag, wk, wm, cf):
+    """One discrete step of the law (21)–(25) with the discrete projection rescale, in closed
+    form over the dot products (``θ̇_i = R_i⁻¹ w s_i − coef_i θ_i`` is rank-one in the rules).
+    When ``active`` and the stepped θ is finite, α is updated in place and the step of θ_c and
+    ω is left in ``cf`` for the next pass over θ (:func:`theta_pass`); returns whether it was.
+    ``diag``: in_dead_zone, projecting, |s|, max_i |θ_i|; ``wk: (WORK_ROWS, n)``,
+    ``wm: (5, n, 2 + n)`` work rows (``wk[W_D_M]``, ``wk[W_SCALE]`` and ``wk[W_THETA]`` hold
+    each joint's ``d_M``, rescale factor and ``|θ_i|`` afterwards)."""
+    zero, one = dv[D_ZERO], dv[D_ONE]
+    sym = iv[I_SYMMETRIC]
+    ss, inside = _law_theta_c(n, iv, dv, P1, ri, u, e, Gc, Gw, Sc, Sw, Aa, gg, ff, wk, wm)
+    _law_omega(n, sym, dv, Gw, Sw, X, gg, wk, wm)
+    keep, smin = _law_rescale(n, dv, active, wk)
+    _law_commit(n, m, sym, iv[I_ALPHA_LIVE], keep, smin, al, ft, wk, wm, cf)
     tmax = zero
     proj = False
     for i in range(n):
@@ -811,6 +847,25 @@ def view4(tab, k, like):
 
 
 # ---------------------------------------------------------------------------- one robot, one segment
+# :func:`robot_segment`'s arguments come in groups (tuples of arrays, unpacked where they are
+# used; a tuple costs nothing once compiled):
+#
+# - ``state = (q (B, n), qd (B, n), frozen (B,) uint8, reason (B,) int64, step_of (B,) int64)``;
+# - ``tables = (ref (S, 3, n), sint (S, nsub, stages), rec (B, 7, T, n), diag_rec (B, 4, T | 1))``;
+# - ``plantc = (plant (1 | B, W), dK (n, n), dkt (n,))``: the plant's constants and its friction;
+# - ``ctl = (xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat)``:
+#   the controller's arrays (``numba_engine.KernelCall``; those of the other kinds are placeholders);
+# - ``stats = (pidx (S,), sf, si, sc)`` and ``loop = (mkeys, msig, dline, umax)``: the loop's extras;
+# - ``work = (w (work_len,), wi (n,) int64)``: the driver's work buffers.
+#
+# The loop's optional parts, switched at run time (one compiled variant serves runs with and
+# without them; a loop-invariant test per step, no measurable cost): with ``iv[I_STATS]`` the
+# per-period statistics of every step into ``sf, si, sc`` (:func:`add_step_stats`; ``pidx[s]`` is
+# the period column of step ``s``); with ``iv[I_MEAS]`` the controller sees the measured state
+# (:func:`neurofuzzy.sim.engines.noise.measure_robot`: keys ``mkeys (B,)``, settings ``msig (3, n)``,
+# delay line ``dline (B, max(delay, 1), 2, n)``), the plant, the record and the statistics the
+# true one; with ``iv[I_SAT]`` the torque is clipped to ``± umax[b]`` (``(1 | B, n)``) before the
+# law and the plant see it.
 @njit(**_JIT)
 def work_len(n, m, L, kind, alpha_live):
     """Length of :func:`robot_segment`'s work buffer ``w`` (the sum of the arrays it carves)."""
@@ -822,53 +877,24 @@ def work_len(n, m, L, kind, alpha_live):
             + d * L + 2 * n + 5 * n * n + 3 * n * (1 + n) + 12 + 2 * n + N_DBLS)
 
 
-@njit(**_JIT)
-def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_all, step_all, ref, sint, rec,
-                  diag_rec, plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc_all, al_all, om_all,
-                  kgain, integ, model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi):
-    """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints, controller
-    ``kind``, plant kind ``pk``, ``L`` labels per input: compile-time constants, see
-    :func:`segment_kernels`): torque, recording, the
-    controller's state update (law / integral / estimates), ``nsub`` plant substeps with the
-    torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and is
-    not adapted). The law's step of θ_c and ω is applied by the next step's pass over θ and,
-    for the segment's last step, at its end (see "passes over θ"): θ is up to date when it
-    returns.
-
-    The loop's optional parts, switched at run time (one compiled variant serves runs with and
-    without them; a loop-invariant test per step, no measurable cost): with ``iv[I_STATS]``
-    the per-period statistics of every step into ``sf, si, sc`` (:func:`add_step_stats`; ``pidx[s]`` is the
-    period column of step ``s``); with ``iv[I_MEAS]`` the controller sees the measured state
-    (:func:`neurofuzzy.sim.engines.noise.measure_robot`: keys ``mkeys (B,)``, settings
-    ``msig (3, n)``, delay line ``dline (B, max(delay, 1), 2, n)``), the plant, the record
-    and the statistics the true one; with ``iv[I_SAT]`` the torque is clipped to
-    ``± umax[b]`` (``(1 | B, n)``) before the law and the plant see it.
-
-    ``w: (work_len(n, m, L),)`` (the dtype) and ``wi: (n,)`` int64: work buffers."""
-    m = iv[I_M]
+@njit(**_INLINE)
+def _carve(w, n, m, L, kind, alpha_live):
+    """The work arrays, views of ``w`` in the order of :func:`work_len`: ``(vec, small, ws, mats, rules)``
+    with ``vec = (q, qd, u, q1, qd1)`` (n each), ``small = (x, rv, vv, sl, Gc, Sc, Aa, diag)``,
+    the plant's rows ``ws``, ``mats = (wk, wm, mu, e, Gw, Sw, X, D, A, cf, Y, ym, dvr)`` and,
+    last, the rule-sized ``rules = (g, hp, ft, stage)``: every array before them sits at an
+    offset known at compile time."""
     d = 2 * n
-    nsteps, k0, rec_every, T_rec, nsub = iv[I_NSTEPS], iv[I_K0], iv[I_REC_EVERY], iv[I_T_REC], iv[I_NSUB]
-    integrator, paper, dist = iv[I_INTEGRATOR], iv[I_PAPER], iv[I_DIST]
-    adapt = iv[I_ADAPT] != 0
-    dt, cp, q_limit, qd_limit = dv[D_DT], dv[D_CP], dv[D_Q_LIMIT], dv[D_QD_LIMIT]
-    zero = dv[D_ZERO]
-    # work arrays: views of the driver's buffers ``w`` (dtype) and ``wi`` (int64), carved in the
-    # order of :func:`work_len`; zeroed, as every robot starts from zeros
-    w[:] = zero
-    wi[:] = 0
-    sat = wi[:n]
     mg = m if kind == ADAPTIVE else 1
-    mf = m if kind == ADAPTIVE and iv[I_ALPHA_LIVE] else 1
+    mf = m if kind == ADAPTIVE and alpha_live else 1
     ms = m // L if kind == ADAPTIVE and m >= L else 1
     o = 0
-    q, qd, u, q1, qd1 = w[o:o + n], w[o + n:o + 2 * n], w[o + 2 * n:o + 3 * n], w[o + 3 * n:o + 4 * n], w[o + 4 * n:o + 5 * n]
+    vec = (w[o:o + n], w[o + n:o + 2 * n], w[o + 2 * n:o + 3 * n], w[o + 3 * n:o + 4 * n], w[o + 4 * n:o + 5 * n])
     o += 5 * n
-    x, rv, vv, sl, Gc, Sc, Aa = (w[o:o + d], w[o + d:o + d + n], w[o + d + n:o + d + 2 * n], w[o + d + 2 * n:o + d + 3 * n],
-                                 w[o + d + 3 * n:o + d + 4 * n], w[o + d + 4 * n:o + d + 5 * n],
-                                 w[o + d + 5 * n:o + d + 6 * n])
-    o += d + 6 * n
-    diag = w[o:o + 4]
-    o += 4
+    small = (w[o:o + d], w[o + d:o + d + n], w[o + d + n:o + d + 2 * n], w[o + d + 2 * n:o + d + 3 * n],
+             w[o + d + 3 * n:o + d + 4 * n], w[o + d + 4 * n:o + d + 5 * n], w[o + d + 5 * n:o + d + 6 * n],
+             w[o + d + 6 * n:o + d + 6 * n + 4])
+    o += d + 6 * n + 4
     ws = w[o:o + (PLANT_ROWS + 2 * n) * n].reshape((PLANT_ROWS + 2 * n, n))
     o += (PLANT_ROWS + 2 * n) * n
     wk = w[o:o + WORK_ROWS * n].reshape((WORK_ROWS, n))
@@ -891,227 +917,342 @@ def robot_segment(n, kind, pk, L, b, iv, dv, q_all, qd_all, frozen_all, reason_a
     o += 2 * n
     dvr = w[o:o + N_DBLS]  # this robot's copy of ``dv`` where a row has scalars of its own
     o += N_DBLS
-    # last, the rule-sized arrays: every array above sits at an offset known at compile time
-    g, hp, ft = w[o:o + mg], w[o + mg:o + 2 * mg], w[o + 2 * mg:o + 2 * mg + mf]  # ĝ now, ĝ of the pending step
-    o += 2 * mg + mf
-    stage = w[o:o + 2 * ms].reshape((2, ms))
+    rules = (w[o:o + mg], w[o + mg:o + 2 * mg], w[o + 2 * mg:o + 2 * mg + mf],  # ĝ now, ĝ of the pending step, f̃
+             w[o + 2 * mg + mf:o + 2 * mg + mf + 2 * ms].reshape((2, ms)))
+    return vec, small, ws, (wk, wm, mu, e, Gw, Sw, X, D, A, cf, Y, ym, dvr), rules
+
+
+@njit(**_INLINE)
+def _row_scalars(kind, cb, dv, dvr, kgain):
+    """``dv``, or this controller row's copy of it with its own scalars: d0² (adaptive) or
+    (Λ, K_D, Γ) (Slotine–Li), from ``kgain[cb, :, 0]``."""
+    if kind != ADAPTIVE and kind != SLOTINE_LI:
+        return dv
+    for j in range(N_DBLS):
+        dvr[j] = dv[j]
+    if kind == ADAPTIVE:
+        dvr[D_D0_SQ] = kgain[cb, 0, 0]
+    else:
+        dvr[D_LAM], dvr[D_KD], dvr[D_GAMMA] = kgain[cb, 0, 0], kgain[cb, 1, 0], kgain[cb, 2, 0]
+    return dvr
+
+
+@njit(**_INLINE)
+def _fuzzy_torque(n, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, rules, adapt, sym, pend, alpha_live):
+    """Layers 1–4 (eqs. 8–12) of the adaptive controller: ĝ, the dot products (with the
+    law's pending step of θ when ``pend``), ``u = D⁻¹(F + h)`` into ``small``'s ``u``.
+    ``lab = (cen, slo, wid, is_sig)`` this robot's labels, ``cons = (xs, gains, bias, u)``,
+    ``th = (thc, al, om)``. Returns ``(ĝ·ĝ, |f̃|²)`` for the law."""
+    m, d, zero = iv[I_M], 2 * n, dv[D_ZERO]
+    cen, slo, wid, is_sig = lab
+    xs, gains, bias, u = cons
+    thc, al, om = th
+    x, rv, vv, sl, Gc, Sc, Aa, diag = small
+    wk, wm, mu, e, Gw, Sw, X, D, A, cf, Y, ym, dvr = mats
+    g, hp, ft, stage = rules
+    gg = ff = zero
+    for i in range(n):
+        x[i] = qc[i] * xs[i]
+        x[n + i] = qdc[i] * xs[n + i]
+    firing(x, cen, slo, wid, is_sig, d, L, m, iv[I_NORMALIZE], iv[I_TNORM_MIN], iv[I_PROD_SUMS],
+           dv[D_NORM_EPS], mu, g, stage, dv)
+    if not adapt:
+        dots_fixed(thc, om, g, n, m, Gc, Gw)
+    elif n == 2 and sym:  # upd a constant in each call, so each inlined loop has no branch
+        if pend:
+            gg = theta_pass_two(thc, om, hp, g, m, True, cf, Gc, Gw, Sc, Sw, X)
+        else:
+            gg = theta_pass_two(thc, om, hp, g, m, False, cf, Gc, Gw, Sc, Sw, X)
+    else:
+        gg = theta_pass(thc, om, hp, g, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
+    if alpha_live:  # f̃ = √(ĝ(1 − ĝ)) into ft, for the law too
+        for j in range(m):
+            ft[j] = np.sqrt(clamp_lo(g[j] * (dv[D_ONE] - g[j]), zero))
+            ff += ft[j] * ft[j]
+        for i in range(n):
+            Aa[i] = _dot(al[i], ft, m)
+            if adapt:
+                Sa = zero
+                for j in range(m):
+                    Sa += al[i, j] * al[i, j]
+                Sc[i] += Sa  # |θ_c|² + |α|²: the law only needs their sum
+    for i in range(n):
+        e[i, 0] = qc[i] - rf[0, i]
+        e[i, 1] = qdc[i] - rf[1, i]
+        h = rf[2, i] - (gains[i, 0] * e[i, 0] + gains[i, 1] * e[i, 1])
+        rv[i] = (Gc[i] - Aa[i] if alpha_live else Gc[i]) + h
+        for kk in range(n):
+            D[i, kk] = Gw[i, kk] + bias[i, kk]
+    gain_solve(D, rv, u, n, dv[D_RCOND], dv[D_TINY], A, dv)
+    return gg, ff
+
+
+@njit(**_INLINE)
+def _baseline_torque(kind, n, iv, dv, cb, qc, qdc, rf, kgain, integ, mk, a_hat, ws, small, Y, u):
+    """The baselines' torque into ``u``: PID (``u = −K_p e − K_v ė − K_i ∫e``), computed torque
+    (``u = M̂(q) v + ĉ + ĝ``, ``v = q̈_d − k_p e − k_v ė − k_i ∫e``) or Slotine–Li
+    (``q̇_r = q̇_d − Λe``, ``s = ė + Λe``, ``u = Y â − K_D s``; ``s`` left in ``small``'s ``sl``)."""
+    x, rv, vv, sl = small[0], small[1], small[2], small[3]
+    if kind == PID:
+        for i in range(n):
+            u[i] = (-kgain[cb, 0, i] * (qc[i] - rf[0, i]) - kgain[cb, 1, i] * (qdc[i] - rf[1, i])
+                    - kgain[cb, 2, i] * integ[cb, i])
+    elif kind == COMPUTED_TORQUE:
+        for i in range(n):
+            vv[i] = (rf[2, i] - kgain[cb, 0, i] * (qc[i] - rf[0, i]) - kgain[cb, 1, i] * (qdc[i] - rf[1, i])
+                     - kgain[cb, 2, i] * integ[cb, i])
+        for i in range(n):
+            ws[R_Q, i], ws[R_QD, i] = qc[i], qdc[i]
+        plant_terms(iv[I_MODEL_KIND], mk, iv[I_MODEL_PAPER], n, ws, R_Q, R_QD, dv)
+        for i in range(n):
+            acc_u = ws[R_H, i]
+            for j in range(n):
+                acc_u += ws[R_M + i, j] * vv[j]
+            u[i] = acc_u
+    else:  # SLOTINE_LI
+        lam = dv[D_LAM]
+        for i in range(2):
+            ei, edi = qc[i] - rf[0, i], qdc[i] - rf[1, i]
+            vv[i] = rf[1, i] - lam * ei  # q̇_r
+            x[i] = rf[2, i] - lam * edi  # q̈_r
+            sl[i] = edi + lam * ei
+        slotine_regressor(qc, qdc, vv, x, iv[I_MODEL_PAPER], Y, dv)
+        for i in range(2):
+            acc_u = dv[D_ZERO]
+            for j in range(6):
+                acc_u += Y[i, j] * a_hat[cb, j]
+            u[i] = acc_u - dv[D_KD] * sl[i]
+
+
+@njit(**_INLINE)
+def _guard_torque(n, fz, sat_on, umax_b, u, sat, zero):
+    """A non-finite torque of a live robot is flagged (``bad_u``); a frozen or flagged robot gets
+    ``u = 0``; with ``sat_on`` the torque the plant receives is clipped to ``|u_i| ≤ u_max,i``
+    (``sat[i]`` = 1 where it was). Returns ``(bad_u, active)``."""
+    u_fin = True
+    for i in range(n):
+        u_fin = u_fin and np.isfinite(u[i])
+    bad_u = (not u_fin) and not fz
+    active = not (fz or bad_u)
+    if not active:
+        u[:] = zero
+    if sat_on:
+        for i in range(n):
+            lim = umax_b[i]
+            sat[i] = 0
+            if u[i] > lim:
+                u[i], sat[i] = lim, 1
+            elif u[i] < -lim:
+                u[i], sat[i] = -lim, 1
+    return bad_u, active
+
+
+@njit(**_INLINE)
+def _record(rec, b, at, n, q, qd, rf, u):
+    """Sample ``at`` of robot ``b`` into the robot-major record ``(B, 7, T, n)`` (``base.RECORD``)."""
+    for i in range(n):
+        rec[b, 0, at, i], rec[b, 1, at, i] = q[i], qd[i]
+        rec[b, 2, at, i], rec[b, 3, at, i] = rf[0, i], rf[1, i]
+        rec[b, 4, at, i] = u[i]
+        rec[b, 5, at, i], rec[b, 6, at, i] = q[i] - rf[0, i], qd[i] - rf[1, i]
+
+
+@njit(**_INLINE)
+def _baseline_update(kind, n, cp, dv, cb, active, qc, rf, integ, a_hat, Y, sl):
+    """The baselines' state over the control period: Slotine–Li ``â ← â − dt Γ Yᵀ s`` (kept only
+    when finite), PID / computed torque ``∫e ← ∫e + dt e`` (live robots)."""
+    if kind == SLOTINE_LI:
+        ok = active
+        for j in range(6):
+            v = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
+            vv_ok = np.isfinite(v)
+            ok = ok and vv_ok
+        if ok:
+            for j in range(6):
+                a_hat[cb, j] = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
+    elif active:
+        for i in range(n):
+            integ[cb, i] = integ[cb, i] + cp * (qc[i] - rf[0, i])
+
+
+@njit(**_INLINE)
+def _plant_advance(pk, kplant, paper, plantc, n, iv, dv, vec, u, sint, s, ws, bad_u, fz, k):
+    """``nsub`` plant substeps of the trial state ``q1, q̇1`` with ``u`` held, then the divergence
+    check: a new divergence freezes the robot (its state stays), else the state moves on.
+    Returns the new divergence code (``DIV_NONE``: none)."""
+    q, qd, _, q1, qd1 = vec
+    dK, dkt = plantc[1], plantc[2]
+    for i in range(n):
+        q1[i], qd1[i] = q[i], qd[i]
+    for j in range(iv[I_NSUB]):
+        plant_step(pk, kplant, paper, iv[I_DIST], dK, dkt, n, iv[I_INTEGRATOR], q1, qd1, u, sint, s, j, dv[D_DT], ws, dv)
+    bad_x = False
+    over = False
+    for i in range(n):
+        bad_x = bad_x or not (np.isfinite(q1[i]) and np.isfinite(qd1[i]))
+        over = over or abs(q1[i]) > dv[D_Q_LIMIT] or abs(qd1[i]) > dv[D_QD_LIMIT]
+    new = DIV_NONFINITE_STATE if bad_x else (DIV_STATE_LIMIT if over else DIV_NONE)
+    if bad_u:
+        new = DIV_NONFINITE_TORQUE
+    if fz:
+        new = DIV_NONE
+    if new == DIV_NONE and not fz:
+        for i in range(n):
+            q[i], qd[i] = q1[i], qd1[i]
+    return new
+
+
+@njit(**_INLINE)
+def _flush_pending(n, m, sym, th, hp, mats, small):
+    """The segment's last step of θ (its dot products are not needed)."""
+    thc, om = th[0], th[2]
+    Gc, Sc = small[4], small[5]
+    cf, Gw, Sw, X = mats[9], mats[4], mats[5], mats[6]
+    if n == 2 and sym:
+        theta_pass_two(thc, om, hp, hp, m, True, cf, Gc, Gw, Sc, Sw, X)
+    else:
+        theta_pass(thc, om, hp, hp, n, m, sym, True, cf, Gc, Gw, Sc, Sw, X)
+
+
+@njit(**_JIT)
+def robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work):
+    """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints, controller
+    ``kind``, plant kind ``pk``, ``L`` labels per input: compile-time constants, see
+    :func:`segment_kernels`; the argument groups: see above): torque, recording, the
+    controller's state update (law / integral / estimates), ``nsub`` plant substeps with the
+    torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and is
+    not adapted). The law's step of θ_c and ω is applied by the next step's pass over θ and,
+    for the segment's last step, at its end (see "passes over θ"): θ is up to date when it
+    returns. ``nsub = 0`` (``ControlStep``): no plant. The loop's optional parts: see above.
+    The stages are inlined functions (one compiled function, no argument marshalling: a call
+    with forty array arguments cost ~6 % of a step)."""
+    q_all, qd_all, frozen_all, reason_all, step_all = state
+    ref, sint, rec, diag_rec = tables
+    xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc_all, al_all, om_all, kgain, integ, model, a_hat = ctl
+    pidx, sf, si, sc = stats
+    mkeys, msig, dline, umax = loop
+    w, wi = work
+    m, nsteps, k0, rec_every = iv[I_M], iv[I_NSTEPS], iv[I_K0], iv[I_REC_EVERY]
+    adapt, sym, zero = iv[I_ADAPT] != 0, iv[I_SYMMETRIC] != 0, dv[D_ZERO]
+    w[:], wi[:] = zero, 0  # every robot starts from zeros
+    sat = wi[:n]
+    vec, small, ws, mats, rules = _carve(w, n, m, L, kind, iv[I_ALPHA_LIVE])
+    q, qd, u = vec[0], vec[1], vec[2]
+    g, hp, ft, stage = rules
     for i in range(n):
         q[i], qd[i] = q_all[b, i], qd_all[b, i]
-    fz = frozen_all[b] != 0
-    reason, step_of = reason_all[b], step_all[b]
-    cb = b if iv[I_CTRL_BATCHED] else 0
-    lb = b if iv[I_LABELS_BATCHED] else 0
-    if kind == ADAPTIVE or kind == SLOTINE_LI:  # this row's own scalars: d0² or (Λ, K_D, Γ) in kgain[cb, :, 0]
-        for j in range(N_DBLS):
-            dvr[j] = dv[j]
-        dv = dvr
-        if kind == ADAPTIVE:
-            dv[D_D0_SQ] = kgain[cb, 0, 0]
-        else:
-            dv[D_LAM], dv[D_KD], dv[D_GAMMA] = kgain[cb, 0, 0], kgain[cb, 1, 0], kgain[cb, 2, 0]
-    kplant = plant[b if iv[I_PLANT_BATCHED] else 0]
-    if kind == ADAPTIVE:
-        thc, al, om = thc_all[cb], al_all[cb], om_all[cb]
-    else:
-        thc, al, om = thc_all[0], al_all[0], om_all[0]
-    stats_on, meas, sat_on = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0
-    delay, j0 = iv[I_DELAY], iv[I_J0]
-    umax_b = umax[b if iv[I_UMAX_BATCHED] else 0]
-    alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
-    mk = model[b if iv[I_MODEL_BATCHED] else 0]
+    fz, reason, step_of = frozen_all[b] != 0, reason_all[b], step_all[b]
+    cb, lb = (b if iv[I_CTRL_BATCHED] else 0), (b if iv[I_LABELS_BATCHED] else 0)  # this robot's rows
+    dv = _row_scalars(kind, cb, dv, mats[12], kgain)
+    kplant, paper = plantc[0][b if iv[I_PLANT_BATCHED] else 0], iv[I_PAPER]
     ab = cb if kind == ADAPTIVE else 0  # the adaptive controller's arrays are placeholders otherwise
-    cen_b, slo_b, wid_b = cen[lb], slo[lb], wid[lb]
-    gains_b, bias_b, P1_b, ri_b = gains[ab], bias[ab], P1[ab], ri[ab]
-    sym = iv[I_SYMMETRIC] != 0
+    th = (thc_all[ab], al_all[ab], om_all[ab])
+    lab, cons = (cen[lb], slo[lb], wid[lb], is_sig), (xs, gains[ab], bias[ab], u)
+    stats_on, meas, sat_on = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0
+    umax_b, mk = umax[b if iv[I_UMAX_BATCHED] else 0], model[b if iv[I_MODEL_BATCHED] else 0]
+    alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
     pend = False  # a step of θ_c, ω left in cf by the law (made with ĝ = hp)
     for s in range(nsteps):
         k = k0 + s
         rf = ref[s]  # (3, n): q_d, q̇_d, q̈_d
         live = not fz
-        gg = ff = zero
-        # ---- the state the controller sees
-        qc, qdc = q, qd
+        qc, qdc = q, qd  # the state the controller sees
         if meas:
-            measure_robot(q, qd, mkeys[b], j0 + k, msig, delay, dline[b], ym)
-            qc, qdc = ym[0], ym[1]
-        # ---- torque
-        if kind == ADAPTIVE:  # layers 1–4 (eqs. 8–12): ĝ, the dot products, u = D⁻¹(F + h); here, not in a
-            # function of its own: a call with its forty array arguments cost ~6 % of the step (numba's
-            # inliner does not take this body)
-            for i in range(n):
-                x[i] = qc[i] * xs[i]
-                x[n + i] = qdc[i] * xs[n + i]
-            firing(x, cen_b, slo_b, wid_b, is_sig, d, L, m, iv[I_NORMALIZE], iv[I_TNORM_MIN], iv[I_PROD_SUMS],
-                   dv[D_NORM_EPS], mu, g, stage, dv)
-            if not adapt:
-                dots_fixed(thc, om, g, n, m, Gc, Gw)
-            elif n == 2 and sym:  # upd a constant in each call, so each inlined loop has no branch
-                if pend:
-                    gg = theta_pass_two(thc, om, hp, g, m, True, cf, Gc, Gw, Sc, Sw, X)
-                else:
-                    gg = theta_pass_two(thc, om, hp, g, m, False, cf, Gc, Gw, Sc, Sw, X)
-            else:
-                gg = theta_pass(thc, om, hp, g, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
+            measure_robot(q, qd, mkeys[b], iv[I_J0] + k, msig, iv[I_DELAY], dline[b], mats[11])
+            qc, qdc = mats[11][0], mats[11][1]
+        gg = ff = zero
+        if kind == ADAPTIVE:
+            gg, ff = _fuzzy_torque(n, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, (g, hp, ft, stage),
+                                   adapt, sym, pend, alpha_live)
             pend = False
-            if alpha_live:  # f̃ = √(ĝ(1 − ĝ)) into ft, for the law too
-                for j in range(m):
-                    ft[j] = np.sqrt(clamp_lo(g[j] * (dv[D_ONE] - g[j]), zero))
-                    ff += ft[j] * ft[j]
-                for i in range(n):
-                    Aa[i] = _dot(al[i], ft, m)
-                    if adapt:
-                        Sa = zero
-                        for j in range(m):
-                            Sa += al[i, j] * al[i, j]
-                        Sc[i] += Sa  # |θ_c|² + |α|²: the law only needs their sum
-            for i in range(n):
-                e[i, 0] = qc[i] - rf[0, i]
-                e[i, 1] = qdc[i] - rf[1, i]
-                h = rf[2, i] - (gains_b[i, 0] * e[i, 0] + gains_b[i, 1] * e[i, 1])
-                rv[i] = (Gc[i] - Aa[i] if alpha_live else Gc[i]) + h
-                for kk in range(n):
-                    D[i, kk] = Gw[i, kk] + bias_b[i, kk]
-            gain_solve(D, rv, u, n, dv[D_RCOND], dv[D_TINY], A, dv)
-        elif kind == PID:  # u = −K_p e − K_v ė − K_i ∫e
-            for i in range(n):
-                u[i] = (-kgain[cb, 0, i] * (qc[i] - rf[0, i]) - kgain[cb, 1, i] * (qdc[i] - rf[1, i])
-                        - kgain[cb, 2, i] * integ[cb, i])
-        elif kind == COMPUTED_TORQUE:  # u = M̂(q) v + ĉ + ĝ, v = q̈_d − k_p e − k_v ė − k_i ∫e
-            for i in range(n):
-                vv[i] = (rf[2, i] - kgain[cb, 0, i] * (qc[i] - rf[0, i]) - kgain[cb, 1, i] * (qdc[i] - rf[1, i])
-                         - kgain[cb, 2, i] * integ[cb, i])
-            for i in range(n):
-                ws[R_Q, i], ws[R_QD, i] = qc[i], qdc[i]
-            plant_terms(iv[I_MODEL_KIND], mk, iv[I_MODEL_PAPER], n, ws, R_Q, R_QD, dv)
-            for i in range(n):
-                acc_u = ws[R_H, i]
-                for j in range(n):
-                    acc_u += ws[R_M + i, j] * vv[j]
-                u[i] = acc_u
-        else:  # SLOTINE_LI: q̇_r = q̇_d − Λe, s = ė + Λe, u = Y â − K_D s
-            lam = dv[D_LAM]
-            for i in range(2):
-                ei, edi = qc[i] - rf[0, i], qdc[i] - rf[1, i]
-                vv[i] = rf[1, i] - lam * ei  # q̇_r
-                x[i] = rf[2, i] - lam * edi  # q̈_r
-                sl[i] = edi + lam * ei
-            slotine_regressor(qc, qdc, vv, x, iv[I_MODEL_PAPER], Y, dv)
-            for i in range(2):
-                acc_u = zero
-                for j in range(6):
-                    acc_u += Y[i, j] * a_hat[cb, j]
-                u[i] = acc_u - dv[D_KD] * sl[i]
-        u_fin = True
-        for i in range(n):
-            u_fin = u_fin and np.isfinite(u[i])
-        bad_u = (not u_fin) and not fz
-        active = not (fz or bad_u)
-        if not active:
-            u[:] = zero
-        if sat_on:  # the torque the plant receives: |u_i| ≤ u_max,i
-            for i in range(n):
-                lim = umax_b[i]
-                sat[i] = 0
-                if u[i] > lim:
-                    u[i], sat[i] = lim, 1
-                elif u[i] < -lim:
-                    u[i], sat[i] = -lim, 1
-        # ---- record sample k / rec_every of each robot-major (B, T, ...) field
-        rec_now = k % rec_every == 0
-        at = k // rec_every
+        else:
+            _baseline_torque(kind, n, iv, dv, cb, qc, qdc, rf, kgain, integ, mk, a_hat, ws, small, mats[10], u)
+        bad_u, active = _guard_torque(n, fz, sat_on, umax_b, u, sat, zero)
+        rec_now, at = k % rec_every == 0, k // rec_every
         if rec_now:
-            for i in range(n):
-                rec[b, 0, at, i], rec[b, 1, at, i] = q[i], qd[i]
-                rec[b, 2, at, i], rec[b, 3, at, i] = rf[0, i], rf[1, i]
-                rec[b, 4, at, i] = u[i]
-                rec[b, 5, at, i], rec[b, 6, at, i] = q[i] - rf[0, i], qd[i] - rf[1, i]
-        # ---- the controller's state update over the control period
-        if adapt:
-            if kind == ADAPTIVE:
-                pend = adaptive_law(n, m, iv, dv, P1_b, ri_b, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa,
-                                    gg, ff, active, diag, wk, wm, cf)
-                g, hp = hp, g
-                if rec_now:
-                    for j in range(4):
-                        diag_rec[b, j, at] = diag[j]
-            elif kind == SLOTINE_LI:  # â ← â − dt Γ Yᵀ s
-                ok = active
-                for j in range(6):
-                    v = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
-                    vv_ok = np.isfinite(v)
-                    ok = ok and vv_ok
-                if ok:
-                    for j in range(6):
-                        a_hat[cb, j] = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
-            elif active:  # PID / computed torque: ∫e ← ∫e + dt e
-                for i in range(n):
-                    integ[cb, i] = integ[cb, i] + cp * (qc[i] - rf[0, i])
+            _record(rec, b, at, n, q, qd, rf, u)
+        if adapt and kind == ADAPTIVE:
+            pend = adaptive_law(n, m, iv, dv, P1[ab], ri[ab], th[1], u, ft, mats[3], small[4], mats[4], small[5],
+                                mats[5], mats[6], small[6], gg, ff, active, small[7], mats[0], mats[1], mats[9])
+            g, hp = hp, g
+            if rec_now:
+                for j in range(4):
+                    diag_rec[b, j, at] = small[7][j]
+        elif adapt:
+            _baseline_update(kind, n, dv[D_CP], dv, cb, active, qc, rf, integ, a_hat, mats[10], small[3])
         if stats_on and live:
-            add_step_stats(sf, si, sc, b, pidx[s], n, q, rf, u, sat, adapt and kind == ADAPTIVE, diag[0] != 0, wk)
-        # ---- plant: zero-order hold over the substeps, then the divergence check
-        if nsub == 0:  # ControlStep: no plant
-            if bad_u:
-                fz, reason, step_of = True, DIV_NONFINITE_TORQUE, k
-            continue
-        for i in range(n):
-            q1[i], qd1[i] = q[i], qd[i]
-        for j in range(nsub):
-            plant_step(pk, kplant, paper, dist, dK, dkt, n, integrator, q1, qd1, u, sint, s, j, dt, ws, dv)
-        bad_x = False
-        over = False
-        for i in range(n):
-            bad_x = bad_x or not (np.isfinite(q1[i]) and np.isfinite(qd1[i]))
-            over = over or abs(q1[i]) > q_limit or abs(qd1[i]) > qd_limit
-        new = DIV_NONFINITE_STATE if bad_x else (DIV_STATE_LIMIT if over else DIV_NONE)
-        if bad_u:
-            new = DIV_NONFINITE_TORQUE
-        if fz:
-            new = DIV_NONE
+            add_step_stats(sf, si, sc, b, pidx[s], n, q, rf, u, sat, adapt and kind == ADAPTIVE, small[7][0] != 0,
+                           mats[0])
+        new = DIV_NONFINITE_TORQUE if bad_u else DIV_NONE
+        if iv[I_NSUB] != 0:
+            new = _plant_advance(pk, kplant, paper, plantc, n, iv, dv, vec, u, sint, s, ws, bad_u, fz, k)
         if new > 0:
             fz, reason, step_of = True, new, k
-        elif not fz:
-            for i in range(n):
-                q[i], qd[i] = q1[i], qd1[i]
-    if pend:  # the last step of θ (its dot products are not needed)
-        if n == 2 and sym:
-            theta_pass_two(thc, om, hp, hp, m, True, cf, Gc, Gw, Sc, Sw, X)
-        else:
-            theta_pass(thc, om, hp, hp, n, m, sym, True, cf, Gc, Gw, Sc, Sw, X)
+    if pend:
+        _flush_pending(n, m, sym, th, hp, mats, small)
     for i in range(n):
         q_all[b, i], qd_all[b, i] = q[i], qd[i]
     frozen_all[b] = 1 if fz else 0
     reason_all[b], step_all[b] = reason, step_of
 
 
+@njit(**_VIEW)
+def _packed_groups(tab, dv):
+    """:func:`robot_segment`'s argument groups, as views of the address table's arrays."""
+    state = (view2(tab, S_Q, dv), view2(tab, S_QD, dv), view1(tab, S_FROZEN, np.uint8), view1(tab, S_REASON, tab),
+             view1(tab, S_STEP_OF, tab))
+    tables = (view3(tab, S_REF, dv), view3(tab, S_SINT, dv), view4(tab, S_REC, dv), view3(tab, S_DIAG, dv))
+    plantc = (view2(tab, S_PLANT, dv), view2(tab, S_DK, dv), view1(tab, S_DKT, dv))
+    ctl = (view1(tab, S_XS, dv), view3(tab, S_CEN, dv), view3(tab, S_SLO, dv), view3(tab, S_WID, dv),
+           view2(tab, S_IS_SIG, np.uint8), view3(tab, S_GAINS, dv), view3(tab, S_BIAS, dv), view3(tab, S_P1, dv),
+           view3(tab, S_RI, dv), view3(tab, S_THC, dv), view3(tab, S_AL, dv), view4(tab, S_OM, dv),
+           view3(tab, S_KGAIN, dv), view2(tab, S_INTEG, dv), view2(tab, S_MODEL, dv), view2(tab, S_A_HAT, dv))
+    stats = (view1(tab, S_PIDX, tab), view4(tab, S_SF, np.float64), view4(tab, S_SI, tab), view3(tab, S_SC, tab))
+    loop = (view1(tab, S_MKEYS, tab), view2(tab, S_MSIG, np.float64), view4(tab, S_DLINE, dv), view2(tab, S_UMAX, dv))
+    return state, tables, plantc, ctl, stats, loop, (view1(tab, S_W, dv), view1(tab, S_WI, tab))
+
+
+@njit(**_VIEW)
+def _copy_in(n, q, qd, ref, qi, qdi, r0, r1, r2):
+    """The state ``qi, qdi: (B, n)`` and the reference ``r0, r1, r2: (n,)`` into ``q, qd, ref[0]``,
+    unless one of them has a NaN or infinite entry: returns their count (0: copied)."""
+    B = q.shape[0]
+    bad = 0
+    for b in range(B):
+        for i in range(n):
+            bad += (not np.isfinite(qi[b, i])) + (not np.isfinite(qdi[b, i]))
+    for i in range(n):
+        bad += (not np.isfinite(r0[i])) + (not np.isfinite(r1[i])) + (not np.isfinite(r2[i]))
+    if bad:
+        return bad
+    for b in range(B):
+        for i in range(n):
+            q[b, i], qd[b, i] = qi[b, i], qdi[b, i]
+    for i in range(n):
+        ref[0, 0, i], ref[0, 1, i], ref[0, 2, i] = r0[i], r1[i], r2[i]
+    return 0
+
+
 def _make_segment(n, kind, pk, L):
     """The drivers of one (joints, controller kind, plant kind, labels):
     :func:`robot_segment` is compiled with them as constants, so loops over joints unroll
-    and the branches of the other kinds fold away."""
+    and the branches of the other kinds fold away. Their arguments after ``iv, dv`` are
+    :func:`robot_segment`'s groups ``state, tables, plantc, ctl, stats, loop``."""
 
     @njit(parallel=True, **_DRIVER)
-    def run_parallel(b0, b1, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
-                     cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat, pidx, sf, si,
-                     sc, mkeys, msig, dline, umax):
+    def run_parallel(b0, b1, iv, dv, state, tables, plantc, ctl, stats, loop):
         """:func:`robot_segment` for robots ``b0 .. b1 − 1``, spread over numba's threads."""
         nw = work_len(n, iv[I_M], L, kind, iv[I_ALPHA_LIVE])
         for b in prange(b0, b1):
-            w = np.empty(nw, q.dtype)
-            wi = np.empty(n, np.int64)
-            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec,
-                          plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ,
-                          model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi)
+            work = (np.empty(nw, state[0].dtype), np.empty(n, np.int64))
+            robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
 
     @njit(**_DRIVER)
-    def run_serial(b0, b1, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec, plant, dK, dkt, xs,
-                   cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ, model, a_hat, pidx, sf, si, sc,
-                   mkeys, msig, dline, umax):
+    def run_serial(b0, b1, iv, dv, state, tables, plantc, ctl, stats, loop):
         """:func:`robot_segment` for robots ``b0 .. b1 − 1`` on the calling thread."""
-        w = np.empty(work_len(n, iv[I_M], L, kind, iv[I_ALPHA_LIVE]), q.dtype)
-        wi = np.empty(n, np.int64)
+        work = (np.empty(work_len(n, iv[I_M], L, kind, iv[I_ALPHA_LIVE]), state[0].dtype), np.empty(n, np.int64))
         for b in range(b0, b1):
-            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref, sint, rec, diag_rec,
-                          plant, dK, dkt, xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc, al, om, kgain, integ,
-                          model, a_hat, pidx, sf, si, sc, mkeys, msig, dline, umax, w, wi)
+            robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
 
     @njit(**_DRIVER)
     def run_packed(dv, tab, q_in, qd_in, q_ref, qd_ref, qdd_ref):
@@ -1126,38 +1267,17 @@ def _make_segment(n, kind, pk, L):
         same compiled code as :func:`run_serial`) and returns 0; a robot whose torque came out
         non-finite gets ``u = NaN`` in the record and is not frozen (the next call starts
         afresh)."""
-        q, qd, ref = view2(tab, S_Q, dv), view2(tab, S_QD, dv), view3(tab, S_REF, dv)
-        B = q.shape[0]
-        qi, qdi = carray(_pointer(q_in, dv), (B, n)), carray(_pointer(qd_in, dv), (B, n))
-        r0, r1, r2 = carray(_pointer(q_ref, dv), (n,)), carray(_pointer(qd_ref, dv), (n,)), carray(_pointer(qdd_ref, dv), (n,))
-        bad = 0
-        for b in range(B):
-            for i in range(n):
-                bad += (not np.isfinite(qi[b, i])) + (not np.isfinite(qdi[b, i]))
-        for i in range(n):
-            bad += (not np.isfinite(r0[i])) + (not np.isfinite(r1[i])) + (not np.isfinite(r2[i]))
+        state, tables, plantc, ctl, stats, loop, work = _packed_groups(tab, dv)
+        q, qd, frozen, reason, step_of = state
+        B, rec = q.shape[0], tables[2]
+        bad = _copy_in(n, q, qd, tables[0], carray(_pointer(q_in, dv), (B, n)), carray(_pointer(qd_in, dv), (B, n)),
+                       carray(_pointer(q_ref, dv), (n,)), carray(_pointer(qd_ref, dv), (n,)),
+                       carray(_pointer(qdd_ref, dv), (n,)))
         if bad:
             return bad
-        for b in range(B):
-            for i in range(n):
-                q[b, i], qd[b, i] = qi[b, i], qdi[b, i]
-        for i in range(n):
-            ref[0, 0, i], ref[0, 1, i], ref[0, 2, i] = r0[i], r1[i], r2[i]
         iv = view1(tab, S_IV, tab)
-        frozen, reason, step_of = view1(tab, S_FROZEN, np.uint8), view1(tab, S_REASON, tab), view1(tab, S_STEP_OF, tab)
-        rec = view4(tab, S_REC, dv)
         for b in range(B):
-            robot_segment(n, kind, pk, L, b, iv, dv, q, qd, frozen, reason, step_of, ref,
-                          view3(tab, S_SINT, dv), rec, view3(tab, S_DIAG, dv), view2(tab, S_PLANT, dv),
-                          view2(tab, S_DK, dv), view1(tab, S_DKT, dv), view1(tab, S_XS, dv),
-                          view3(tab, S_CEN, dv), view3(tab, S_SLO, dv), view3(tab, S_WID, dv),
-                          view2(tab, S_IS_SIG, np.uint8), view3(tab, S_GAINS, dv), view3(tab, S_BIAS, dv),
-                          view3(tab, S_P1, dv), view3(tab, S_RI, dv), view3(tab, S_THC, dv), view3(tab, S_AL, dv),
-                          view4(tab, S_OM, dv), view3(tab, S_KGAIN, dv), view2(tab, S_INTEG, dv),
-                          view2(tab, S_MODEL, dv), view2(tab, S_A_HAT, dv), view1(tab, S_PIDX, tab),
-                          view4(tab, S_SF, np.float64), view4(tab, S_SI, tab), view3(tab, S_SC, tab),
-                          view1(tab, S_MKEYS, tab), view2(tab, S_MSIG, np.float64), view4(tab, S_DLINE, dv),
-                          view2(tab, S_UMAX, dv), view1(tab, S_W, dv), view1(tab, S_WI, tab))
+            robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
             if reason[b] == DIV_NONFINITE_TORQUE:  # a singular gain: u = NaN, as on_singular="nan"
                 for i in range(n):
                     rec[b, 4, 0, i] = dv[D_NAN]

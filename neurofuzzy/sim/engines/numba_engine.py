@@ -40,15 +40,8 @@ import numba
 import numpy as np
 import torch
 
-from ...control.baselines import (
-    ComputedTorqueController,
-    ControllerBank,
-    PDController,
-    PIDController,
-    SlotineLiController,
-)
-from ...control.controller import AdaptiveFuzzyController
 from ...errors import ConfigError
+from ...fuzzy.fast_path import FastPathSpec
 from ...plants.arms import PlanarArm, TwoLinkArm
 from ...plants.disturbances import FrictionDisturbance, NoDisturbance
 from ..metrics import period_index
@@ -56,7 +49,6 @@ from ..period_stats import PeriodStats
 from ..trajectories import QuinticTrajectory, SinusoidTrajectory
 from .base import RECORD, Engine, Problem, SimulationResult, finish, fire_due
 from .jit import LazyModule
-from .torch_fused import direct_labels
 
 K = LazyModule("kernels")  # the numba kernels, loaded when a run first needs them
 
@@ -69,6 +61,9 @@ SEGMENT_ROBOT_STEPS = 4_000_000
 MIN_ROBOTS_PER_THREAD = 32  # below this a second thread costs more than it brings
 DIAGNOSTICS = ("in_dead_zone", "projecting", "s_norm", "theta_norm")  # the adaptive law's, (T, B)
 MAX_LABELS = 64
+#: The controller's arrays in the order of ``kernels.robot_segment``'s group ``ctl``.
+CTL_ARRAYS = ("xs", "cen", "slo", "wid", "is_sig", "gains", "bias", "P1", "ri", "thc", "al", "om", "kgain", "integ",
+              "model", "a_hat")
 
 
 def _np(x: torch.Tensor) -> np.ndarray:
@@ -118,62 +113,131 @@ def _disturbance_reason(robot) -> str | None:
     return f"disturbance must be none or a FrictionDisturbance (the paper's is one), got {type(dist).__name__}"
 
 
+#: The controller kinds a :class:`~neurofuzzy.fuzzy.fast_path.FastPathSpec` may name, and the
+#: kernels' code of each (``kernels.ADAPTIVE`` …; the module docstring says what each needs).
+CONTROLLER_KINDS = {"adaptive_fuzzy": "ADAPTIVE", "pid": "PID", "computed_torque": "COMPUTED_TORQUE",
+                    "slotine_li": "SLOTINE_LI"}
+#: The label kinds the kernels evaluate, and their ``is_sig`` code (``kernels.firing``).
+LABEL_KINDS = {"sigmoid": 1, "gaussian": 0}
+
+
+def controller_spec(c) -> FastPathSpec:
+    """``c.numba_spec()``, or a refusal naming ``c``'s class when it declares none."""
+    name = type(c).__name__
+    if not callable(getattr(c, "numba_spec", None)):
+        return FastPathSpec.refuse(
+            f"controller must be one of the package's controllers or declare numba_spec() (the fast-path "
+            f"interface, see neurofuzzy.sim.engines.numba_engine); {name} declares none")
+    spec = c.numba_spec()
+    if not isinstance(spec, FastPathSpec):
+        return FastPathSpec.refuse(f"{name}.numba_spec() must return a FastPathSpec, got {type(spec).__name__}")
+    return spec
+
+
 def _members(controller) -> list[tuple[slice, object]]:
-    if type(controller) is ControllerBank:
-        return list(zip(controller.slices, controller.members))
+    spec = controller_spec(controller)
+    if spec.kind == "bank":
+        return list(spec.options["members"])
     return [(slice(None), controller)]
 
 
+def _family_labels(f, spec) -> tuple | str:
+    """``(centre, slope, width, is_sigmoid)`` of one family from its declaration, or why not."""
+    name = type(f).__name__
+    if spec is None:
+        return f"membership family {name} declares no numba_spec() (the fast-path interface)"
+    if spec.kind is None:
+        return spec.reason or f"{name} labels cannot run on the numba fast path"
+    if spec.kind not in LABEL_KINDS:
+        return f"{name} declares label kind {spec.kind!r}; the kernels evaluate {sorted(LABEL_KINDS)}"
+    centre = spec.arrays["centre"]
+    one = torch.ones_like(centre)
+    sig = torch.full_like(centre, bool(LABEL_KINDS[spec.kind]), dtype=torch.bool)
+    if spec.kind == "sigmoid":
+        return centre, spec.arrays["slope"], one, sig
+    return centre, one, spec.arrays["width"], sig
+
+
+def label_arrays(membership, spec=None) -> tuple | str:
+    """``(centre, slope, width, is_sigmoid)`` over the output labels of ``membership`` (a family or
+    a ``LabelSet`` of them, from their ``numba_spec()``; ``spec``: the one already asked for), or
+    the reason, naming the family, why the kernels cannot evaluate it. Shapes ``(*batch, d, L)``."""
+    if spec is None and callable(getattr(membership, "numba_spec", None)):
+        spec = membership.numba_spec()
+    if spec is not None and spec.kind == "label_set":
+        parts = [_family_labels(f, fs) for f, fs in zip(spec.options["modules"], spec.options["families"])]
+        bad = next((p for p in parts if isinstance(p, str)), None)
+        if bad is not None:
+            return bad
+        cat = [torch.cat(x, -1).index_select(-1, spec.arrays["order"]) for x in zip(*parts)]
+    else:
+        cat = _family_labels(membership, spec)
+        if isinstance(cat, str):
+            return cat
+    return tuple(x.detach().contiguous() for x in cat)
+
+
 def controller_unsupported_reason(c, B: int, adapt: bool, n: int, dtype) -> str | None:
-    """Why the kernels cannot run controller ``c`` for ``B`` robots of ``n`` joints (``None`` when they can)."""
-    t = type(c)
-    if t is AdaptiveFuzzyController:
-        if c.on_singular != "nan":
-            return "controller.on_singular must be 'nan' (the 'raise' policy needs a check per step)"
-        if c.implication.num_error_rules != 1:
-            return "only one error rule per joint (m_e = 1)"
-        if c.n != n:
-            return f"controller has n = {c.n} joints, robot n = {n}"
-        bs = tuple(c.batch_shape)
-        if bs not in ((), (B,)) or (adapt and bs != (B,)):
-            return f"controller batch_shape must be (B,) = ({B},){'' if adapt else ' or ()'}, got {bs}"
-        rm = c.rule_matching
-        labels = direct_labels(rm.membership)
-        if labels is None:
-            return "memberships must be Sigmoid/Gaussian label sets (the paper's)"
-        if tuple(labels[0].shape[:-2]) not in ((), (B,)):
-            return f"membership batch_shape must be () or (B,), got {tuple(labels[0].shape[:-2])}"
-        if not 1 <= labels[0].shape[-1] <= MAX_LABELS:
-            return f"needs 1 to {MAX_LABELS} labels per input, got {labels[0].shape[-1]}"
-        if rm.tnorm not in ("product", "min"):
-            return f"t-norm must be 'product' or 'min', got {rm.tnorm!r}"
-        for name, x in (("theta_c", c.implication.theta_c), ("alpha", c.implication.alpha),
-                        ("omega", c.defuzzification.omega)):
-            if x.dtype != dtype or x.device.type != "cpu" or not x.is_contiguous():
-                return f"controller parameter {name} must be a contiguous CPU {dtype} tensor"
-        return None
-    if t in (PDController, PIDController, ComputedTorqueController, SlotineLiController):
-        if t is ComputedTorqueController:
-            why = _robot_reason(c.model, "the computed-torque model")
-            if why is not None:
-                return why
-            if c.model.n != n or tuple(c.model.batch_shape) not in ((), (B,)):
-                return f"the computed-torque model must have n = {n} and batch_shape () or (B,) = ({B},)"
-        if t is SlotineLiController and n != 2:
-            return "the Slotine–Li regressor is two-link only"
-        state = {PIDController: "integral", ComputedTorqueController: "integral", SlotineLiController: "a_hat"}
-        for name, x in c.named_buffers(recurse=False):
-            if x.dtype != dtype or x.device.type != "cpu":
-                return f"{t.__name__}.{name} must be a CPU {dtype} tensor"
-            lead = tuple(x.shape[:-1])
-            if lead not in ((), (B,)):
-                return f"{t.__name__}.{name} must have shape (n,) or (B, n) = ({B}, {n}), got {tuple(x.shape)}"
-            integrates = t is not SlotineLiController and bool((getattr(c, "ki", torch.zeros(1)) != 0).any())
-            if adapt and name == state.get(t) and lead != (B,) and (t is SlotineLiController or integrates):
-                return f"adapting {t.__name__} needs one state row per robot: batch_shape (B,) = ({B},)"
-        return None
-    return (f"controller must be an AdaptiveFuzzyController, PD/PID, computed-torque or Slotine–Li "
-            f"controller (or a ControllerBank of them), got {t.__name__}")
+    """Why the kernels cannot run controller ``c`` for ``B`` robots of ``n`` joints (``None`` when
+    they can), from its declaration (:func:`controller_spec`)."""
+    spec, name = controller_spec(c), type(c).__name__
+    if spec.kind is None:
+        return spec.reason or f"{name} cannot run on the numba fast path"
+    if spec.kind == "bank":
+        return f"{name} (a bank) runs only as the whole controller of simulate, not as a member or here"
+    if spec.kind not in CONTROLLER_KINDS:
+        return f"{name} declares kind {spec.kind!r}; the kernels know {sorted(CONTROLLER_KINDS)}"
+    if spec.kind == "adaptive_fuzzy":
+        return _adaptive_reason(spec, B, adapt, n, dtype)
+    return _baseline_reason(spec, name, B, adapt, n, dtype)
+
+
+def _adaptive_reason(spec, B, adapt, n, dtype) -> str | None:
+    o, a = spec.options, spec.arrays
+    if o["error_rules"] != 1:
+        return "only one error rule per joint (m_e = 1)"
+    if o["n"] != n:
+        return f"controller has n = {o['n']} joints, robot n = {n}"
+    bs = tuple(o["batch_shape"])
+    if bs not in ((), (B,)) or (adapt and bs != (B,)):
+        return f"controller batch_shape must be (B,) = ({B},){'' if adapt else ' or ()'}, got {bs}"
+    labels = label_arrays(o["membership"], o["labels"])
+    if isinstance(labels, str):
+        return labels
+    if tuple(labels[0].shape[:-2]) not in ((), (B,)):
+        return f"membership batch_shape must be () or (B,), got {tuple(labels[0].shape[:-2])}"
+    if not 1 <= labels[0].shape[-1] <= MAX_LABELS:
+        return f"needs 1 to {MAX_LABELS} labels per input, got {labels[0].shape[-1]}"
+    if o["tnorm"] not in ("product", "min"):
+        return f"t-norm must be 'product' or 'min', got {o['tnorm']!r}"
+    for key in spec.state:
+        x = a[key]
+        if x.dtype != dtype or x.device.type != "cpu" or not x.is_contiguous():
+            return f"controller parameter {key} must be a contiguous CPU {dtype} tensor"
+    return None
+
+
+def _baseline_reason(spec, name, B, adapt, n, dtype) -> str | None:
+    if spec.kind == "computed_torque":
+        model = spec.options["model"]
+        why = _robot_reason(model, "the computed-torque model")
+        if why is not None:
+            return why
+        if model.n != n or tuple(model.batch_shape) not in ((), (B,)):
+            return f"the computed-torque model must have n = {n} and batch_shape () or (B,) = ({B},)"
+    if spec.kind == "slotine_li" and n != 2:
+        return "the Slotine–Li regressor is two-link only"
+    a = spec.arrays
+    integrates = spec.kind != "slotine_li" and "ki" in a and bool((a["ki"] != 0).any())
+    for key, x in a.items():
+        if x.dtype != dtype or x.device.type != "cpu":
+            return f"{name}.{key} must be a CPU {dtype} tensor"
+        lead = tuple(x.shape[:-1])
+        if lead not in ((), (B,)):
+            return f"{name}.{key} must have shape (n,) or (B, n) = ({B}, {n}), got {tuple(x.shape)}"
+        if adapt and key in spec.state and lead != (B,) and (spec.kind == "slotine_li" or integrates):
+            return f"adapting {name} needs one state row per robot: batch_shape (B,) = ({B},)"
+    return None
 
 
 class KernelCall:
@@ -223,55 +287,74 @@ class KernelCall:
                         np.zeros((1, n), self.np_dtype))
 
     def _controller_arrays(self, c) -> None:
+        """The kernel's arrays of controller ``c``, from its declaration (``numba_spec()``)."""
+        spec = controller_spec(c)
+        if spec.kind == "adaptive_fuzzy":
+            self._adaptive_arrays(spec)
+        elif spec.kind == "slotine_li":
+            self._slotine_arrays(spec)
+        else:
+            self._pid_arrays(spec)
+
+    def _adaptive_arrays(self, spec) -> None:
         a, i, d, real = self.arrays, self.ints, self.dbl, self.dtype
-        t = type(c)
-        if t is AdaptiveFuzzyController:
-            rm = c.rule_matching
-            centre, slope, width, is_sig = direct_labels(rm.membership)
-            a["cen"], i["labels_batched"] = _rows(centre.to(real), 2)
-            a["slo"], _ = _rows(slope.to(real), 2)
-            a["wid"], _ = _rows(width.to(real), 2)
-            a["is_sig"] = np.ascontiguousarray(is_sig.reshape(-1, *is_sig.shape[-2:])[0].to(torch.uint8).numpy())
-            a["xs"] = np.ascontiguousarray(torch.as_tensor(c.input_layer.x_scale).to(real).expand(2 * c.n).numpy())
-            a["gains"], i["ctrl_batched"] = _rows(c.implication.gains.detach()[..., 0, :].to(real), 2)
-            a["bias"], _ = _rows(c.defuzzification.bias.to(real), 2)
-            a["P1"], _ = _rows(c.P[..., 1, :].to(real), 2)
-            a["ri"], _ = _rows(c.r_inv.to(real), 2)
-            # θ: the controller's own storage, updated in place
-            a["thc"] = _np(c.implication.theta_c).reshape(-1, c.n, c.m)
-            a["al"] = _np(c.implication.alpha).reshape(-1, c.n, c.m)
-            a["om"] = _np(c.defuzzification.omega).reshape(-1, c.n, c.n, c.m)
-            L = centre.shape[-1]
-            i.update(kind=K.ADAPTIVE, L=L, m=c.m, normalize=int(bool(rm.normalize)), tnorm_min=int(rm.tnorm == "min"),
-                     prod_sums=int(rm.tnorm == "product" and bool(rm.normalize)), symmetric=int(bool(c.symmetric)),
-                     alpha_live=int(bool((c.r_inv[..., 1] != 0).any()) or bool((c.implication.alpha != 0).any())))
-            d.update(radius=c.radius, eps_star=c.eps_star, cap=c.radius + c.eps_star,
-                     rcond=c.rcond, norm_eps=float(rm.eps if rm.eps is not None else torch.finfo(real).tiny))
-            # d0 (one number or one per element): d0² in kgain[·, 0, 0], one row per controller row
-            d0 = torch.as_tensor(c.d0, dtype=torch.float64).expand(c.batch_shape)
-            a["kgain"] = np.ascontiguousarray((d0 * d0).to(real).reshape(-1, 1, 1).expand(-1, 3, c.n).numpy())
-            return
-        if t in (PDController, PIDController, ComputedTorqueController):
-            ki = c.ki if t is not PDController else torch.zeros_like(c.kp)
-            gains = torch.stack(torch.broadcast_tensors(c.kp, c.kv, ki), -2)  # (*, 3, n)
-            a["kgain"], i["ctrl_batched"] = _rows(gains.to(real), 2)
-            i["kind"] = K.PID
-            a["integ"] = np.zeros((a["kgain"].shape[0], a["kgain"].shape[-1]), self.np_dtype)  # PD: z = 0
-            if t is not PDController:
-                a["integ"] = _np(c.integral).reshape(-1, c.integral.shape[-1])
-                i["ctrl_batched"] = int(c.integral.dim() > 1 or i["ctrl_batched"])
-                if c.integral.dim() == 1 and self.adapt:  # shared z, k_i = 0 (checked): nothing to integrate
-                    i["adapt"] = 0
-            if t is ComputedTorqueController:
-                i["kind"] = K.COMPUTED_TORQUE
-                i["model_kind"], a["model"], i["model_batched"] = plant_constants(c.model, real)
-                i["model_paper"] = int(getattr(c.model, "preset", None) == "paper")
-            return
-        # Slotine–Li: â is the controller's own buffer (updated in place); (Λ, K_D, Γ) per row in kgain[·, :, 0]
-        a["a_hat"] = _np(c.a_hat).reshape(-1, 6)
-        i.update(kind=K.SLOTINE_LI, ctrl_batched=int(c.a_hat.dim() > 1), model_paper=int(c.preset == "paper"))
-        gains = torch.stack(torch.broadcast_tensors(c.lam, c.kd, c.gamma), -2)  # (*, 3, 1)
-        gains = gains.expand(*c.a_hat.shape[:-1], 3, 2).to(real).reshape(-1, 3, 2)  # two-link only
+        s, o = spec.arrays, spec.options
+        n, m = o["n"], o["m"]
+        centre, slope, width, is_sig = label_arrays(o["membership"], o["labels"])
+        a["cen"], i["labels_batched"] = _rows(centre.to(real), 2)
+        a["slo"], _ = _rows(slope.to(real), 2)
+        a["wid"], _ = _rows(width.to(real), 2)
+        a["is_sig"] = np.ascontiguousarray(is_sig.reshape(-1, *is_sig.shape[-2:])[0].to(torch.uint8).numpy())
+        a["xs"] = np.ascontiguousarray(torch.as_tensor(s["x_scale"]).to(real).expand(2 * n).numpy())
+        a["gains"], i["ctrl_batched"] = _rows(s["gains"].detach()[..., 0, :].to(real), 2)
+        a["bias"], _ = _rows(s["bias"].to(real), 2)
+        a["P1"], _ = _rows(s["P"][..., 1, :].to(real), 2)
+        a["ri"], _ = _rows(s["r_inv"].to(real), 2)
+        # θ: the controller's own storage, updated in place
+        a["thc"] = _np(s["theta_c"]).reshape(-1, n, m)
+        a["al"] = _np(s["alpha"]).reshape(-1, n, m)
+        a["om"] = _np(s["omega"]).reshape(-1, n, n, m)
+        tnorm, normalize = o["tnorm"], bool(o["normalize"])
+        i.update(kind=K.ADAPTIVE, L=centre.shape[-1], m=m, normalize=int(normalize), tnorm_min=int(tnorm == "min"),
+                 prod_sums=int(tnorm == "product" and normalize), symmetric=int(bool(o["symmetric"])),
+                 alpha_live=int(bool((s["r_inv"][..., 1] != 0).any()) or bool((s["alpha"] != 0).any())))
+        eps = o["norm_eps"]
+        d.update(radius=o["radius"], eps_star=o["eps_star"], cap=o["radius"] + o["eps_star"], rcond=o["rcond"],
+                 norm_eps=float(eps if eps is not None else torch.finfo(real).tiny))
+        # d0 (one number or one per element): d0² in kgain[·, 0, 0], one row per controller row
+        d0 = torch.as_tensor(s["d0"], dtype=torch.float64).expand(o["batch_shape"])
+        a["kgain"] = np.ascontiguousarray((d0 * d0).to(real).reshape(-1, 1, 1).expand(-1, 3, n).numpy())
+
+    def _pid_arrays(self, spec) -> None:
+        """Kinds ``"pid"`` and ``"computed_torque"``: gains ``(k_p, k_v, k_i)`` per row, the
+        integral (the controller's own storage; zeros without one) and the model's constants."""
+        a, i, real, s = self.arrays, self.ints, self.dtype, spec.arrays
+        ki = s["ki"] if "ki" in s else torch.zeros_like(s["kp"])
+        gains = torch.stack(torch.broadcast_tensors(s["kp"], s["kv"], ki), -2)  # (*, 3, n)
+        a["kgain"], i["ctrl_batched"] = _rows(gains.to(real), 2)
+        i["kind"] = K.PID
+        a["integ"] = np.zeros((a["kgain"].shape[0], a["kgain"].shape[-1]), self.np_dtype)  # no integral: z = 0
+        if "integral" in s:
+            z = s["integral"]
+            a["integ"] = _np(z).reshape(-1, z.shape[-1])
+            i["ctrl_batched"] = int(z.dim() > 1 or i["ctrl_batched"])
+            if z.dim() == 1 and self.adapt:  # shared z, k_i = 0 (checked): nothing to integrate
+                i["adapt"] = 0
+        if spec.kind == "computed_torque":
+            model = spec.options["model"]
+            i["kind"] = K.COMPUTED_TORQUE
+            i["model_kind"], a["model"], i["model_batched"] = plant_constants(model, real)
+            i["model_paper"] = int(getattr(model, "preset", None) == "paper")
+
+    def _slotine_arrays(self, spec) -> None:
+        """Kind ``"slotine_li"``: â is the controller's own buffer (updated in place); (Λ, K_D, Γ)
+        per row in kgain[·, :, 0]."""
+        a, i, s = self.arrays, self.ints, spec.arrays
+        a["a_hat"] = _np(s["a_hat"]).reshape(-1, 6)
+        i.update(kind=K.SLOTINE_LI, ctrl_batched=int(s["a_hat"].dim() > 1),
+                 model_paper=int(spec.options["preset"] == "paper"))
+        gains = torch.stack(torch.broadcast_tensors(s["lam"], s["kd"], s["gamma"]), -2)  # (*, 3, 1)
+        gains = gains.expand(*s["a_hat"].shape[:-1], 3, 2).to(self.dtype).reshape(-1, 3, 2)  # two-link only
         a["kgain"] = np.ascontiguousarray(gains.numpy())
 
     def set_robot(self, robot) -> None:
@@ -316,9 +399,9 @@ class KernelCall:
         compiled ``robot_segment`` for any split, so results do not depend on it); 1 or
         ``None``: the serial kernel on this thread."""
         a = self.arrays
-        args = (iv, dv, *state, ref, sint, rec, diag, self.plant, self.dK, self.dkt, a["xs"], a["cen"], a["slo"],
-                a["wid"], a["is_sig"], a["gains"], a["bias"], a["P1"], a["ri"], a["thc"], a["al"], a["om"],
-                a["kgain"], a["integ"], a["model"], a["a_hat"], *(stats or self.no_stats), *(loop or self.no_loop))
+        ctl = tuple(a[name] for name in CTL_ARRAYS)
+        args = (iv, dv, tuple(state), (ref, sint, rec, diag), (self.plant, self.dK, self.dkt), ctl,
+                tuple(stats or self.no_stats), tuple(loop or self.no_loop))
         B = state[0].shape[0]
         run_parallel, run_serial, _ = self.kernels
         if threads is not None and threads > 1:
@@ -488,10 +571,9 @@ class NumbaEngine(Engine):
 
 
 def written_by_kernel(c) -> list[torch.Tensor]:
-    """The tensors of controller ``c`` that the kernels update in place."""
-    if type(c) is AdaptiveFuzzyController:
-        return [c.implication.theta_c, c.implication.alpha, c.defuzzification.omega]
-    return [getattr(c, name) for name in ("integral", "a_hat") if hasattr(c, name)]
+    """The tensors of controller ``c`` that the kernels update in place (its declaration's ``state``)."""
+    spec = controller_spec(c)
+    return [spec.arrays[name] for name in spec.state]
 
 
 @contextlib.contextmanager
