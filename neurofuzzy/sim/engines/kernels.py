@@ -938,12 +938,12 @@ def _row_scalars(kind, cb, dv, dvr, kgain):
 
 
 @njit(**_INLINE)
-def _fuzzy_torque(n, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, rules, adapt, sym, pend, alpha_live):
+def _fuzzy_torque(n, m, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, rules, adapt, sym, pend, alpha_live):
     """Layers 1–4 (eqs. 8–12) of the adaptive controller: ĝ, the dot products (with the
     law's pending step of θ when ``pend``), ``u = D⁻¹(F + h)`` into ``small``'s ``u``.
     ``lab = (cen, slo, wid, is_sig)`` this robot's labels, ``cons = (xs, gains, bias, u)``,
     ``th = (thc, al, om)``. Returns ``(ĝ·ĝ, |f̃|²)`` for the law."""
-    m, d, zero = iv[I_M], 2 * n, dv[D_ZERO]
+    d, zero = 2 * n, dv[D_ZERO]
     cen, slo, wid, is_sig = lab
     xs, gains, bias, u = cons
     thc, al, om = th
@@ -1076,21 +1076,24 @@ def _baseline_update(kind, n, cp, dv, cb, active, qc, rf, integ, a_hat, Y, sl):
 
 
 @njit(**_INLINE)
-def _plant_advance(pk, kplant, paper, plantc, n, iv, dv, vec, u, sint, s, ws, bad_u, fz, k):
+def _plant_advance(pk, kplant, paper, plantc, n, how, vec, u, sint, s, ws, dv, bad_u, fz):
     """``nsub`` plant substeps of the trial state ``q1, q̇1`` with ``u`` held, then the divergence
     check: a new divergence freezes the robot (its state stays), else the state moves on.
+    ``how = (integrator, dist, nsub, dt, q_limit, qd_limit)``, read once before the loop (a read
+    of ``iv`` inside it is repeated every step: the stores to the work arrays may alias it).
     Returns the new divergence code (``DIV_NONE``: none)."""
+    integrator, dist, nsub, dt, q_limit, qd_limit = how
     q, qd, _, q1, qd1 = vec
     dK, dkt = plantc[1], plantc[2]
     for i in range(n):
         q1[i], qd1[i] = q[i], qd[i]
-    for j in range(iv[I_NSUB]):
-        plant_step(pk, kplant, paper, iv[I_DIST], dK, dkt, n, iv[I_INTEGRATOR], q1, qd1, u, sint, s, j, dv[D_DT], ws, dv)
+    for j in range(nsub):
+        plant_step(pk, kplant, paper, dist, dK, dkt, n, integrator, q1, qd1, u, sint, s, j, dt, ws, dv)
     bad_x = False
     over = False
     for i in range(n):
         bad_x = bad_x or not (np.isfinite(q1[i]) and np.isfinite(qd1[i]))
-        over = over or abs(q1[i]) > dv[D_Q_LIMIT] or abs(qd1[i]) > dv[D_QD_LIMIT]
+        over = over or abs(q1[i]) > q_limit or abs(qd1[i]) > qd_limit
     new = DIV_NONFINITE_STATE if bad_x else (DIV_STATE_LIMIT if over else DIV_NONE)
     if bad_u:
         new = DIV_NONFINITE_TORQUE
@@ -1133,7 +1136,8 @@ def robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, 
     mkeys, msig, dline, umax = loop
     w, wi = work
     m, nsteps, k0, rec_every = iv[I_M], iv[I_NSTEPS], iv[I_K0], iv[I_REC_EVERY]
-    adapt, sym, zero = iv[I_ADAPT] != 0, iv[I_SYMMETRIC] != 0, dv[D_ZERO]
+    adapt, sym, zero, cp, j0, delay = iv[I_ADAPT] != 0, iv[I_SYMMETRIC] != 0, dv[D_ZERO], dv[D_CP], iv[I_J0], iv[I_DELAY]
+    how = (iv[I_INTEGRATOR], iv[I_DIST], iv[I_NSUB], dv[D_DT], dv[D_Q_LIMIT], dv[D_QD_LIMIT])  # the plant's
     w[:], wi[:] = zero, 0  # every robot starts from zeros
     sat = wi[:n]
     vec, small, ws, mats, rules = _carve(w, n, m, L, kind, iv[I_ALPHA_LIVE])
@@ -1158,11 +1162,11 @@ def robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, 
         live = not fz
         qc, qdc = q, qd  # the state the controller sees
         if meas:
-            measure_robot(q, qd, mkeys[b], iv[I_J0] + k, msig, iv[I_DELAY], dline[b], mats[11])
+            measure_robot(q, qd, mkeys[b], j0 + k, msig, delay, dline[b], mats[11])
             qc, qdc = mats[11][0], mats[11][1]
         gg = ff = zero
         if kind == ADAPTIVE:
-            gg, ff = _fuzzy_torque(n, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, (g, hp, ft, stage),
+            gg, ff = _fuzzy_torque(n, m, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, (g, hp, ft, stage),
                                    adapt, sym, pend, alpha_live)
             pend = False
         else:
@@ -1179,13 +1183,13 @@ def robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, 
                 for j in range(4):
                     diag_rec[b, j, at] = small[7][j]
         elif adapt:
-            _baseline_update(kind, n, dv[D_CP], dv, cb, active, qc, rf, integ, a_hat, mats[10], small[3])
+            _baseline_update(kind, n, cp, dv, cb, active, qc, rf, integ, a_hat, mats[10], small[3])
         if stats_on and live:
             add_step_stats(sf, si, sc, b, pidx[s], n, q, rf, u, sat, adapt and kind == ADAPTIVE, small[7][0] != 0,
                            mats[0])
         new = DIV_NONFINITE_TORQUE if bad_u else DIV_NONE
-        if iv[I_NSUB] != 0:
-            new = _plant_advance(pk, kplant, paper, plantc, n, iv, dv, vec, u, sint, s, ws, bad_u, fz, k)
+        if how[2] != 0:
+            new = _plant_advance(pk, kplant, paper, plantc, n, how, vec, u, sint, s, ws, dv, bad_u, fz)
         if new > 0:
             fz, reason, step_of = True, new, k
     if pend:
