@@ -15,7 +15,10 @@ Scope (:meth:`NumbaEngine.unsupported_reason` names what is outside it):
   Sigmoid/Gaussian labels, product or min t-norm, ``on_singular="nan"``),
   :class:`~neurofuzzy.PDController`, :class:`~neurofuzzy.PIDController`,
   :class:`~neurofuzzy.ComputedTorqueController` (model a ``TwoLinkArm`` or ``PlanarArm``),
-  :class:`~neurofuzzy.SlotineLiController`, and a :class:`~neurofuzzy.ControllerBank` of them;
+  :class:`~neurofuzzy.SlotineLiController`, a :class:`~neurofuzzy.ControllerBank` of them, and
+  any controller that declares one of their kinds (below); of the membership families of
+  ``MEMBERSHIPS``, ``Sigmoid`` and ``Gaussian`` run here (alone or in a ``LabelSet``), the others
+  are refused by name;
 - plants: :class:`~neurofuzzy.TwoLinkArm` (both presets) and :class:`~neurofuzzy.PlanarArm`
   of any n, with no disturbance or a :class:`~neurofuzzy.FrictionDisturbance` (the paper's
   among them);
@@ -23,6 +26,46 @@ Scope (:meth:`NumbaEngine.unsupported_reason` names what is outside it):
 - the per-period statistics (``stats_period``), the measurement model (``measurement``) and
   torque saturation (``u_max``), switched at run time in the same compiled kernels (``extras``
   only says whether their arrays are passed; placeholders otherwise).
+
+The fast path's interface: a controller, or a membership family, tells the engine what it
+needs by one method, ``numba_spec()``, which returns a
+:class:`~neurofuzzy.fuzzy.fast_path.FastPathSpec` (``kind``, ``arrays``, ``options``,
+``state``, or ``reason`` when it cannot run here). The engine never switches on a class:
+:func:`controller_spec` asks the controller, :func:`controller_unsupported_reason` checks the
+declaration, :meth:`KernelCall._controller_arrays` builds the kernel's arrays from it, and
+:func:`label_arrays` does the same for the labels. A class without the method is refused with
+a reason naming it. The kinds the kernels know (:data:`CONTROLLER_KINDS`, :data:`LABEL_KINDS`):
+
+==================  =============================================================================
+kind                what the declaration holds (``arrays``; ``options``; ``state``)
+==================  =============================================================================
+``adaptive_fuzzy``  ``theta_c, alpha, omega, gains, bias, P, r_inv, x_scale, d0``; ``n, m,
+                    batch_shape, membership, labels`` (the membership's own declaration),
+                    ``tnorm, normalize, norm_eps, error_rules, symmetric, radius, eps_star,
+                    rcond``; state ``theta_c, alpha, omega``
+``pid``             ``kp, kv`` and optionally ``ki, integral`` ``(n,)`` or ``(B, n)``; state
+                    ``integral`` when there is one
+``computed_torque`` as ``pid``; option ``model`` (a ``TwoLinkArm`` or ``PlanarArm``)
+``slotine_li``      ``a_hat (*, 6), lam, kd, gamma (*, 1)``; option ``preset``; state ``a_hat``
+``bank``            option ``members``: ``(rows, controller)`` pairs, each declaring its own
+``sigmoid``         a family: ``centre``, signed ``slope`` ``(*batch, d, L)``
+``gaussian``        a family: ``centre``, ``width`` ``(*batch, d, L)``
+``label_set``       ``order``; options ``families`` (each family's declaration), ``modules``
+==================  =============================================================================
+
+How to add a controller to the fast path: if it computes what a known kind computes (a PD
+law, say), give it ``numba_spec()`` returning that kind with its own tensors (the kernels
+update the ``state`` tensors in place, so pass the module's storage, not copies). A new
+kind needs a kernel: a code in :mod:`.kernels` (next to ``ADAPTIVE`` …), its torque in a
+stage of ``robot_segment`` (``_baseline_torque``) and its state update (``_baseline_update``),
+its arrays in ``KernelCall`` (``_controller_arrays``, the ``ctl`` group and ``kernels.PACK`` for
+``ControlStep``), its checks in :func:`controller_unsupported_reason`, and its name in
+:data:`CONTROLLER_KINDS`. How to add a membership family: declare a known label kind, or
+refuse with a reason naming the family (the default of ``membership._Family``); a new label
+kind needs its formula in ``kernels.firing`` (a code in ``is_sig``, its parameters in the
+label arrays), :func:`_family_labels` and :data:`LABEL_KINDS`. A subclass whose ``forward``
+differs from its parent's must override ``numba_spec()``. ``tests/test_fast_path.py`` holds
+every declaration to the eager engine.
 
 Agreement: float64 runs agree with the eager engine to ~1e-12 (the summation order differs,
 and ``ĝ`` is normalised by the product of the per-input label sums).
