@@ -429,3 +429,19 @@ def test_the_divergence_check_names_one_cause_per_new_divergence():
     reason = divergence_reason(q1, qd1, bad_u, frozen, q_limit=2.0, qd_limit=10.0)
     D = Divergence
     assert reason.tolist() == [D.NONE, D.NONFINITE_STATE, D.STATE_LIMIT, D.STATE_LIMIT, D.NONFINITE_TORQUE, D.NONE]
+
+
+def test_adapt_holds_an_inactive_element_exactly_whatever_its_state():
+    """An element that ``active`` leaves out keeps its θ bit for bit, even with a non-finite state
+    or torque (a frozen robot's last state need not be finite); the others take their law step."""
+    c, twin = controller(), controller()
+    q, qd, ref, u = law_inputs()
+    active = torch.tensor([True, False, True])
+    theta0 = c.theta.clone()
+    bad_q, bad_u = q.clone(), u.clone()
+    bad_q[1], bad_u[1] = math.nan, math.inf
+    c.adapt_(0.0, bad_q, qd, ref, bad_u, 0.05, active=active)
+    twin.adapt_(0.0, q, qd, ref, u, 0.05, active=active)
+    assert torch.equal(c.theta[1], theta0[1])
+    assert torch.equal(c.theta, twin.theta)
+    assert not torch.equal(c.theta[0], theta0[0])
