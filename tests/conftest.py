@@ -5,8 +5,9 @@ by every engine-comparison test without editing them, and a missing one is a vis
 from a cold cache (a clean checkout, as on CI, or ``NUMBA_CACHE_DIR`` set to an empty
 directory) each kernel variant the suite uses compiles once, ~30 s, and most of the suite's
 time goes there; a new test should reuse a listed variant where its point allows.
-(Subprocesses, such as the CLI tests' and pytest-xdist's workers, compile in their own process
-and are not listed: run with ``-n 0``.)"""
+Under pytest-xdist each worker's compilations are listed with the worker's id; subprocesses,
+such as the CLI tests', compile in their own process and are not listed."""
+import json
 import os
 import time
 
@@ -56,7 +57,7 @@ class _CompileLog:
         consts = " ".join(f"{k}={c.cell_contents}" for k, c in cells if isinstance(c.cell_contents, int))
         dtypes = sorted({t for t in ("float32", "float64") if t in str(ev.data["args"])})
         what = " ".join(x for x in (f.__qualname__.split(".")[-1], consts, "/".join(dtypes)) if x)
-        self.rows.append((seconds, what, self.test))
+        self.rows.append((seconds, what, self.test, os.environ.get("PYTEST_XDIST_WORKER", "")))
 
 
 _COMPILES = _CompileLog() if os.environ.get("NEUROFUZZY_TEST_COMPILES") == "1" else None
@@ -69,10 +70,21 @@ def pytest_runtest_protocol(item, nextitem):
     yield
 
 
+def pytest_sessionfinish(session):
+    if _COMPILES is not None and hasattr(session.config, "workeroutput"):  # an xdist worker
+        session.config.workeroutput["neurofuzzy_compiles"] = json.dumps(_COMPILES.rows)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):  # the xdist controller, once per worker
+    if _COMPILES is not None:
+        _COMPILES.rows.extend(map(tuple, json.loads(getattr(node, "workeroutput", {}).get("neurofuzzy_compiles", "[]"))))
+
+
 def pytest_terminal_summary(terminalreporter):
     if _COMPILES is None:
         return
     rows = sorted(_COMPILES.rows, reverse=True)
     terminalreporter.section(f"numba compilations: {len(rows)}, {sum(r[0] for r in rows):.0f} s")
-    for seconds, what, test in rows:
-        terminalreporter.write_line(f"{seconds:7.1f} s  {what}  ({test})")
+    for seconds, what, test, worker in rows:
+        terminalreporter.write_line(f"{seconds:7.1f} s  {what}  ({test}{' ' + worker if worker else ''})")
