@@ -4,8 +4,8 @@ Two versions of the package cannot share one process, so this runs
 ``benchmarks/throughput.py --json`` of each side in turn, ``--rounds`` times, and keeps each
 side's best run at every B: a drift of the machine's load hits both alike. The other commit is
 checked out into a temporary git worktree (removed afterwards) and runs its own
-``throughput.py``, with whatever that commit needs (for the C kernel of commit ``9749070``: a C
-compiler). Both sides run in this Python environment.
+``throughput.py``, with whatever that commit needs to build (commit ``9749070``'s ``native`` engine
+is C: a C compiler). Both sides run in this Python environment.
 
 Usage::
 

@@ -57,7 +57,7 @@ from neurofuzzy.testing import numpy_plant  # noqa: E402
 from neurofuzzy.testing.numpy_controller import NumpyFuzzyController  # noqa: E402
 
 Q0 = {2: (-1.5, -1.2), 3: (-1.5, -1.2, 0.3), 4: (-1.5, -1.2, 0.3, 0.2)}
-#: Multiplications and additions of one robot-step of the algorithm of issue 14's count (n = 2,
+#: Multiplications and additions of one robot-step of the algorithm, counted by hand (n = 2,
 #: m = 256): 14 930 in the controller (memberships, firing, 14 dot products, the law's update) and
 #: 224 in the RK4 plant.
 FLOPS_PER_ROBOT_STEP = 15_154

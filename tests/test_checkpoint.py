@@ -41,7 +41,7 @@ def test_round_trip_from_file_and_run_dir(tmp_path):
 
 
 def test_flipped_bytes_in_the_middle_are_refused_before_unpickling(tmp_path, monkeypatch):
-    # Regression (issue 11, case 2): 64 flipped bytes mid-file were accepted and trained on.
+    """64 flipped bytes mid-file fail the SHA-256 check in one line, before torch.load sees anything."""
     path = tmp_path / CHECKPOINT_NAME
     save_checkpoint(path, payload(controller={"w": torch.arange(4096.0)}))
     raw = bytearray(path.read_bytes())
@@ -72,7 +72,8 @@ def test_atomic_write_leaves_previous_checkpoint_when_the_write_fails(tmp_path, 
 
 
 def test_checkpoint_has_the_mode_of_every_other_file(tmp_path):
-    # Regression (issue 11, case 12): checkpoint.pt was 0600 (mkstemp) while the rest was 0644.
+    """checkpoint.pt, written through a temporary file, gets the mode of every other file of the run (not
+    mkstemp's 0600)."""
     save_checkpoint(tmp_path / CHECKPOINT_NAME, payload())
     (tmp_path / "config.json").write_text("{}")
     mode = lambda p: (tmp_path / p).stat().st_mode & 0o777  # noqa: E731
@@ -110,7 +111,7 @@ def test_bad_checkpoints_are_one_line_checkpoint_errors(tmp_path, content, match
     elif content == "truncated":
         save_checkpoint(path, payload())
         path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
-    elif content == "format-1":  # what the previous version wrote: a plain torch.save
+    elif content == "format-1":  # format 1: a plain torch.save without the data-file header
         torch.save(payload(format=1), path)
     elif content == "other-format":
         save_checkpoint(path, payload())

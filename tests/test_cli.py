@@ -113,8 +113,9 @@ def wait_for_checkpoint(path: Path, proc, at_least: int = 1, timeout: float = 24
 
 
 def test_sigint_then_resume_equals_uninterrupted(tmp_path):
-    # Regression (issue 11, case 4): SIGINT went out when "run directory:" was printed, which under load
-    # came before the first chunk. Now the test waits for the first checkpoint (step > 0) to appear.
+    """SIGINT after the first checkpoint (step > 0) stops the run with exit 130 and a --resume hint, and
+    the resumed run ends bit for bit as the uninterrupted one. The signal waits for that checkpoint
+    on disk (the first line of output can come before any chunk has run)."""
     from neurofuzzy.experiments.config import apply_overrides, load_config
     from neurofuzzy.app.train import train
 
@@ -152,7 +153,8 @@ def load_history(run_dir):
 
 
 def test_divergence_is_a_summary_line_and_exit_3(tmp_path):
-    # Regression (issue 11, case 3): q0 = [1e6, 0] froze every robot at step 0; the CLI said "complete", exit 0.
+    """Every robot frozen at step 0 (q0 = [1e6, 0]) is one "diverged:" line per variant and exit 3, not "complete"
+    with exit 0."""
     proc = python("-m", "train", *SHORT, "--set", "q0=[1e6,0]", "--out", str(tmp_path / "r"))
     assert proc.returncode == EXIT_DIVERGED == 3, proc.stderr
     lines = [line for line in proc.stdout.splitlines() if line.startswith("diverged:")]
@@ -182,9 +184,9 @@ def test_divergence_lines_count_per_variant_and_keep_the_others():
                                     "from neurofuzzy.app import entry; sys.exit(entry.tune())"],
                          ids=["python -m train", "neurofuzzy-train", "neurofuzzy-eval", "neurofuzzy-tune"])
 def test_ctrl_c_during_imports_is_one_line_and_exit_130(tmp_path, launch):
-    # Regression (issue 11, case 8): a KeyboardInterrupt while torch was imported printed a traceback;
-    # the console scripts (what pyproject's [project.scripts] name) call neurofuzzy.app.entry the same way.
-    # The interrupt is delivered where a real Ctrl-C lands: inside the import of torch.
+    """A KeyboardInterrupt while torch is imported is the one line "interrupted" and exit 130, no traceback,
+    from ``python -m train`` and from each console script (what pyproject's [project.scripts] name, which
+    call neurofuzzy.app.entry). The interrupt is delivered where a real Ctrl-C lands: inside the import of torch."""
     hook = ("import sys, runpy\n"
             "class Interrupt:\n"
             "    def find_spec(self, name, path=None, target=None):\n"

@@ -167,7 +167,7 @@ def test_symmetric_law_keeps_omega_symmetric():
 
 @pytest.mark.parametrize("engine", ["eager", "fused"])
 def test_symmetric_law_keeps_omega_symmetric_while_the_projection_rescales(engine):
-    """Regression: a per-joint rescale scaled ω_12 (in θ_1) and ω_21 (in θ_2) differently."""
+    """The projection rescales ω_12 (in θ_1) and ω_21 (in θ_2) by the same factor, so ω stays symmetric."""
     weights = [[5e-5, float("inf"), 30.0, 20.0], [2.5e-5, float("inf"), 20.0, 30.0]]
     radius = 1.02 * float(make_controller(2, adaptation_weights=weights).theta.flatten(-2).norm(dim=-1).max())
     c = make_controller(2, radius=radius, adaptation_weights=weights, symmetric=True)
@@ -273,7 +273,8 @@ def test_infeasible_rho_is_refused_and_nearest_policy_is_documented():
 
 
 def test_least_squares_default_keeps_D_invertible_where_literal_reading_does_not():
-    """Regression for the paper notes §5 trap: trajectory-only samples with C = 1 leave D ≈ C near q(0)."""
+    """The least-squares default keeps D well conditioned at q(0), where the literal reading (trajectory-only
+    samples with C = 1, paper notes §5) leaves D ≈ C and nearly singular."""
     x0 = torch.tensor([[*Q0, 0.0, 0.0]], dtype=F64)
 
     def rcond_at_x0(**kw):

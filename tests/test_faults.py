@@ -174,7 +174,8 @@ def stopped_run(tmp_path_factory):
     ("old-format", "format 1"),
 ])
 def test_corrupted_files_are_refused_before_anything_is_used(tmp_path, stopped_run, damage, match):
-    # Regression (issue 11, case 2): 64 flipped bytes mid-checkpoint resumed with exit 0.
+    """A flipped, truncated, missing or old-format checkpoint or history part is refused by --resume in one
+    error line (exit 2) that names the damage, before anything is written or trained on."""
     run_dir = tmp_path / "run"
     shutil.copytree(stopped_run, run_dir)
     target = run_dir / CHECKPOINT_NAME if "checkpoint" in damage or damage == "old-format" else part_path(run_dir, 2)
@@ -187,7 +188,7 @@ def test_corrupted_files_are_refused_before_anything_is_used(tmp_path, stopped_r
         target.write_bytes(bytes(raw[: len(raw) - 100]))
     elif damage == "delete-part":
         target.unlink()
-    else:  # a format-1 file: what the previous version wrote, a plain torch.save
+    else:  # a format-1 file: format 1, a plain torch.save without the data-file header
         torch.save({"format": 1}, target)
     before = snapshot(run_dir)
     proc = python("-m", "train", "--resume", str(run_dir), "--no-progress")
@@ -232,7 +233,9 @@ def assert_complete_pngs(run_dir: Path):
 
 @pytest.mark.parametrize("size", ["160k", "480k"])
 def test_full_disk_is_one_error_line_and_loses_nothing(disk, reference, size):
-    # Regression (issue 11, case 6): a TensorBoard-thread traceback and a 0-byte learning.png.
+    """A full disk is one "error: ... No space left on device" line and exit 2 (no traceback, from the
+    TensorBoard thread neither); every PNG left is complete, what was committed verifies, and after
+    the disk grows --resume ends as the uninterrupted run."""
     disk.remount(f"size={size}")
     run_dir = disk.path / "run"
     proc = python(*TRAIN, "--out", str(run_dir))

@@ -1,4 +1,5 @@
-"""Bad starts and bad arguments of ``simulate`` and the controller (issue 11, cases 9 and 10)."""
+"""Bad starts and bad arguments of ``simulate`` and the controller: a bad start freezes only its robot,
+a bad argument is a clear error that changes nothing."""
 import math
 
 import pytest
@@ -22,8 +23,8 @@ def setup_and_controller(engine):
 @pytest.mark.parametrize("engine", ["eager", "fused", "numba"])
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), 1e6])
 def test_bad_starts_are_isolated_per_robot(engine, bad):
-    # Regression (case 9): a batch with NaN starts was refused whole, naming only the first index,
-    # while huge finite starts were isolated per robot. Now both freeze only the robots concerned.
+    """A NaN, infinite or huge start freezes only the robots it is in (at step 0, with the reason); the
+    other robots run bit for bit as without it and θ stays finite."""
     setup, variants = setup_and_controller(engine)
     B = 4
     q0, qd0 = setup.initial_state(B)
@@ -52,7 +53,7 @@ def test_bad_starts_are_isolated_per_robot(engine, bad):
     ({"t_end": "soon"}, "t_end must be a finite number"),
 ])
 def test_simulate_time_arguments_get_clear_errors(kwargs, match):
-    # Regression (case 10): t_end=NaN said "cannot convert float NaN to integer".
+    """A non-finite or non-numeric time argument is a ConfigError that names the argument."""
     setup, variants = setup_and_controller("eager")
     q0, qd0 = setup.initial_state(2)
     with pytest.raises(ConfigError, match=match):
@@ -69,7 +70,7 @@ def controller_and_inputs(dtype=torch.float64, B=2):
 
 @pytest.mark.parametrize("dt", [-1e-3, 0.0, float("nan"), float("inf"), None, True])
 def test_adapt_needs_a_finite_positive_dt(dt):
-    # Regression (case 10): adapt_ accepted a negative or NaN dt and changed θ.
+    """adapt_ refuses a dt that is not finite and positive, and θ is unchanged."""
     ctrl, q, ref = controller_and_inputs()
     theta = ctrl.theta.clone()
     u = ctrl(0.0, q, q, ref)
@@ -80,7 +81,7 @@ def test_adapt_needs_a_finite_positive_dt(dt):
 
 
 def test_float32_controller_refuses_float64_inputs():
-    # Regression (case 10): it silently returned float64 (simulate and ControlStep raise).
+    """A float32 controller refuses float64 inputs (as simulate and ControlStep do) instead of returning float64."""
     ctrl, q, ref = controller_and_inputs(torch.float32)
     with pytest.raises(ValueError, match="float64 but this controller's parameters are torch.float32"):
         ctrl(0.0, q.double(), q.double(), type(ref)(*(x.double() for x in ref)))
@@ -89,6 +90,6 @@ def test_float32_controller_refuses_float64_inputs():
 
 @pytest.mark.parametrize("batch_shape", [(-1,), (0,), (2.5,), ("2",), 3])
 def test_batch_shape_must_be_positive_ints(batch_shape):
-    # Regression (case 10): batch_shape=(-1,) gave a raw torch error.
+    """A batch_shape that is not a tuple of positive ints is a ShapeError that says so."""
     with pytest.raises(ShapeError, match="batch_shape must be a tuple of positive ints"):
         AdaptiveFuzzyController(2, batch_shape=batch_shape)

@@ -126,11 +126,11 @@ def test_unsupported_setups_name_the_reason_and_auto_falls_back():
     assert_identical(run("auto", c, robot=push), run("fused", c, robot=push))
 
 
-def test_auto_and_the_old_name_native_run_numba():
+def test_auto_and_the_alias_native_run_numba():
     c = make_controller(2, d0=0.05, radius=470.0)
     ref = run("numba", c, t_end=0.05)
     assert_identical(run("auto", c, t_end=0.05), ref)
-    assert_identical(run("native", c, t_end=0.05), ref)  # the C kernel's name, kept as an alias
+    assert_identical(run("native", c, t_end=0.05), ref)  # "native" is an alias of "numba"
 
 
 def test_a_trajectory_written_for_scalar_time_is_called_per_step():

@@ -196,5 +196,5 @@ def test_bad_inputs():
         simulate(TwoLinkArm("paper", dtype=torch.float32), ctrl, traj, q0, qd0, t_end=0.1)
     with pytest.raises(ConfigError, match="rk4"):
         simulate(robot, ctrl, traj, q0, qd0, t_end=0.1, integrator="leapfrog")
-    res = simulate(robot, ctrl, traj, q0 * float("nan"), qd0, t_end=0.1)  # frozen per robot (issue 11, case 9)
+    res = simulate(robot, ctrl, traj, q0 * float("nan"), qd0, t_end=0.1)  # frozen per robot
     assert res.diverged.all() and (res.diverged_reason == Divergence.NONFINITE_STATE).all()

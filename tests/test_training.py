@@ -151,7 +151,8 @@ def test_period_rms_is_logged_per_completed_period(tmp_path):
 
 
 def test_a_run_directory_is_never_reused(uninterrupted, tmp_path):
-    # Regression (issue 11, case 1): --out <existing run> overwrote its checkpoint and mixed event files.
+    """A run into an existing, non-empty run directory is refused before anything in it changes; a resume
+    continues in its own directory only."""
     before = {p.name: p.read_bytes() for p in uninterrupted.run_dir.iterdir() if p.is_file()}
     with pytest.raises(ConfigError, match="already exists and is not empty.*--resume"):
         train(short_cfg("periods=0.01"), run_dir=uninterrupted.run_dir)
@@ -166,7 +167,8 @@ def test_a_run_directory_is_never_reused(uninterrupted, tmp_path):
     (["device=cuda"], "cuda"),
 ])
 def test_errors_while_building_leave_no_directory(tmp_path, extra, match):
-    # Regression (issue 11, case 7): a stray directory holding only config.json was left.
+    """An error while building the run (before its first checkpoint) leaves no directory behind, not even
+    one holding only config.json."""
     if "device=cuda" in extra and torch.cuda.is_available():
         pytest.skip("CUDA is present here")
     with pytest.raises(ValueError, match=match):  # ConfigError, InfeasibleAttenuationError: ValueErrors
@@ -189,14 +191,14 @@ def test_a_failure_before_the_first_checkpoint_removes_the_new_directory(tmp_pat
 @pytest.mark.parametrize("kwargs", [{"chunk_steps": 0}, {"chunk_steps": -5}, {"chunk_steps": 2.5},
                                     {"max_chunks": -1}])
 def test_chunk_sizes_must_be_positive_integers(tmp_path, kwargs):
-    # Regression (issue 11, case 10): --chunk-steps 0 or negative ran.
+    """chunk_steps and max_chunks that are not positive integers are refused, and no directory is made."""
     with pytest.raises(ConfigError, match="must be an integer"):
         train(short_cfg(), run_dir=tmp_path / "r", **kwargs)
     assert not (tmp_path / "r").exists()
 
 
 def test_divergence_is_reported_per_robot_with_global_step_and_reason(tmp_path):
-    # Regression (issue 11, case 3): every robot frozen at step 0 and nothing said it.
+    """Divergence is recorded per robot with its global control step and reason, also across chunks and a resume."""
     from neurofuzzy.sim.simulation import Divergence
 
     r = train(short_cfg("q0=[1e6,0]", "periods=0.02"), run_dir=tmp_path / "r", chunk_steps=40, figures=False)
@@ -211,7 +213,8 @@ def test_divergence_is_reported_per_robot_with_global_step_and_reason(tmp_path):
 
 
 def test_memory_and_checkpoint_stay_flat_as_the_history_grows(tmp_path):
-    # Regression (issue 11, case 11): the whole history was kept in memory and in the checkpoint.
+    """Peak RSS and the checkpoint's size stay flat while the history on disk grows with the run's length
+    (the history is written in parts, never held whole in memory or in the checkpoint)."""
     import subprocess
     import sys
     from pathlib import Path

@@ -163,7 +163,7 @@ def test_an_interrupted_and_resumed_tpe_study_draws_the_trials_of_an_unbroken_on
 def test_a_study_begun_under_another_seeding_scheme_is_refused_in_one_line(tmp_path):
     url = f"sqlite:///{tmp_path / 'tune.db'}"
     study = run_study(_settings(), 2, storage=url, name="s")
-    study.set_user_attr("draws", None)  # as a study made before the scheme was stored
+    study.set_user_attr("draws", None)  # a study file that records no seeding scheme
     with pytest.raises(ConfigError, match="another seeding scheme .one sampler per study.*start a new --study"):
         run_study(_settings(), 4, storage=url, name="s")
 
@@ -190,7 +190,7 @@ def test_preset_round_trip_and_committed_presets(tmp_path):
     for name in preset_names():  # the package's presets build their controllers
         pr = load_preset(name)
         c = pr.controller_for(setup, 2)
-        if name == "fuzzy":  # one d0 for every element: the C kernel still takes it
+        if name == "fuzzy":  # one d0 shared by every element (a scalar config override)
             assert set(pr.config_overrides()) == {"rhos", "adaptation_weights", "d0"}
             assert c.d0 == pytest.approx(pr.params["d0"]) and float(c.rho[0]) == pytest.approx(pr.params["rho"])
 

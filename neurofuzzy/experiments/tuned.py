@@ -5,7 +5,8 @@ the presets were tuned on seeds from 100 000 on, so no draw is shared): the base
 side in one :class:`~neurofuzzy.control.baselines.ControllerBank`, the fuzzy controller (random
 c_u(0), no prior knowledge) as one batch whose element ``j`` gets the same draws as the
 untuned fuzzy entry's element ``j``. Each entry's ``extra["tuned"]`` names its preset, which
-:mod:`neurofuzzy.experiments.report.comparisons` uses for the issue's target.
+:mod:`neurofuzzy.experiments.report.comparisons` uses for the tuned target (fuzzy without prior
+knowledge, tuned, below every tuned baseline).
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from .tuning import load_preset, preset_names
 
 __all__ = ["tuned_outcomes", "TUNED_SCENARIOS"]
 
-#: The scenarios that get the tuned entries (the issue's target is stated on these two).
+#: The scenarios that get the tuned entries (the tuned target is stated on these two).
 TUNED_SCENARIOS = ("payload", "montecarlo")
 
 

@@ -1,4 +1,4 @@
-"""Tuning controllers on a training set of uncertain robots (issue 13).
+"""Tuning controllers on a training set of uncertain robots.
 
 * :mod:`~neurofuzzy.experiments.tuning.spaces` — the search space of every controller and its batched constructor;
 * :mod:`~neurofuzzy.experiments.tuning.objective` — the training set and the one objective, scored in one batched run;
