@@ -5,12 +5,17 @@ from pathlib import Path
 
 import pytest
 
+from tests.waiting import HANG_GUARD_S
+
+pytestmark = pytest.mark.slow  # each case starts a benchmark script in a subprocess
+
 SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "throughput.py"
 
 
 def assert_refused_in_one_line(script, args, what):
     """``script args`` exits 2 with one ``error:`` line that names ``what``, and no traceback."""
-    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
+                          timeout=HANG_GUARD_S)  # a hang guard only
     assert proc.returncode == 2
     errors = [ln for ln in proc.stderr.splitlines() if "error:" in ln]
     assert len(errors) == 1 and what in errors[0] and "Traceback" not in proc.stderr

@@ -4,11 +4,12 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import torch
+
+from tests.waiting import HANG_GUARD_S, wait_until
 
 from neurofuzzy.app.checkpoint import CHECKPOINT_NAME, CheckpointError, load_checkpoint
 from neurofuzzy.app.cli import EXIT_DIVERGED, divergence_lines, eval_main, train_main
@@ -20,7 +21,9 @@ SHORT = ["--config", "quick", "--set", "periods=0.03", "--set", "engine=eager", 
 
 
 def python(*args, **kwargs):
-    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=240, **kwargs)
+    """``python args`` in the checkout, run to its end (the timeout is a hang guard only)."""
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=HANG_GUARD_S,
+                          **kwargs)
 
 
 def run_dir_of(stdout: str) -> Path:
@@ -44,6 +47,7 @@ def trained(tmp_path_factory):
     return run_dir_of(proc.stdout), proc
 
 
+@pytest.mark.slow
 def test_train_writes_checkpoint_config_events_and_figures(trained):
     run_dir, proc = trained
     assert run_dir.name.startswith("quick__0__")  # runs/<experiment>__<seed>__<time>
@@ -58,6 +62,7 @@ def test_train_writes_checkpoint_config_events_and_figures(trained):
     assert "track/fuzzy_rho_0.5/e_joint1" in tags["scalars"] and "figures/fig4" in tags["images"]
 
 
+@pytest.mark.slow
 def test_eval_writes_metrics_table_figures_and_events(trained, tmp_path):
     run_dir, _ = trained
     readme = tmp_path / "README.md"
@@ -95,23 +100,20 @@ def test_eval_writes_metrics_table_figures_and_events(trained, tmp_path):
     assert "old numbers" not in text and "**unseen**" in text and text.endswith("<!-- results:end -->\ntail\n")
 
 
-def wait_for_checkpoint(path: Path, proc, at_least: int = 1, timeout: float = 240.0) -> dict:
-    """Poll until ``path`` holds a checkpoint at control step >= ``at_least`` (a condition, not a delay)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+def wait_for_checkpoint(path: Path, proc, at_least: int = 1) -> dict:
+    """Wait until ``path`` holds a checkpoint at control step >= ``at_least`` (a condition, not a delay);
+    fail if ``proc`` ends first."""
+    def reached():
         try:
             ckpt = load_checkpoint(path)
-            if ckpt["plant"]["step"] >= at_least:
-                return ckpt
         except CheckpointError:
-            pass  # not written yet (the writes are atomic, so never half-written)
-        if proc.poll() is not None:
-            raise AssertionError(f"the run ended (exit {proc.returncode}) before a checkpoint at step {at_least}: "
-                                 + proc.stderr.read())
-        time.sleep(0.01)
-    raise AssertionError(f"no checkpoint at step >= {at_least} in {timeout} s")
+            return None  # not written yet (the writes are atomic, so never half-written)
+        return ckpt if ckpt["plant"]["step"] >= at_least else None
+
+    return wait_until(reached, proc, f"a checkpoint at step >= {at_least}", poll_s=0.01)
 
 
+@pytest.mark.slow
 def test_sigint_then_resume_equals_uninterrupted(tmp_path):
     """SIGINT after the first checkpoint (step > 0) stops the run with exit 130 and a --resume hint, and
     the resumed run ends bit for bit as the uninterrupted one. The signal waits for that checkpoint
@@ -127,7 +129,7 @@ def test_sigint_then_resume_equals_uninterrupted(tmp_path):
         wait_for_checkpoint(tmp_path / "cut", proc)
     finally:
         proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=240)
+    _, err = proc.communicate(timeout=HANG_GUARD_S)  # waits for the exit; the timeout guards a hang only
     assert proc.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
     cut = load_checkpoint(tmp_path / "cut")
@@ -152,6 +154,7 @@ def load_history(run_dir):
     return read_history(run_dir)
 
 
+@pytest.mark.slow
 def test_divergence_is_a_summary_line_and_exit_3(tmp_path):
     """Every robot frozen at step 0 (q0 = [1e6, 0]) is one "diverged:" line per variant and exit 3, not "complete"
     with exit 0."""
@@ -178,6 +181,7 @@ def test_divergence_lines_count_per_variant_and_keep_the_others():
     assert "non-finite state (1)" in line and "non-finite torque (singular gain D) (1)" in line
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("launch", ["runpy.run_module('train', run_name='__main__', alter_sys=True)",
                                     "from neurofuzzy.app import entry; sys.exit(entry.train())",
                                     "from neurofuzzy.app import entry; sys.exit(entry.eval())",
@@ -199,6 +203,7 @@ def test_ctrl_c_during_imports_is_one_line_and_exit_130(tmp_path, launch):
     assert proc.stderr.strip() == "interrupted"
 
 
+@pytest.mark.slow
 def test_bad_input_in_a_subprocess_is_one_line_and_exit_2(tmp_path):
     proc = python("-m", "train", "--set", "no_such_key=1")
     assert proc.returncode == 2 and proc.stdout == ""
@@ -215,6 +220,7 @@ def _not_a_dir(tmp_path):
     return str(tmp_path / "file" / "runs")
 
 
+@pytest.mark.slow  # in-process, but on the run the `trained` fixture makes in a subprocess
 @pytest.mark.parametrize("main, argv, needle", [
     (train_main, ["--set", "nosuch=1"], "nosuch"),
     (train_main, ["periods=-1"], "periods"),

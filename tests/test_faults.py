@@ -22,10 +22,14 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.waiting import HANG_GUARD_S, wait_until
+
 from neurofuzzy.app.checkpoint import CHECKPOINT_NAME, MAGIC, CheckpointError, load_checkpoint
 from neurofuzzy.experiments.config import apply_overrides, load_config
 from neurofuzzy.app.history import HISTORY_DIR, part_path, read_history, verify_parts
 from neurofuzzy.app.train import train
+
+pytestmark = pytest.mark.slow  # subprocesses of python -m train, killed, starved of disk, resumed
 
 ROOT = Path(__file__).resolve().parent.parent
 PNG_END = b"IEND\xaeB`\x82"
@@ -45,7 +49,9 @@ def reference(tmp_path_factory):
 
 
 def python(*args, **kwargs):
-    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=300, **kwargs)
+    """``python args`` in the checkout, run to its end (the timeout is a hang guard only)."""
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=HANG_GUARD_S,
+                          **kwargs)
 
 
 def start(*args):
@@ -62,19 +68,16 @@ def committed_step(run_dir: Path) -> int:
     return ckpt["plant"]["step"]
 
 
-def wait_for_step(run_dir: Path, proc, at_least: int, timeout: float = 300.0) -> int:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+def wait_for_step(run_dir: Path, proc, at_least: int) -> int:
+    """Wait until a verified checkpoint at step >= ``at_least`` is committed; fail if ``proc`` ends first."""
+    def reached():
         try:
             step = committed_step(run_dir)
         except CheckpointError:
-            step = -1  # a part the checkpoint counts may be read while the next one is replaced: retry
-        if step >= at_least:
-            return step
-        if proc.poll() is not None:
-            raise AssertionError(f"run ended (exit {proc.returncode}) before step {at_least}: {proc.stderr.read()}")
-        time.sleep(0.005)
-    raise AssertionError(f"no checkpoint at step >= {at_least} within {timeout} s")
+            return None  # a part the checkpoint counts may be read while the next one is replaced: retry
+        return step if step >= at_least else None
+
+    return wait_until(reached, proc, f"a checkpoint at step >= {at_least}")
 
 
 def assert_resumes_to_reference(run_dir: Path, reference, *extra):
@@ -108,7 +111,7 @@ def test_sigkill_at_a_random_point_loses_nothing_committed(tmp_path, reference, 
         time.sleep(rng.uniform(0.0, 0.03))  # the random point: inside a chunk, a write, or between
     finally:
         proc.kill()
-    proc.communicate(timeout=60)
+    proc.communicate(timeout=HANG_GUARD_S)  # waits for the killed child's exit; the timeout guards a hang only
     assert proc.returncode == -signal.SIGKILL, f"the run ended by itself before the kill (seed {seed})"
     after = committed_step(run_dir)  # readable, verified, and not older than what was seen committed
     assert seen <= after < TOTAL, (seed, seen, after)

@@ -221,6 +221,7 @@ def test_train_with_a_sweep_is_the_same_run(tmp_path):
     assert list((tmp_path / "b").glob("events.out.tfevents.*"))  # TensorBoard, written on the driver
 
 
+@pytest.mark.slow
 def test_the_default_path_never_imports_ray():
     code = ("import sys\nfrom neurofuzzy.app import cli\nfrom neurofuzzy.sim import sweep, sweep_ray\n"
             "from neurofuzzy.experiments import scenarios as ex\n"
@@ -272,6 +273,7 @@ def ray_backend(ray_session):
     return backend
 
 
+@pytest.mark.slow
 def test_ray_sharded_equals_unsharded(ray_backend):
     """Two jobs in one call (float64 and float32 fuzzy runs, 2 and 3 shards) and the baseline bank."""
     protos = [_fuzzy_job("float64"), _fuzzy_job("float32", batch=4), _bank_job()]
@@ -302,6 +304,7 @@ def _kill_once(marker: str):
     return event
 
 
+@pytest.mark.slow
 def test_ray_killed_worker_is_retried_and_the_result_is_the_same(ray_backend, tmp_path):
     marker = str(tmp_path / "killed")
     proto = _fuzzy_job(events=[(0.1, _kill_once(marker))])
@@ -322,6 +325,7 @@ def _kill_if_holds(mass: float):
     return event
 
 
+@pytest.mark.slow
 def test_ray_shard_that_keeps_failing_is_reported_and_the_others_kept(ray_backend):
     proto = _fuzzy_job()
     proto.robot.masses[2, 1] *= 1.01  # the plant is tiled over the two variants: make robot 2 unique
@@ -340,6 +344,7 @@ def test_ray_shard_that_keeps_failing_is_reported_and_the_others_kept(ray_backen
     assert_same_result(ref, res)
 
 
+@pytest.mark.slow
 def test_ray_eval_cli_writes_the_same_metrics(ray_session, tmp_path, capsys):
     """``python -m eval --quick --scenarios montecarlo --ray local:2 --out DIR`` against the same without --ray."""
     base = ["--quick", "--scenarios", "montecarlo", "--out"]
@@ -351,6 +356,7 @@ def test_ray_eval_cli_writes_the_same_metrics(ray_session, tmp_path, capsys):
     assert (tmp_path / "ray" / "metrics.json").read_text() == plain
 
 
+@pytest.mark.slow
 def test_ray_train_is_the_same_run(ray_backend, tmp_path):
     """``python -m train --config montecarlo --ray …``: every chunk sharded, the run bit for bit the same."""
     cfg = _cfg(batch=3)

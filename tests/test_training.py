@@ -212,6 +212,7 @@ def test_divergence_is_reported_per_robot_with_global_step_and_reason(tmp_path):
     assert part.diverged.all()
 
 
+@pytest.mark.slow
 def test_memory_and_checkpoint_stay_flat_as_the_history_grows(tmp_path):
     """Peak RSS and the checkpoint's size stay flat while the history on disk grows with the run's length
     (the history is written in parts, never held whole in memory or in the checkpoint)."""
