@@ -6,10 +6,20 @@ from a cold cache (a clean checkout, as on CI, or ``NUMBA_CACHE_DIR`` set to an 
 directory) each kernel variant the suite uses compiles once, ~30 s, and most of the suite's
 time goes there; a new test should reuse a listed variant where its point allows.
 Under pytest-xdist each worker's compilations are listed with the worker's id; subprocesses,
-such as the CLI tests', compile in their own process and are not listed."""
+such as the CLI tests', compile in their own process and are not listed.
+
+One compilation per kernel variant, however many processes need it: the test processes (the
+xdist workers, or pytest runs of this checkout side by side) compile a cached numba function
+for one signature one at a time (:func:`_one_process_compiles_each_variant`); whoever waited
+then loads it from numba's disk cache instead of compiling it a second time."""
+import contextlib
+import fcntl
+import hashlib
 import json
 import os
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
@@ -33,6 +43,49 @@ def _fast_engine_params():
 def fast_engine(request) -> str:
     """Every registered engine but the eager reference (see ``neurofuzzy.sim.engines.ENGINES``)."""
     return request.param
+
+
+def _one_process_compiles_each_variant() -> None:
+    """Make numba's ``Dispatcher.compile`` of a disk-cached function hold a file lock named by the
+    function (module, name, line, closure constants) and the signature while it looks the variant
+    up in the cache and compiles it: a second process that needs it waits, then finds it in the
+    cache. Locks nest only down the call graph (a kernel, then what it calls), so they cannot
+    deadlock; numba's own in-process compiler lock is taken first, so threads cannot either."""
+    try:
+        from numba.core import dispatcher
+        from numba.core.caching import NullCache
+        from numba.core.compiler_lock import global_compiler_lock
+    except ImportError:
+        return
+    real = dispatcher.Dispatcher.compile
+    root = Path(__file__).resolve().parent.parent
+    locks = Path(tempfile.gettempdir()) / f"neurofuzzy-numba-{hashlib.sha256(str(root).encode()).hexdigest()[:12]}"
+
+    def compile(self, sig):
+        if isinstance(self._cache, NullCache):  # not cached on disk: nothing another process could reuse
+            return real(self, sig)
+        f = self.py_func
+        cells = tuple(repr(c.cell_contents) for c in f.__closure__ or ())
+        name = hashlib.sha256(repr((f.__module__, f.__qualname__, f.__code__.co_firstlineno, cells,
+                                    str(sig))).encode()).hexdigest()[:24]
+        with global_compiler_lock, _file_lock(locks / name):
+            return real(self, sig)
+
+    locks.mkdir(exist_ok=True)
+    dispatcher.Dispatcher.compile = compile
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path):
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)  # waits for the process that compiles this variant (released on its exit too)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+_one_process_compiles_each_variant()
 
 
 class _CompileLog:
