@@ -62,14 +62,21 @@ def test_train_writes_checkpoint_config_events_and_figures(trained):
     assert "track/fuzzy_rho_0.5/e_joint1" in tags["scalars"] and "figures/fig4" in tags["images"]
 
 
+EVAL = ["--quick", "--scenarios", "paper,unseen", "--set", "periods=0.02", "--set", "engine=eager"]
+
+
 @pytest.mark.slow
-def test_eval_writes_metrics_table_figures_and_events(trained, tmp_path):
+def test_eval_writes_metrics_table_figures_and_events(trained, tmp_path, capsys):
     run_dir, _ = trained
+    # The same evaluation in this process first: its numba kernels (the baselines' and the fuzzy
+    # entries', the "auto" engine) are then in numba's disk cache, and the subprocess loads them instead
+    # of compiling them again while a test worker compiles the same ones.
+    eval_main([*EVAL, "--checkpoint", str(run_dir), "--out", str(tmp_path / "warm")])
+    capsys.readouterr()
     readme = tmp_path / "README.md"
     readme.write_text("# x\n<!-- results:start -->\nold numbers\n<!-- results:end -->\ntail\n")
     out = tmp_path / "eval"
-    proc = python("-m", "eval", "--quick", "--scenarios", "paper,unseen", "--checkpoint", str(run_dir),
-                  "--set", "periods=0.02", "--set", "engine=eager", "--out", str(out), "--update-readme", str(readme))
+    proc = python("-m", "eval", *EVAL, "--checkpoint", str(run_dir), "--out", str(out), "--update-readme", str(readme))
     assert proc.returncode == 0, proc.stderr
 
     def no_nan(token):

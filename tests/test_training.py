@@ -233,6 +233,10 @@ def test_memory_and_checkpoint_stay_flat_as_the_history_grows(tmp_path):
         assert proc.returncode == 0, (tmp_path / "stderr.txt").read_text()
         return usage.ru_maxrss / 1024  # KiB on Linux
 
+    # The numba kernels of these runs, compiled (or loaded) in this process first: the runs then load them
+    # from numba's disk cache instead of compiling them again while a test worker compiles the same ones.
+    train(apply_overrides(load_config("quick"), ["periods=0.001", "batch=32", "record_every=1"]),
+          run_dir=tmp_path / "warm", figures=False)
     # The first period settles the allocator's and matplotlib's caches; from then on RSS stays flat.
     short, long = peak_rss_mib(1.0, tmp_path / "short"), peak_rss_mib(3.0, tmp_path / "long")
     history_mib = lambda d: sum(p.stat().st_size for p in (d / "history").iterdir()) / 2**20  # noqa: E731
