@@ -23,6 +23,7 @@ from neurofuzzy.experiments import scenarios as ex
 from neurofuzzy.errors import ConfigError
 from neurofuzzy.sim.sweep import InProcess, Job, Sweep, SweepError, split, using
 from neurofuzzy.app.train import train
+from tests.waiting import HANG_GUARD_S
 
 T_END = 0.2  # s: 200 control steps
 
@@ -231,7 +232,7 @@ def test_the_default_path_never_imports_ray():
             "cfg = ex.scenario_config('montecarlo', {'batch': 2, 'periods': 0.01})\n"
             "with sweep.using(sweep.Sweep(shards=2)):\n    ex.scenario_montecarlo(cfg, {})\n"
             "assert 'ray' not in sys.modules, 'ray was imported'\n")
-    subprocess.run([sys.executable, "-c", code], check=True)
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=HANG_GUARD_S)  # the timeout guards a hang only
 
 
 def test_without_ray_the_option_says_what_to_install(monkeypatch, tmp_path, capsys):
