@@ -5,10 +5,21 @@ by every engine-comparison test without editing them, and a missing one is a vis
 from a cold cache (a clean checkout, as on CI, or ``NUMBA_CACHE_DIR`` set to an empty
 directory) each kernel variant the suite uses compiles once, ~30 s, and most of the suite's
 time goes there; a new test should reuse a listed variant where its point allows.
-(Subprocesses, such as the CLI tests' and pytest-xdist's workers, compile in their own process
-and are not listed: run with ``-n 0``.)"""
+Under pytest-xdist each worker's compilations are listed with the worker's id; subprocesses,
+such as the CLI tests', compile in their own process and are not listed.
+
+One compilation per kernel variant, however many processes need it: the test processes (the
+xdist workers, or pytest runs of this checkout side by side) compile a cached numba function
+for one signature one at a time (:func:`_one_process_compiles_each_variant`); whoever waited
+then loads it from numba's disk cache instead of compiling it a second time."""
+import contextlib
+import fcntl
+import hashlib
+import json
 import os
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
@@ -34,6 +45,49 @@ def fast_engine(request) -> str:
     return request.param
 
 
+def _one_process_compiles_each_variant() -> None:
+    """Make numba's ``Dispatcher.compile`` of a disk-cached function hold a file lock named by the
+    function (module, name, line, closure constants) and the signature while it looks the variant
+    up in the cache and compiles it: a second process that needs it waits, then finds it in the
+    cache. Locks nest only down the call graph (a kernel, then what it calls), so they cannot
+    deadlock; numba's own in-process compiler lock is taken first, so threads cannot either."""
+    try:
+        from numba.core import dispatcher
+        from numba.core.caching import NullCache
+        from numba.core.compiler_lock import global_compiler_lock
+    except ImportError:
+        return
+    real = dispatcher.Dispatcher.compile
+    root = Path(__file__).resolve().parent.parent
+    locks = Path(tempfile.gettempdir()) / f"neurofuzzy-numba-{hashlib.sha256(str(root).encode()).hexdigest()[:12]}"
+
+    def compile(self, sig):
+        if isinstance(self._cache, NullCache):  # not cached on disk: nothing another process could reuse
+            return real(self, sig)
+        f = self.py_func
+        cells = tuple(repr(c.cell_contents) for c in f.__closure__ or ())
+        name = hashlib.sha256(repr((f.__module__, f.__qualname__, f.__code__.co_firstlineno, cells,
+                                    str(sig))).encode()).hexdigest()[:24]
+        with global_compiler_lock, _file_lock(locks / name):
+            return real(self, sig)
+
+    locks.mkdir(exist_ok=True)
+    dispatcher.Dispatcher.compile = compile
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path):
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)  # waits for the process that compiles this variant (released on its exit too)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+_one_process_compiles_each_variant()
+
+
 class _CompileLog:
     """Every outermost numba compilation (a kernel and all it calls) with its seconds and test."""
 
@@ -56,7 +110,7 @@ class _CompileLog:
         consts = " ".join(f"{k}={c.cell_contents}" for k, c in cells if isinstance(c.cell_contents, int))
         dtypes = sorted({t for t in ("float32", "float64") if t in str(ev.data["args"])})
         what = " ".join(x for x in (f.__qualname__.split(".")[-1], consts, "/".join(dtypes)) if x)
-        self.rows.append((seconds, what, self.test))
+        self.rows.append((seconds, what, self.test, os.environ.get("PYTEST_XDIST_WORKER", "")))
 
 
 _COMPILES = _CompileLog() if os.environ.get("NEUROFUZZY_TEST_COMPILES") == "1" else None
@@ -69,10 +123,21 @@ def pytest_runtest_protocol(item, nextitem):
     yield
 
 
+def pytest_sessionfinish(session):
+    if _COMPILES is not None and hasattr(session.config, "workeroutput"):  # an xdist worker
+        session.config.workeroutput["neurofuzzy_compiles"] = json.dumps(_COMPILES.rows)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):  # the xdist controller, once per worker
+    if _COMPILES is not None:
+        _COMPILES.rows.extend(map(tuple, json.loads(getattr(node, "workeroutput", {}).get("neurofuzzy_compiles", "[]"))))
+
+
 def pytest_terminal_summary(terminalreporter):
     if _COMPILES is None:
         return
     rows = sorted(_COMPILES.rows, reverse=True)
     terminalreporter.section(f"numba compilations: {len(rows)}, {sum(r[0] for r in rows):.0f} s")
-    for seconds, what, test in rows:
-        terminalreporter.write_line(f"{seconds:7.1f} s  {what}  ({test})")
+    for seconds, what, test, worker in rows:
+        terminalreporter.write_line(f"{seconds:7.1f} s  {what}  ({test}{' ' + worker if worker else ''})")
