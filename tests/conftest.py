@@ -141,3 +141,15 @@ def pytest_terminal_summary(terminalreporter):
     terminalreporter.section(f"numba compilations: {len(rows)}, {sum(r[0] for r in rows):.0f} s")
     for seconds, what, test, worker in rows:
         terminalreporter.write_line(f"{seconds:7.1f} s  {what}  ({test}{' ' + worker if worker else ''})")
+
+
+@pytest.fixture
+def one_torch_thread():
+    """One intra-op torch thread for the test (small tensors: no OpenMP barrier stalls on a busy
+    2-core machine; bitwise comparisons see one summation order)."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

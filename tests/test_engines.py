@@ -27,13 +27,7 @@ FIELDS = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")
 COMPILE = os.environ.get("NEUROFUZZY_TEST_COMPILE") == "1"
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small tensors: one intra-op thread avoids OpenMP barrier stalls on a busy 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def make_controller(B, dtype=F64, seed=0, **kw):

@@ -30,12 +30,7 @@ INF = float("inf")
 LIVE_ALPHA = [[0.005, 50.0, 3000.0, 2000.0], [0.0025, 40.0, 2000.0, 3000.0]]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def close(actual, expected, what=""):
