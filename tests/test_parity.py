@@ -33,7 +33,7 @@ LIVE_ALPHA = [[0.005, 50.0, 3000.0, 2000.0], [0.0025, 40.0, 2000.0, 3000.0]]
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def close(actual, expected, what=""):
+def assert_close(actual, expected, what=""):
     """``|actual − expected| ≤ 1e-12 · (1 + max |expected|)``."""
     actual, expected = (np.asarray(x.detach() if isinstance(x, torch.Tensor) else x, float) for x in (actual, expected))
     scale = 1.0 + float(np.nanmax(np.abs(expected))) if expected.size else 1.0
@@ -94,8 +94,8 @@ def test_rule_firing_of_the_layer_and_of_the_fused_step_is_the_oracle_grid(norma
         o = oracle(c, b)
         o.normalize = normalize
         expect = o.firing(x[b].numpy())
-        close(g_layer[b].detach(), expect, "rule matching layer")
-        close(g_fused[b], expect, "fused step")
+        assert_close(g_layer[b].detach(), expect, "rule matching layer")
+        assert_close(g_fused[b], expect, "fused step")
 
 
 def test_functional_firing_composes_membership_grid_and_normalisation():
@@ -118,7 +118,7 @@ def test_gain_solve_is_the_numpy_solve_and_nan_where_singular():
     rhs = torch.randn(6, 2, dtype=F64, generator=gen)
     u = Fn.solve_gain(D, rhs, on_singular="nan")
     for b in range(4):
-        close(u[b], np.linalg.solve(D[b].numpy(), rhs[b].numpy()))
+        assert_close(u[b], np.linalg.solve(D[b].numpy(), rhs[b].numpy()))
     assert torch.isnan(u[4:]).all() and torch.isfinite(u[:4]).all()
 
 
@@ -141,9 +141,9 @@ def test_one_law_step_of_adapt_is_the_numpy_oracles_step(symmetric, weights):
     for b, o in enumerate(oracles):
         o.adapt(q[b].numpy(), qd[b].numpy(), ref.q[b].numpy(), ref.qd[b].numpy(), ref.qdd[b].numpy(), u[b].numpy(), 0.05)
         th = c.theta[b]
-        close(th[:, 0], o.theta_c, "theta_c")
-        close(th[:, 1], o.alpha, "alpha")
-        close(th[:, 2:], o.omega, "omega")
+        assert_close(th[:, 0], o.theta_c, "theta_c")
+        assert_close(th[:, 1], o.alpha, "alpha")
+        assert_close(th[:, 2:], o.omega, "omega")
 
 
 def _numba_law():
@@ -206,10 +206,10 @@ def test_one_law_step_of_the_numba_kernel_is_adapt_(symmetric, weights):
         assert step(2, c.m, iv, dv, np.ascontiguousarray(c.P[b, :, 1].numpy()), c.r_inv[b].numpy(), thc, al, om,
                     g[b].numpy(), ft[b].numpy(), u[b].numpy(), e[b].numpy(), d)
         th = c.theta[b]
-        close(thc, th[:, 0], "theta_c")
-        close(al, th[:, 1], "alpha")
-        close(om, th[:, 2:], "omega")
-        close(d, [float(diag[k][b]) for k in ("in_dead_zone", "projecting", "s_norm", "theta_norm")], "diagnostics")
+        assert_close(thc, th[:, 0], "theta_c")
+        assert_close(al, th[:, 1], "alpha")
+        assert_close(om, th[:, 2:], "omega")
+        assert_close(d, [float(diag[k][b]) for k in ("in_dead_zone", "projecting", "s_norm", "theta_norm")], "diagnostics")
 
 
 @pytest.mark.parametrize("symmetric, weights", [(True, None), (False, None), (True, LIVE_ALPHA)],
@@ -231,12 +231,12 @@ def test_one_fused_control_period_is_the_eager_control_period(symmetric, weights
     loop = fused_loop(robot, c_fused)
     _, _, q1, qd1, _, _, _, row = loop.step(t, torch.zeros((), dtype=torch.int64), q, qd, frozen,
                                             torch.zeros(B, dtype=torch.int64), torch.full((B,), -1))
-    close(row[:, 8:10], out.u, "u")
-    close(c_fused.theta, c_eager.theta, "theta")
-    close(q1, out.q, "q")
-    close(qd1, out.qd, "qd")
+    assert_close(row[:, 8:10], out.u, "u")
+    assert_close(c_fused.theta, c_eager.theta, "theta")
+    assert_close(q1, out.q, "q")
+    assert_close(qd1, out.qd, "qd")
     for j, key in enumerate(FusedLoop.DIAGNOSTICS):
-        close(row[:, 10 + j], out.diagnostics[key].to(F64), key)
+        assert_close(row[:, 10 + j], out.diagnostics[key].to(F64), key)
 
 
 def test_the_law_step_function_is_the_one_adapt_applies():
@@ -277,8 +277,8 @@ def test_the_closed_form_law_is_the_composition_of_the_single_equations(symmetri
     blocks = (theta[..., 0, :], theta[..., 1, :], theta[..., 2:, :])
     kw = dict(d0=c.d0, radius=c.radius, eps_star=c.eps_star, symmetric=symmetric)
     rates = law.law_rates(*blocks, g, ft, u, e, c.P, c.r_inv, **kw)
-    close(rates.theta_dot, td, "theta_dot")
-    close(rates.d_m, proj.d_m, "d_m")
+    assert_close(rates.theta_dot, td, "theta_dot")
+    assert_close(rates.d_m, proj.d_m, "d_m")
     dt = 0.05
     new = theta + dt * td
     cap = theta.flatten(-2).norm(dim=-1).clamp_min(c.radius + c.eps_star)
@@ -287,9 +287,9 @@ def test_the_closed_form_law_is_the_composition_of_the_single_equations(symmetri
     new = torch.cat([new[..., :2, :] * scale[..., None, None], new[..., 2:, :] * scale_w[..., None, None]], -2)
     step = law.law_step(*blocks, g, ft, u, e, c.P, c.r_inv, dt, **kw)
     assert (step.scale < 1).any()
-    close(step.scale, scale, "scale")
-    close(step.theta, new, "theta")
-    close(step.norms, new.flatten(-2).norm(dim=-1), "norms")
+    assert_close(step.scale, scale, "scale")
+    assert_close(step.theta, new, "theta")
+    assert_close(step.norms, new.flatten(-2).norm(dim=-1), "norms")
 
 
 # ----------------------------------------------------------------------------- plant
@@ -315,10 +315,10 @@ def test_two_link_terms_are_the_numpy_plants(preset):
                                     numpy_plant.paper_disturbance)
     for b in range(q.shape[0]):
         Mn, cn, gn = numpy_plant.two_link_terms(q[b].numpy(), qd[b].numpy(), params, preset)
-        close(M[b], Mn, "M")
-        close(cc[b], cn, "c")
-        close(g[b], gn, "g")
-        close(qdd[b], dyn(q[b].numpy(), qd[b].numpy(), u[b].numpy(), t), "qdd")
+        assert_close(M[b], Mn, "M")
+        assert_close(cc[b], cn, "c")
+        assert_close(g[b], gn, "g")
+        assert_close(qdd[b], dyn(q[b].numpy(), qd[b].numpy(), u[b].numpy(), t), "qdd")
 
 
 @pytest.mark.parametrize("preset", TwoLinkArm.PRESETS)
@@ -331,7 +331,7 @@ def test_forward_dynamics_is_the_closed_form_acceleration_of_its_terms(preset):
     qdd = robot.forward_dynamics(q, qd, u, 0.7)
     assert torch.equal(qdd, two_link_acceleration(q, qd, tau, robot.closed_form_constants(), preset == "paper"))
     by_terms = torch.linalg.solve(robot.inertia(q), (tau - robot.coriolis(q, qd) - robot.gravity(q))[..., None])
-    close(qdd, by_terms[..., 0], "M⁻¹(τ − c − g)")
+    assert_close(qdd, by_terms[..., 0], "M⁻¹(τ − c − g)")
 
 
 @pytest.mark.parametrize("preset", TwoLinkArm.PRESETS)
@@ -342,7 +342,7 @@ def test_the_fused_plant_is_forward_dynamics(preset):
     q, qd, u = (x[:B] for x in _states())
     loop = fused_loop(robot, controller(), adapt=False)
     t = torch.tensor(0.7, dtype=F64)
-    close(loop._dynamics(q, qd, u, t), robot.forward_dynamics(q, qd, u, t))
+    assert_close(loop._dynamics(q, qd, u, t), robot.forward_dynamics(q, qd, u, t))
 
 
 def test_planar_chain_terms_are_the_numpy_plants():
@@ -357,10 +357,10 @@ def test_planar_chain_terms_are_the_numpy_plants():
                                                   robot.armature.tolist(), float(robot.g0))
     for b in range(8):
         Mn, cn, gn = terms(q[b].numpy(), qd[b].numpy())
-        close(M[b], Mn, "M")
-        close(cc[b], cn, "c")
-        close(g[b], gn, "g")
-        close(qdd[b], numpy_plant.make_dynamics(terms)(q[b].numpy(), qd[b].numpy(), u[b].numpy(), 0.0), "qdd")
+        assert_close(M[b], Mn, "M")
+        assert_close(cc[b], cn, "c")
+        assert_close(g[b], gn, "g")
+        assert_close(qdd[b], numpy_plant.make_dynamics(terms)(q[b].numpy(), qd[b].numpy(), u[b].numpy(), 0.0), "qdd")
 
 
 @pytest.mark.parametrize("name", ["physical", "planar3"])
@@ -388,10 +388,10 @@ def test_plant_terms_are_pinocchios(name):
         qb, vb = q[b].numpy(), qd[b].numpy()
         Mp = pin.crba(model, data, qb)
         gp = pin.computeGeneralizedGravity(model, data, qb).copy()
-        close(M[b], np.triu(Mp) + np.triu(Mp, 1).T, "M")
-        close(g[b], gp, "g")
-        close(cc[b], pin.rnea(model, data, qb, vb, np.zeros(n)) - gp, "c")
-        close(qdd[b], pin.aba(model, data, qb, vb, u[b].numpy()), "qdd")
+        assert_close(M[b], np.triu(Mp) + np.triu(Mp, 1).T, "M")
+        assert_close(g[b], gp, "g")
+        assert_close(cc[b], pin.rnea(model, data, qb, vb, np.zeros(n)) - gp, "c")
+        assert_close(qdd[b], pin.aba(model, data, qb, vb, u[b].numpy()), "qdd")
 
 
 # ----------------------------------------------------------------------------- integrator step
@@ -408,8 +408,8 @@ def test_one_integrator_step_is_the_numpy_step(integrator):
                                     numpy_plant.paper_disturbance)
     for b in range(4):
         qn, qdn = numpy_plant.STEPS[integrator](dyn, t, q[b].numpy(), qd[b].numpy(), u[b].numpy(), dt)
-        close(q1[b], qn, "q")
-        close(qd1[b], qdn, "qd")
+        assert_close(q1[b], qn, "q")
+        assert_close(qd1[b], qdn, "qd")
 
 
 # ----------------------------------------------------------------------------- divergence check
