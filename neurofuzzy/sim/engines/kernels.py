@@ -1118,10 +1118,11 @@ def _flush_pending(n, m, sym, th, hp, mats, small):
 
 
 @njit(**_JIT)
-def robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work):
-    """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints, controller
-    ``kind``, plant kind ``pk``, ``L`` labels per input: compile-time constants, see
-    :func:`segment_kernels`; the argument groups: see above): torque, recording, the
+def robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work):
+    """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints and ``L`` labels per
+    input: compile-time constants, see :func:`segment_kernels`; the controller kind
+    ``iv[I_KIND]`` and the plant kind ``iv[I_PLANT_KIND]`` are read at run time; the argument
+    groups: see above): torque, recording, the
     controller's state update (law / integral / estimates), ``nsub`` plant substeps with the
     torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and is
     not adapted). The law's step of θ_c and ω is applied by the next step's pass over θ and,
@@ -1136,6 +1137,7 @@ def robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, 
     mkeys, msig, dline, umax = loop
     w, wi = work
     m, nsteps, k0, rec_every = iv[I_M], iv[I_NSTEPS], iv[I_K0], iv[I_REC_EVERY]
+    kind, pk = iv[I_KIND], iv[I_PLANT_KIND]
     adapt, sym, zero, cp, j0, delay = iv[I_ADAPT] != 0, iv[I_SYMMETRIC] != 0, dv[D_ZERO], dv[D_CP], iv[I_J0], iv[I_DELAY]
     how = (iv[I_INTEGRATOR], iv[I_DIST], iv[I_NSUB], dv[D_DT], dv[D_Q_LIMIT], dv[D_QD_LIMIT])  # the plant's
     w[:], wi[:] = zero, 0  # every robot starts from zeros
@@ -1237,26 +1239,25 @@ def _copy_in(n, q, qd, ref, qi, qdi, r0, r1, r2):
     return 0
 
 
-def _make_segment(n, kind, pk, L):
-    """The drivers of one (joints, controller kind, plant kind, labels):
-    :func:`robot_segment` is compiled with them as constants, so loops over joints unroll
-    and the branches of the other kinds fold away. Their arguments after ``iv, dv`` are
-    :func:`robot_segment`'s groups ``state, tables, plantc, ctl, stats, loop``."""
+def _make_segment(n, L):
+    """The drivers of one (joints, labels): :func:`robot_segment` is compiled with them as
+    constants, so the loops over joints and labels unroll. Their arguments after ``iv, dv``
+    are :func:`robot_segment`'s groups ``state, tables, plantc, ctl, stats, loop``."""
 
     @njit(parallel=True, **_DRIVER)
     def run_parallel(b0, b1, iv, dv, state, tables, plantc, ctl, stats, loop):
         """:func:`robot_segment` for robots ``b0 .. b1 − 1``, spread over numba's threads."""
-        nw = work_len(n, iv[I_M], L, kind, iv[I_ALPHA_LIVE])
+        nw = work_len(n, iv[I_M], L, iv[I_KIND], iv[I_ALPHA_LIVE])
         for b in prange(b0, b1):
             work = (np.empty(nw, state[0].dtype), np.empty(n, np.int64))
-            robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
 
     @njit(**_DRIVER)
     def run_serial(b0, b1, iv, dv, state, tables, plantc, ctl, stats, loop):
         """:func:`robot_segment` for robots ``b0 .. b1 − 1`` on the calling thread."""
-        work = (np.empty(work_len(n, iv[I_M], L, kind, iv[I_ALPHA_LIVE]), state[0].dtype), np.empty(n, np.int64))
+        work = (np.empty(work_len(n, iv[I_M], L, iv[I_KIND], iv[I_ALPHA_LIVE]), state[0].dtype), np.empty(n, np.int64))
         for b in range(b0, b1):
-            robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
 
     @njit(**_DRIVER)
     def run_packed(dv, tab, q_in, qd_in, q_ref, qd_ref, qdd_ref):
@@ -1281,7 +1282,7 @@ def _make_segment(n, kind, pk, L):
             return bad
         iv = view1(tab, S_IV, tab)
         for b in range(B):
-            robot_segment(n, kind, pk, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
             if reason[b] == DIV_NONFINITE_TORQUE:  # a singular gain: u = NaN, as on_singular="nan"
                 for i in range(n):
                     rec[b, 4, 0, i] = dv[D_NAN]
@@ -1291,18 +1292,29 @@ def _make_segment(n, kind, pk, L):
     return run_parallel, run_serial, run_packed
 
 
-_made: dict[tuple[int, int, int, int], tuple] = {}
+_made: dict[tuple[int, int], tuple] = {}
+
+#: The labels per input of the variant that runs the baselines (which have no labels): the
+#: paper's controller's, so that a study of it and its baselines compiles one variant.
+BASELINE_LABELS = 4
 
 
-def segment_kernels(n: int, kind: int, plant_kind: int, L: int = 1) -> tuple:
-    """``(run_parallel, run_serial, run_packed)`` for ``n`` joints, a controller kind, a plant kind and ``L``
-    labels per input (the adaptive controller's; 1 for the others).
+def variant_labels(kind: int, L: int) -> int:
+    """The ``L`` of the compiled variant that runs controller ``kind`` with ``L`` labels per input."""
+    return int(L) if kind == ADAPTIVE else BASELINE_LABELS
+
+
+def segment_kernels(n: int, L: int) -> tuple:
+    """``(run_parallel, run_serial, run_packed)`` for ``n`` joints and ``L`` labels per input
+    (:func:`variant_labels`): every controller kind and plant kind runs on them (both are read
+    from ``iv`` at run time: a branch per step that the predictor always gets right, and one
+    compiled variant where a kind each cost as much to compile).
 
     ``run_parallel(b0, b1, iv, dv, …)`` runs :func:`robot_segment` for robots ``b0 .. b1 − 1``
     spread over numba's threads; ``run_serial`` on the calling thread; ``run_packed`` is
-    ``ControlStep``'s entry (compiled on its first call only). Each combination is
-    compiled on first use (numba caches it on disk: about 10–30 s once per machine)."""
-    key = (int(n), int(kind), int(plant_kind), int(L))
+    ``ControlStep``'s entry (compiled on its first call only). Each (joints, labels, dtype) is
+    compiled on first use (numba caches it on disk: about a minute once per machine)."""
+    key = (int(n), int(L))
     if key not in _made:
         _made[key] = _make_segment(*key)
     return _made[key]

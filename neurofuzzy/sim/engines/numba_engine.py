@@ -321,8 +321,8 @@ class KernelCall:
                            integ=np.zeros((1, n), real), model=one, a_hat=np.zeros((1, 6), real))
         self._controller_arrays(controller)
         self.set_robot(robot)
-        self.kernels = K.segment_kernels(n, self.ints["kind"], self.ints["plant_kind"],
-                                         self.ints["L"] if self.ints["kind"] == K.ADAPTIVE else 1)
+        self.variant_L = K.variant_labels(self.ints["kind"], self.ints["L"])
+        self.kernels = K.segment_kernels(n, self.variant_L)
         # placeholders of the statistics when they are off (never written)
         self.no_stats = (np.zeros(1, np.int64), np.zeros((1, 5, 1, n)), np.zeros((1, 3, 1, n), np.int64),
                          np.zeros((1, 3, 1), np.int64))
@@ -460,7 +460,7 @@ class KernelCall:
         (``q``, ``rec``, ``diag``, …; the caller keeps them alive). The controller's constants
         are copies; θ, the integral and the estimates its own storage."""
         a, i, n, real = self.arrays, self.ints, self.ints["n"], self.np_dtype
-        L = i["L"] if i["kind"] == K.ADAPTIVE else 1
+        L = self.variant_L
         iv, dv = self.iv_dv(k0=0, nsteps=1, rec_every=1, T_rec=1)
         views = {name: (x if name in ("thc", "al", "om", "integ", "a_hat") else x.copy()) for name, x in a.items()}
         views.update(iv=iv, plant=self.plant.copy(), dK=self.dK.copy(), dkt=self.dkt.copy(), q=np.zeros((B, n), real),
