@@ -71,7 +71,16 @@ def _slope(xs, ys) -> float:
     return sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs)
 
 
-def main(argv=None) -> int:
+def _empty_task_s(ray, workers: int) -> float:
+    """Worker seconds of one empty Ray task (200 of them after 20 to warm up)."""
+    empty = ray.remote(lambda: None)
+    ray.get([empty.remote() for _ in range(20)])
+    t0 = time.perf_counter()
+    ray.get([empty.remote() for _ in range(200)])
+    return (time.perf_counter() - t0) / 200 * workers
+
+
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--workers", type=int, default=2, help="Ray workers (local:N); default 2")
     p.add_argument("--batch", type=int, default=500, help="robots per variant (2 variants); default 500")
@@ -84,7 +93,11 @@ def main(argv=None) -> int:
     p.add_argument("--overhead-periods", type=float, default=0.5, help="periods of the overhead runs")
     p.add_argument("--quick", action="store_true", help="small runs (a smoke test)")
     p.add_argument("--json", action="store_true", help="end with one JSON line")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
     if args.quick:
         args.batch, args.periods, args.repeats = 100, 1.0, 1
         args.overhead_shards, args.overhead_periods = [2, 8, 16], 0.25
@@ -129,11 +142,7 @@ def main(argv=None) -> int:
             sw = Sweep(backend, shards=k)
             walls.append(min(_timed(o_setup, o_controller, o_B, sw)[0] for _ in range(3)))
         per_task = _slope(args.overhead_shards, walls) * args.workers
-        empty = ray.remote(lambda: None)
-        ray.get([empty.remote() for _ in range(20)])
-        t0 = time.perf_counter()
-        ray.get([empty.remote() for _ in range(200)])
-        t_empty = (time.perf_counter() - t0) / 200 * args.workers
+        t_empty = _empty_task_s(ray, args.workers)
         sizes = _Sizes()
         _timed(o_setup, o_controller, o_B, Sweep(sizes, shards=args.workers))
         robots = sum(b for b, _, _ in sizes.sizes)

@@ -1119,13 +1119,12 @@ def _flush_pending(n, m, sym, th, hp, mats, small):
 
 @njit(**_JIT)
 def robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work):
-    """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints and ``L`` labels per
-    input: compile-time constants, see :func:`segment_kernels`; the controller kind
-    ``iv[I_KIND]`` and the plant kind ``iv[I_PLANT_KIND]`` are read at run time; the argument
-    groups: see above): torque, recording, the
-    controller's state update (law / integral / estimates), ``nsub`` plant substeps with the
-    torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and is
-    not adapted). The law's step of θ_c and ω is applied by the next step's pass over θ and,
+    """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints, ``L`` labels per input:
+    compile-time constants, see :func:`segment_kernels`; the controller kind ``iv[I_KIND]`` and the
+    plant kind ``iv[I_PLANT_KIND]``: run-time values; the argument groups: see above): torque,
+    recording, the controller's state update (law / integral / estimates), ``nsub`` plant substeps
+    with the torque held, the divergence check (a frozen robot keeps its state, gets ``u = 0`` and
+    is not adapted). The law's step of θ_c and ω is applied by the next step's pass over θ and,
     for the segment's last step, at its end (see "passes over θ"): θ is up to date when it
     returns. ``nsub = 0`` (``ControlStep``): no plant. The loop's optional parts: see above.
     The stages are inlined functions (one compiled function, no argument marshalling: a call
@@ -1133,8 +1132,7 @@ def robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work
     q_all, qd_all, frozen_all, reason_all, step_all = state
     ref, sint, rec, diag_rec = tables
     xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc_all, al_all, om_all, kgain, integ, model, a_hat = ctl
-    pidx, sf, si, sc = stats
-    mkeys, msig, dline, umax = loop
+    (pidx, sf, si, sc), (mkeys, msig, dline, umax) = stats, loop
     w, wi = work
     m, nsteps, k0, rec_every = iv[I_M], iv[I_NSTEPS], iv[I_K0], iv[I_REC_EVERY]
     kind, pk = iv[I_KIND], iv[I_PLANT_KIND]
