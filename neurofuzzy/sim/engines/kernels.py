@@ -216,11 +216,21 @@ def dynamics(kind, k, paper, dist, dK, dkt, n, ws, rq, rqd, st, rout, dv):
 @njit(**_INLINE)
 def plant_step(kind, k, paper, dist, dK, dkt, n, integrator, q, qd, u, sint, s, j, dt, ws, dv):
     """One step of length ``dt`` with ``u`` held (``integrators.py``), ``q``, ``q̇`` in place.
-    ``sint[s, j]``: sines of the stage times (1 or 3)."""
+    ``sint[s, j]``: sines of the stage times (1 or 3). The stages are a loop around one
+    :func:`dynamics` (one inlined copy of the plant instead of one per stage: compile time)."""
     for i in range(n):
         ws[R_Q, i], ws[R_QD, i], ws[R_U, i] = q[i], qd[i], u[i]
-    if integrator == EULER or integrator == SEMI_IMPLICIT:
-        dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_Q, R_QD, sint[s, j, 0], R_A1, dv)
+    rk4 = integrator == RK4
+    hh = dv[D_HALF] * dt
+    for st in range(4 if rk4 else 1):  # RK4: stage st reads (x, v) and writes a_{st+1}, then the next (x, v)
+        rx, rv = (R_Q, R_QD) if st == 0 else (R_X, R_V2 + st - 1)
+        dynamics(kind, k, paper, dist, dK, dkt, n, ws, rx, rv, sint[s, j, (st + 1) // 2], R_A1 + st, dv)
+        if rk4 and st < 3:
+            c = hh if st < 2 else dt
+            for i in range(n):
+                ws[R_V2 + st, i] = qd[i] + c * ws[R_A1 + st, i]
+                ws[R_X, i] = q[i] + c * ws[rv, i]
+    if not rk4:
         for i in range(n):
             if integrator == EULER:
                 q[i] = q[i] + dt * qd[i]
@@ -229,20 +239,6 @@ def plant_step(kind, k, paper, dist, dK, dkt, n, integrator, q, qd, u, sint, s, 
                 qd[i] = qd[i] + dt * ws[R_A1, i]
                 q[i] = q[i] + dt * qd[i]
         return
-    hh = dv[D_HALF] * dt
-    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_Q, R_QD, sint[s, j, 0], R_A1, dv)
-    for i in range(n):
-        ws[R_V2, i] = qd[i] + hh * ws[R_A1, i]
-        ws[R_X, i] = q[i] + hh * qd[i]
-    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_X, R_V2, sint[s, j, 1], R_A2, dv)
-    for i in range(n):
-        ws[R_V3, i] = qd[i] + hh * ws[R_A2, i]
-        ws[R_X, i] = q[i] + hh * ws[R_V2, i]
-    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_X, R_V3, sint[s, j, 1], R_A3, dv)
-    for i in range(n):
-        ws[R_V4, i] = qd[i] + dt * ws[R_A3, i]
-        ws[R_X, i] = q[i] + dt * ws[R_V3, i]
-    dynamics(kind, k, paper, dist, dK, dkt, n, ws, R_X, R_V4, sint[s, j, 2], R_A4, dv)
     w = dt / dv[D_SIX]
     two = dv[D_TWO]
     for i in range(n):
