@@ -14,7 +14,8 @@ def payload(**extra):
     data = {"version": "0.1.0", "config": {"seed": 0, "radius": float("inf")},
             "controller": {"w": torch.arange(6.0, dtype=torch.float64).reshape(2, 3)},
             "plant": {"q": torch.zeros(2, 2), "t": 0.25, "step": 250, "frozen": torch.zeros(2, dtype=torch.bool)},
-            "rng": {"torch": torch.get_rng_state()}, "history": {"parts": 1, "rows": 3}, "done": False}
+            "rng": {"torch": torch.get_rng_state()}, "history": {"parts": 1, "rows": 3}, "done": False,
+            "run": {"id": "0" * 32, "last_part": None}}
     data.update(extra)
     return data
 

@@ -23,6 +23,7 @@ The checkpoint payload of a training run::
                "diverged_step": (B,), "diverged_reason": (B,), "robot": state_dict},
      "rng": {"torch": ByteTensor, "cuda": [ByteTensor] (where present)},
      "history": {"parts": int, "rows": int},                    # committed parts of history/
+     "run": {"id": str, "last_part": str | None},               # run identity, digest of the last part
      "periods": {"open": {period: (sum of e², count)}},         # the period RMS being accumulated
      "done": bool, "labels": [str], "batch_per_variant": int}
 
@@ -47,7 +48,7 @@ from .._files import atomic_write
 from ..errors import CheckpointError
 
 __all__ = ["CheckpointError", "FORMAT", "MAGIC", "CHECKPOINT_NAME", "resolve_checkpoint", "save_checkpoint",
-           "load_checkpoint", "write_data", "read_data"]
+           "load_checkpoint", "write_data", "read_data", "read_data_and_header"]
 
 #: Layout version of verified data files and of the checkpoint dict.
 FORMAT = 2
@@ -55,7 +56,7 @@ FORMAT = 2
 MAGIC = b"neurofuzzy-data\n"
 #: File name of the checkpoint inside a run directory.
 CHECKPOINT_NAME = "checkpoint.pt"
-_REQUIRED = ("version", "config", "controller", "plant", "rng", "history", "done")
+_REQUIRED = ("version", "config", "controller", "plant", "rng", "history", "done", "run")
 _ZIP = b"PK\x03\x04"
 
 
@@ -69,26 +70,35 @@ def resolve_checkpoint(path) -> Path:
     return p
 
 
-def write_data(path, obj: Any) -> Path:
-    """Write ``obj`` (tensors and plain data) as a verified data file, atomically.
+def write_data(path, obj: Any, meta: dict | None = None) -> str:
+    """Write ``obj`` (tensors and plain data) as a verified data file, atomically; return its payload's
+    SHA-256 digest (hex).
 
+    ``meta`` (plain JSON data) is added to the header line, e.g. a history part's run identity.
     Tensors are moved to the CPU first, so a file written on a GPU loads anywhere.
     """
     buf = io.BytesIO()
     torch.save(_to_cpu(obj), buf)
     body = buf.getvalue()
-    header = json.dumps({"format": FORMAT, "sha256": hashlib.sha256(body).hexdigest(), "bytes": len(body)})
+    digest = hashlib.sha256(body).hexdigest()
+    header = json.dumps({**(meta or {}), "format": FORMAT, "sha256": digest, "bytes": len(body)})
 
     def write(f):
         f.write(MAGIC)
         f.write(header.encode() + b"\n")
         f.write(body)
 
-    return atomic_write(path, write)
+    atomic_write(path, write)
+    return digest
 
 
 def read_data(path, what: str = "file") -> Any:
     """Read a verified data file: magic, format and digest first, then ``torch.load(weights_only=True)``."""
+    return read_data_and_header(path, what)[0]
+
+
+def read_data_and_header(path, what: str = "file") -> tuple[Any, dict]:
+    """:func:`read_data`, and the file's header (``format``, ``sha256``, ``bytes`` and any ``meta``)."""
     p = Path(path)
     try:
         with open(p, "rb") as f:
@@ -116,7 +126,7 @@ def read_data(path, what: str = "file") -> Any:
     if hashlib.sha256(body).hexdigest() != digest:
         raise CheckpointError(f"{what} {p} is corrupt: the SHA-256 digest of its payload does not match its header")
     try:
-        return torch.load(io.BytesIO(body), map_location="cpu", weights_only=True)
+        return torch.load(io.BytesIO(body), map_location="cpu", weights_only=True), header
     except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError,
             AttributeError, TypeError, KeyError, IndexError) as err:
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
@@ -127,7 +137,8 @@ def read_data(path, what: str = "file") -> Any:
 
 def save_checkpoint(path, payload: dict[str, Any]) -> Path:
     """Write a checkpoint ``payload`` to ``path`` (see the module docstring)."""
-    return write_data(path, payload)
+    write_data(path, payload)
+    return Path(path)
 
 
 def load_checkpoint(path) -> dict[str, Any]:
@@ -136,6 +147,9 @@ def load_checkpoint(path) -> dict[str, Any]:
     data = read_data(p, "checkpoint")
     if not isinstance(data, dict):
         raise CheckpointError(f"checkpoint {p} is not a neurofuzzy checkpoint (a {type(data).__name__}, not a dict)")
+    if "run" not in data and all(k in data for k in _REQUIRED if k != "run"):
+        raise CheckpointError(f"checkpoint {p} has no run identity (it was written by an earlier version of "
+                              f"neurofuzzy); this version cannot bind it to its history parts: start a new run")
     missing = [k for k in _REQUIRED if k not in data]
     if missing:
         raise CheckpointError(f"checkpoint {p} is not a neurofuzzy checkpoint (missing {missing})")

@@ -6,8 +6,10 @@ or :func:`neurofuzzy.app.evaluate.evaluate_to`. Exit codes:
 * 0 — the run is complete and no robot diverged;
 * 2 (:data:`EXIT_ERROR`) — an error, printed as one line ``error: …`` on stderr, never a
   traceback: bad input (unknown config key, bad value, a missing, corrupt or other-format
-  checkpoint, a run directory that exists, ``--resume`` with an option that would change
-  the run) or a failed write (unwritable directory, full disk);
+  checkpoint, a history part of another run, a run directory that exists or that another
+  process is writing, ``--resume`` with an option that would change the run, settings whose
+  linear algebra fails, a size that does not fit in memory) or a failed write (unwritable
+  directory, full disk);
 * 3 (:data:`EXIT_DIVERGED`) — the run is complete, but some robots diverged: one
   ``diverged: …`` line per variant says how many, when and why; the other robots'
   results, the checkpoint and the figures are written as usual;
@@ -103,12 +105,24 @@ def _quiet_writer_threads(args) -> None:
 _default_excepthook = threading.excepthook
 
 
+def _linalg_error(err: BaseException) -> bool:
+    """Whether ``err`` is torch's ``LinAlgError`` (a singular or non-finite matrix; torch is not imported here)."""
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(err, torch.linalg.LinAlgError)
+
+
 def _guard(fn, argv) -> int:
     threading.excepthook = _quiet_writer_threads
     try:  # ConfigError and CheckpointError are ValueErrors
         return fn(argv)
     except (ValueError, OSError) as err:
         print(f"error: {_one_line(err)}", file=sys.stderr)
+        return EXIT_ERROR
+    except RuntimeError as err:
+        if not _linalg_error(err):
+            raise
+        print(f"error: the linear algebra of these settings failed ({_one_line(err)}); a gain, weight or ρ is "
+              f"too large or too small for float arithmetic (e.g. q_weight, rhos, gains)", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -140,7 +154,7 @@ def _train_parser() -> argparse.ArgumentParser:
 
 def _train(argv) -> int:
     from ..sim.sweep_ray import sweep_for
-    from .train import train
+    from .train import resume_command, train
 
     args = _train_parser().parse_args(argv)
     items = _items(args)
@@ -165,7 +179,7 @@ def _train(argv) -> int:
     if result.interrupted is not None:
         name = {signal.SIGINT: "SIGINT", signal.SIGTERM: "SIGTERM"}.get(result.interrupted, "a stop request")
         print(f"stopped by {name} at control step {result.steps_done} of {result.total_steps}; "
-              f"continue with: python -m train --resume {result.run_dir}", file=sys.stderr)
+              f"continue with: {resume_command(result.run_dir)}", file=sys.stderr)
         return EXIT_SIGTERM if result.interrupted == signal.SIGTERM else EXIT_SIGINT
     return EXIT_DIVERGED if bool(result.diverged.any()) else 0
 
@@ -265,6 +279,7 @@ def _eval(argv) -> int:
     from datetime import datetime
 
     from ..experiments.report.tables import update_readme
+    from ..experiments.scenarios import SCENARIOS
     from ..sim.sweep_ray import sweep_for
     from .evaluate import evaluate_to, trained_from_checkpoint
 
@@ -272,15 +287,16 @@ def _eval(argv) -> int:
     if args.scenarios is None:
         import importlib.util
 
-        from ..experiments.scenarios import SCENARIOS
-
         names = list(SCENARIOS)
         if importlib.util.find_spec("mujoco") is None:
             names.remove("mujoco")
             print('note: skipping scenario mujoco: it needs the mujoco package (pip install -e ".[mujoco]")',
                   file=sys.stderr)
     else:
-        names = [n for item in args.scenarios for n in item.split(",") if n]
+        names = [n.strip() for item in args.scenarios for n in item.split(",") if n.strip()]
+        if not names:
+            raise ConfigError(f"--scenarios {' '.join(args.scenarios)!r} names no scenario; give one or more of "
+                              f"{', '.join(SCENARIOS)} (or leave --scenarios out for all)")
     overrides = parse_overrides(_items(args))
     if args.update_readme and not Path(args.update_readme).is_file():
         raise ConfigError(f"--update-readme: no file {args.update_readme}")

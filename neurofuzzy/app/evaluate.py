@@ -37,6 +37,7 @@ from ..experiments.tuned import TUNED_SCENARIOS, tuned_outcomes
 from ..sim.sweep import using
 from . import tb
 from .checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
+from .history import HISTORY_DIR, verify_parts
 
 __all__ = ["QUICK", "EvalReport", "evaluate_to", "quick_overrides", "trained_from_checkpoint"]
 
@@ -72,10 +73,16 @@ def trained_from_checkpoint(path) -> AdaptiveFuzzyController:
     """The checkpoint's controller element the ``unseen`` scenario uses, as a batch-(1,) controller.
 
     It is the first element of the last ρ variant (``paper_variants(cfg)[-1]``, as in the
-    scenario's own training run when no checkpoint is given).
+    scenario's own training run when no checkpoint is given). Where the checkpoint lies in its
+    run directory (a ``history/`` folder beside it), the history parts are verified against its run
+    identity first, as ``--resume`` does, so another run's checkpoint or parts are refused; a
+    checkpoint file on its own is used as it is (the controller is all in it).
     """
     p = resolve_checkpoint(path)
     ckpt = load_checkpoint(p)
+    if (p.parent / HISTORY_DIR).is_dir():
+        h = ckpt["history"]
+        verify_parts(p.parent, int(h["parts"]), int(h["rows"]), ckpt["run"])
     try:
         cfg = ExperimentConfig.from_dict(ckpt["config"])
     except ValueError as err:

@@ -8,8 +8,11 @@ five stages, one function each:
 1. **build** (:func:`_build`): config, plant, controller, sizes — everything that can
    fail on bad input fails here, before any file is written;
 2. **claim or resume** (:func:`_claim_run_dir` / :func:`_restore`): a new run takes a
-   directory that does not exist yet (or is empty); a resumed run verifies its
-   checkpoint and history parts and restores the state;
+   directory that does not exist yet (or is empty) and a fresh run id; a resumed run verifies its
+   checkpoint and history parts (their run identity included) and restores the state. Either
+   way the run holds the directory's lock file :data:`LOCK_NAME` until :func:`train` returns, so
+   a second writer (two ``--out`` of one directory at the same instant, two ``--resume`` of
+   one run) is refused with one line naming the process that holds it;
 3. **run chunks** (:func:`_run_chunks`): :func:`~neurofuzzy.experiments.scenarios.run` in short
    chunks, each continuing the previous one with :meth:`SimulationResult.resume_kwargs`
    (bit-identical to one long call); after each chunk the rows go to TensorBoard
@@ -41,11 +44,13 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import shutil
 import signal
 import sys
 import threading
 import time
+import uuid
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -53,7 +58,7 @@ from typing import Callable
 
 import torch
 
-from .._files import atomic_write, remove_stale_temporaries
+from .._files import TEMP_SUFFIX, atomic_write, hold_lock, remove_stale_temporaries
 from .._version import __version__
 from ..errors import ConfigError, ShapeError
 from ..experiments import scenarios as ex
@@ -70,13 +75,24 @@ from .checkpoint import (
     save_checkpoint,
 )
 
-__all__ = ["TrainResult", "train", "new_run_dir", "resume_config", "RESUMABLE_KEYS", "FIG_ROWS"]
+__all__ = ["TrainResult", "train", "new_run_dir", "resume_config", "RESUMABLE_KEYS", "FIG_ROWS", "LOCK_NAME",
+           "resume_command"]
 
 PERIOD = ex.PERIOD
 #: Config keys a resumed run may change (the rest define what was learned).
 RESUMABLE_KEYS = ("periods", "checkpoint_every", "device", "engine")
 #: Fig. 4 draws at most this many rows per curve: every k-th recorded row, ``k = ceil(T / FIG_ROWS)``.
 FIG_ROWS = 20000
+#: The lock file of a run directory (names its holder; informational once the run ended).
+LOCK_NAME = "run.lock"
+#: What a run writes before its first checkpoint: a directory holding only these (and no checkpoint) is
+#: a run killed before it learned anything, which ``--out`` may take over (:func:`_claim_run_dir`).
+_EARLY_FILES = ("config.json", LOCK_NAME, hist_io.HISTORY_DIR)
+
+
+def resume_command(run_dir) -> str:
+    """The shell command that continues the run in ``run_dir`` (quoted: it can be pasted)."""
+    return shlex.join(["python", "-m", "train", "--resume", str(run_dir)])
 
 
 @dataclass
@@ -123,10 +139,15 @@ class TrainResult:
 
 
 def new_run_dir(cfg: ExperimentConfig, runs_dir="runs") -> Path:
-    """``<runs_dir>/<experiment>__<seed>__<YYYYmmdd-HHMMSS>`` (``-2``, ``-3``… if taken), created."""
+    """``<runs_dir>/<experiment>__<seed>__<YYYYmmdd-HHMMSS>`` (``-2``, ``-3``… if taken), created.
+
+    The name stays inside ``runs_dir`` (the config refuses experiment names with ``/``, ``..`` or NUL,
+    and the resolved path is checked again here)."""
     root = Path(runs_dir)
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     base = root / f"{cfg.experiment}__{cfg.seed}__{stamp}"
+    if base.resolve().parent != root.resolve():
+        raise ConfigError(f"experiment={cfg.experiment!r} would put the run outside --runs-dir {root}")
     path, k = base, 1
     while True:
         try:
@@ -150,6 +171,9 @@ def resume_config(saved: dict, overrides: dict | None = None) -> ExperimentConfi
         if value != data[key] and key not in RESUMABLE_KEYS:
             raise ConfigError(f"{key} cannot change when resuming (it defines what was learned); "
                               f"only {list(RESUMABLE_KEYS)} can")
+        if key == "periods" and isinstance(value, (int, float)) and value < data[key]:
+            raise ConfigError(f"periods={value!r} is shorter than the run's periods={data[key]!r}: a resumed run can "
+                              f"only be continued or extended, never cut (its config and data would disagree)")
         if key == "periods" and value != data[key] and data["payload_factor"] != 1.0 and data["payload_time"] is None:
             # The payload change sits at half the run's length: pin it, or resuming would move it.
             data["payload_time"] = data["periods"] * PERIOD / 2
@@ -304,6 +328,9 @@ class _Run:
         self.pending: list[dict[str, torch.Tensor]] = []
         self.periods = _PeriodRMS()
         self.run_dir: Path | None = None
+        self.lock = None  # the run directory's HeldLock while the run writes there
+        self.run_id = uuid.uuid4().hex  # a resumed run takes its checkpoint's
+        self.last_part: str | None = None  # digest of the last committed history part
         self.committed = False  # a checkpoint of this call exists on disk
         self.committed_step = 0
 
@@ -317,14 +344,14 @@ class _Run:
                 "state": dict(self.state), "step": self.step, "div_step": self.div_step.clone(),
                 "div_reason": self.div_reason.clone(), "pending": list(self.pending), "parts": self.parts,
                 "rows": self.rows, "periods": {p: (s.clone(), c) for p, (s, c) in self.periods.open.items()},
-                "rng": _rng_state()}
+                "rng": _rng_state(), "last_part": self.last_part}
 
     def commit(self, snap: dict) -> None:
         """Stage 4: the snapshot's pending rows as the next history part, then the checkpoint."""
-        parts, rows = snap["parts"], snap["rows"]
+        parts, rows, last = snap["parts"], snap["rows"], snap["last_part"]
         if snap["pending"]:
             part = {key: torch.cat([c[key] for c in snap["pending"]], 0) for key in snap["pending"][0]}
-            hist_io.write_part(self.run_dir, parts, part)
+            last = hist_io.write_part(self.run_dir, parts, part, run_id=self.run_id, prev=last)
             parts, rows = parts + 1, rows + int(part["t"].shape[0])
         st = snap["state"]
         save_checkpoint(self.ckpt_file, {
@@ -333,11 +360,13 @@ class _Run:
                       "frozen": st["frozen"], "diverged_step": snap["div_step"],
                       "diverged_reason": snap["div_reason"], "robot": snap["robot"]},
             "rng": snap["rng"], "history": {"parts": parts, "rows": rows}, "periods": {"open": snap["periods"]},
+            "run": {"id": self.run_id, "last_part": last},
             "done": snap["step"] >= self.total, "labels": list(self.groups), "batch_per_variant": self.cfg.batch,
         })
         self.pending = self.pending[len(snap["pending"]):]
-        snap.update(pending=[], parts=parts, rows=rows)
-        self.parts, self.rows = max(self.parts, parts), max(self.rows, rows)
+        snap.update(pending=[], parts=parts, rows=rows, last_part=last)
+        if parts >= self.parts:
+            self.parts, self.rows, self.last_part = parts, rows, last
         self.committed = True
         self.committed_step = snap["step"]
 
@@ -349,25 +378,77 @@ def _build(cfg: ExperimentConfig, chunk_steps: int | None) -> _Run:
 
 
 # ------------------------------------------------------------------------------ stage 2: claim / resume
-def _claim_run_dir(cfg: ExperimentConfig, run_dir, runs_dir) -> Path:
-    """A new run's directory: a fresh one under ``runs_dir``, or ``run_dir`` if it does not exist or is empty."""
+def _claim_run_dir(run: _Run, run_dir, runs_dir) -> Path:
+    """A new run's directory, claimed atomically and locked (``run.lock`` is set).
+
+    A fresh one under ``runs_dir``, or ``run_dir`` if it does not exist, is empty, or holds a run
+    that was killed before its first checkpoint (:func:`_early_leftovers`; those files are removed).
+    The claim is atomic: ``mkdir`` without ``exist_ok``, then the lock file created with ``O_EXCL``
+    (or, for a killed run's directory, its lock taken), so of two runs that claim one directory at
+    the same instant exactly one gets it and the other gets one ``error:`` line.
+    """
     if run_dir is None:
-        return new_run_dir(cfg, runs_dir)
+        path = new_run_dir(run.cfg, runs_dir)
+        run.lock = hold_lock(path / LOCK_NAME, f"run directory {path}", exclusive_create=True)
+        return path
     path = Path(run_dir)
-    if path.exists() and (not path.is_dir() or any(path.iterdir())):
-        raise ConfigError(f"run directory {path} already exists and is not empty; a run directory is never "
-                          f"reused: choose a new --out, or continue that run with --resume {path}")
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True)
+    except FileExistsError:
+        leftovers = _early_leftovers(path)
+        if leftovers is None:
+            raise ConfigError(f"run directory {path} already exists and is not empty; a run directory is never "
+                              f"reused: choose a new --out, or continue that run with: {resume_command(path)}") from None
+        if (path / LOCK_NAME).exists():
+            run.lock = hold_lock(path / LOCK_NAME, f"run directory {path}")
+            for p in leftovers:
+                shutil.rmtree(p) if p.is_dir() else p.unlink()
+            return path
+    run.lock = hold_lock(path / LOCK_NAME, f"run directory {path}", exclusive_create=True)
     return path
 
 
-def _load_for_resume(resume, run_dir, overrides) -> tuple[dict, Path, ExperimentConfig]:
+def _early_leftovers(path: Path) -> list[Path] | None:
+    """What ``--out`` may clear in an existing ``path``: ``[]`` for an empty directory; the files of a
+    run killed before its first checkpoint (no checkpoint, nothing but :data:`_EARLY_FILES`,
+    TensorBoard events and temporaries, the lock file present and not held) except the lock
+    file; ``None`` (refused) for anything else."""
+    if not path.is_dir():
+        return None
+    entries = list(path.iterdir())
+    if not entries:
+        return []
+    names = {p.name for p in entries}
+    ours = all(p.name in _EARLY_FILES or p.name.startswith("events.out.tfevents.") or
+               (p.name.startswith(".") and p.name.endswith(TEMP_SUFFIX)) for p in entries)
+    if LOCK_NAME not in names or not ours:
+        return None
+    history = path / hist_io.HISTORY_DIR
+    if history.is_dir() and any(not p.name.startswith(("part-", ".")) for p in history.iterdir()):
+        return None
+    return [p for p in entries if p.name != LOCK_NAME]
+
+
+def _load_for_resume(resume, run_dir, overrides):
+    """``(checkpoint, run directory, config, lock)``: the run directory's lock is taken before anything
+    in it is read, so a second ``--resume`` of a live run is refused before it touches a file."""
+    path = Path(resume)
+    if path.is_dir() and not (path / CHECKPOINT_NAME).is_file() and (path / LOCK_NAME).is_file():
+        with hold_lock(path / LOCK_NAME, f"run directory {path}"):
+            pass  # in use: that error; free: the run was killed before its first checkpoint
+        raise CheckpointError(f"no checkpoint in {path}: that run was stopped before its first checkpoint, so "
+                              f"nothing was learned; start it again in the same directory with --out {shlex.quote(str(path))}")
     ckpt_path = resolve_checkpoint(resume)
     if run_dir is not None and Path(run_dir).resolve() != ckpt_path.parent.resolve():
         raise ConfigError(f"a resumed run continues in its own directory {ckpt_path.parent}; "
                           f"run_dir={str(run_dir)!r} differs")
-    ckpt = load_checkpoint(ckpt_path)
-    return ckpt, ckpt_path.parent, resume_config(ckpt["config"], overrides)
+    lock = hold_lock(ckpt_path.parent / LOCK_NAME, f"run directory {ckpt_path.parent}")
+    try:
+        ckpt = load_checkpoint(ckpt_path)
+        return ckpt, ckpt_path.parent, resume_config(ckpt["config"], overrides), lock
+    except BaseException:
+        lock.release()
+        raise
 
 
 def _restore(run: _Run, ckpt: dict, run_dir: Path) -> None:
@@ -384,6 +465,7 @@ def _restore(run: _Run, ckpt: dict, run_dir: Path) -> None:
         run.div_step = pl["diverged_step"].to(torch.int64).clone()
         run.div_reason = pl["diverged_reason"].to(torch.int64).clone()
         run.parts, run.rows = int(h["parts"]), int(h["rows"])
+        run.run_id, run.last_part = str(ckpt["run"]["id"]), ckpt["run"]["last_part"]
         run.periods = _PeriodRMS({int(p): (s.to(torch.float64), int(c)) for p, (s, c) in
                                   ckpt["periods"]["open"].items()})
         if run.state["q0"].shape != (run.B, setup.n) or run.div_step.shape != (run.B,):
@@ -391,9 +473,9 @@ def _restore(run: _Run, ckpt: dict, run_dir: Path) -> None:
     except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as err:
         raise CheckpointError(f"checkpoint {run_dir / CHECKPOINT_NAME} does not match its config: "
                               f"{str(err).strip().splitlines()[0]}") from None
-    if run.step % run.cfg.record_every:
+    if run.step % run.cfg.record_every and not ckpt["done"]:  # a finished run may end between two records
         raise CheckpointError(f"checkpoint step {run.step} is not a multiple of record_every={run.cfg.record_every}")
-    hist_io.verify_parts(run_dir, run.parts, run.rows)
+    hist_io.verify_parts(run_dir, run.parts, run.rows, {"id": run.run_id, "last_part": run.last_part})
     _set_rng_state(ckpt["rng"])
     run.run_dir = run_dir
 
@@ -421,18 +503,17 @@ def _run_chunks(run: _Run, writer, stopper: _StopFlag, bar: _Bar, max_chunks: in
             if max_chunks is not None and chunks >= max_chunks:
                 stopper.signum = 0
                 break
-            n_now = min(run.chunk, run.total - run.step)
+            # A run extended after it ended between two records first runs up to the next record step, unrecorded:
+            # the rows stay at the multiples of record_every, as in a run that was never stopped.
+            offset = run.step % cfg.record_every
+            n_now = min(run.chunk if not offset else cfg.record_every - offset, run.total - run.step)
             res = ex.run(run.setup, run.controller, B=run.B, state=run.state, t_end=run.state["t0"] + n_now * cp,
                          robot=run.robot, progress=bar.callback(run.step))
             if res.n_steps != n_now:
                 raise RuntimeError(f"chunk ran {res.n_steps} control steps, expected {n_now}")
-            rec = {"t": res.t, "e": res.e, "ed": res.ed, "u": res.u,
-                   **{f"diag/{name}": d for name, d in res.diagnostics.items()}}
-            run.pending.append({key: v.contiguous() for key, v in rec.items()})
-            tb.log_chunk(writer, run.groups, rec, run.step + torch.arange(res.t.shape[0]) * cfg.record_every,
-                         run.controller.P, every=log_every)
+            if not offset:
+                _record(run, writer, res, log_every)
             _note_divergence(run, res)
-            run.periods.add(res.t, res.e)
             run.state = res.resume_kwargs()
             run.step += n_now
             chunks += 1
@@ -451,6 +532,16 @@ def _run_chunks(run: _Run, writer, stopper: _StopFlag, bar: _Bar, max_chunks: in
         run.commit(snap)
         raise
     return snap
+
+
+def _record(run: _Run, writer, res, log_every: int) -> None:
+    """A chunk's recorded rows: to the pending history part, TensorBoard and the period RMS."""
+    rec = {"t": res.t, "e": res.e, "ed": res.ed, "u": res.u,
+           **{f"diag/{name}": d for name, d in res.diagnostics.items()}}
+    run.pending.append({key: v.contiguous() for key, v in rec.items()})
+    tb.log_chunk(writer, run.groups, rec, run.step + torch.arange(res.t.shape[0]) * run.cfg.record_every,
+                 run.controller.P, every=log_every)
+    run.periods.add(res.t, res.e)
 
 
 def _note_divergence(run: _Run, res) -> None:
@@ -565,15 +656,20 @@ def train(cfg: ExperimentConfig | None = None, *, run_dir=None, runs_dir="runs",
     say = echo or (lambda msg: None)
     _positive_int("max_chunks", max_chunks, minimum=0)
     if resume is not None:
-        ckpt, resume_dir, cfg = _load_for_resume(resume, run_dir, overrides)
-        run = _build(cfg, chunk_steps)
-        _restore(run, ckpt, resume_dir)
+        ckpt, resume_dir, cfg, lock = _load_for_resume(resume, run_dir, overrides)
+        try:
+            run = _build(cfg, chunk_steps)
+            _restore(run, ckpt, resume_dir)
+        except BaseException:
+            lock.release()
+            raise
+        run.lock = lock
         del ckpt
         hist_io.discard_uncommitted(run.run_dir, run.parts)
-        remove_stale_temporaries(run.run_dir, CHECKPOINT_NAME)
+        remove_stale_temporaries(run.run_dir, "*")  # of the checkpoint, config.json, the figures
     else:
         run = _build(cfg or ExperimentConfig(), chunk_steps)
-        run.run_dir = _claim_run_dir(run.cfg, run_dir, runs_dir)
+        run.run_dir = _claim_run_dir(run, run_dir, runs_dir)
     try:
         return _train_in(run, resumed=resume is not None, progress=progress, max_chunks=max_chunks,
                          log_points_per_period=log_points_per_period, figures=figures, say=say, sweep=sweep)
@@ -581,6 +677,8 @@ def train(cfg: ExperimentConfig | None = None, *, run_dir=None, runs_dir="runs",
         if resume is None and not run.committed:
             shutil.rmtree(run.run_dir, ignore_errors=True)  # nothing was learned: leave no stray directory
         raise
+    finally:
+        run.lock.release()
 
 
 def _train_in(run: _Run, *, resumed: bool, progress: bool, max_chunks, log_points_per_period, figures,
@@ -608,7 +706,7 @@ def _train_in(run: _Run, *, resumed: bool, progress: bool, max_chunks, log_point
     except KeyboardInterrupt:
         _close_quietly(writer)
         say(f"interrupted: checkpoint at step {run.committed_step} of {run.total} "
-            f"written to {run.ckpt_file}; continue with: python -m train --resume {run.run_dir}")
+            f"written to {run.ckpt_file}; continue with: {resume_command(run.run_dir)}")
         raise
     except BaseException:
         bar.close()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,20 +18,32 @@ from typing import Any, Optional
 
 from ..errors import ConfigError
 from ..sim.engines import ENGINE_NAMES
+from ..sim.trajectories import PaperTrajectory
 
-__all__ = ["ExperimentConfig", "CONFIG_DIR", "load_config", "apply_overrides"]
+__all__ = ["ExperimentConfig", "CONFIG_DIR", "load_config", "apply_overrides", "SEED_LIMIT", "INFINITE_OK",
+           "EXPERIMENT_NAME"]
 
 #: Where the named presets live (``neurofuzzy/experiments/configs/*.json``, package data: every install has them).
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+#: Seeds of a run are ``seed … seed + batch − 1``, each below this bound (``torch.manual_seed(4 · seed + 3)``
+#: must fit a signed 64-bit int).
+SEED_LIMIT = 2 ** 61
+#: The float fields that may be ``inf`` (``d0=inf``: a dead zone that never ends adaptation; ``"inf"`` on the command
+#: line); every other float field must be finite, and NaN is refused everywhere.
+INFINITE_OK = ("d0",)
+#: What an experiment name may be: it becomes a folder name under ``--runs-dir``, so no ``/``, ``..``,
+#: NUL or leading dot: letters, digits, ``_``, ``-``, ``.`` and ``+``, 1-100 characters.
+EXPERIMENT_NAME = re.compile(r"[A-Za-z0-9_+\-][A-Za-z0-9_+.\-]{0,99}")
 
 
 @dataclass
 class ExperimentConfig:
     """Everything a run needs. Field docstrings are the ``#:`` comments."""
 
-    #: Experiment name; runs go under ``runs/<experiment>__<seed>__<time>/``.
+    #: Experiment name; runs go under ``runs/<experiment>__<seed>__<time>/`` (:data:`EXPERIMENT_NAME`).
     experiment: str = "paper"
-    #: Seed of every random draw (c_u(0), LS region samples, sampled robots).
+    #: Seed of every random draw (c_u(0), LS region samples, sampled robots); ``0 <= seed`` and
+    #: ``seed + batch - 1 < SEED_LIMIT`` (2**61).
     seed: int = 0
     #: Plant: ``"paper"`` (gravity as printed), ``"physical"`` (g0 = 9.81) or ``"planar3"`` (3-link).
     robot: str = "paper"
@@ -82,7 +95,7 @@ class ExperimentConfig:
     uncertainty: float = 0.0
     #: Multiply m2 by this factor at ``payload_time`` (1 = no payload change).
     payload_factor: float = 1.0
-    #: Time (s) of the payload change; null = half-way through the run.
+    #: Time (s) of the payload change, in ``[0, periods · 8)`` (inside the run); null = half-way through the run.
     payload_time: Optional[float] = None
     #: Initial joint positions q(0) (Sec. 6: −1.5, −1.2); q̇(0) = 0. Null = q_d(0).
     q0: Optional[list] = field(default_factory=lambda: [-1.5, -1.2])
@@ -136,6 +149,7 @@ class ExperimentConfig:
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 raise ConfigError(f"{key}={getattr(self, key)!r} is not allowed; choose one of {list(allowed)}")
+        self._check_names_and_numbers()
         positive = ("periods", "dt", "control_period", "q_weight", "radius", "eps_star", "ridge", "tolerance",
                     "checkpoint_every", "payload_factor")
         for key in positive:
@@ -145,8 +159,9 @@ class ExperimentConfig:
         for key in ("batch", "record_every", "trajectory_samples"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"{key} must be >= 1, got {getattr(self, key)!r}")
-        if self.region_samples < 0 or self.d0 < 0 or self.consequent_range < 0:
-            raise ConfigError("region_samples, d0 and consequent_range must be >= 0")
+        for key in ("region_samples", "d0", "consequent_range"):
+            if not getattr(self, key) >= 0:
+                raise ConfigError(f"{key} must be >= 0, got {getattr(self, key)!r}")
         if not 0 <= self.uncertainty < 1:
             raise ConfigError(f"uncertainty must be in [0, 1), got {self.uncertainty!r}")
         if not self.rhos or any(not (_is_number(r) and r > 0) for r in self.rhos):
@@ -166,7 +181,29 @@ class ExperimentConfig:
         ratio = self.control_period / self.dt
         if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
             raise ConfigError(f"control_period ({self.control_period}) must be an integer multiple of dt ({self.dt})")
+        t_end = self.periods * PaperTrajectory.period
+        if self.payload_time is not None and self.payload_factor != 1.0 and not 0 <= self.payload_time < t_end:
+            raise ConfigError(f"payload_time must be in [0, {t_end:g}) s, inside the run of periods={self.periods:g} "
+                              f"(or null: half-way), got {self.payload_time!r}; outside it the payload change would "
+                              f"never happen")
         return self
+
+    def _check_names_and_numbers(self) -> None:
+        """The experiment name (a folder name), the seed range and NaN/inf in the float fields."""
+        if not EXPERIMENT_NAME.fullmatch(self.experiment):
+            raise ConfigError(f"experiment={self.experiment!r} is not allowed: it becomes a folder name under "
+                              f"--runs-dir, so it must be 1-100 letters, digits, '_', '-', '+' or '.', not starting "
+                              f"with '.' (no '/', '..', NUL or spaces)")
+        if not 0 <= self.seed or self.seed + max(1, self.batch) - 1 >= SEED_LIMIT:
+            raise ConfigError(f"seed={self.seed} is out of range: the run's seeds seed … seed + batch - 1 must lie "
+                              f"in [0, 2**61) (batch={self.batch})")
+        hints = typing.get_type_hints(ExperimentConfig)
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if hints[f.name] in (float, Optional[float]) and v is not None:
+                if math.isnan(v) or (math.isinf(v) and f.name not in INFINITE_OK):
+                    allowed = "a number or inf" if f.name in INFINITE_OK else "a finite number"
+                    raise ConfigError(f"{f.name} must be {allowed}, got {v!r}")
 
     @property
     def n(self) -> int:
