@@ -107,12 +107,13 @@ def _holder(path: Path) -> str:
     return text or "a process that has not written its name yet"
 
 
-def hold_lock(path, what: str, *, exclusive_create: bool = False) -> HeldLock:
+def hold_lock(path, what: str, *, exclusive_create: bool = False, wait: bool = False) -> HeldLock:
     """Take the lock file ``path`` for ``what`` (e.g. ``"run directory runs/x"``), or raise ``ConfigError``
     naming the process that holds it.
 
     ``exclusive_create``: the file must not exist yet (``O_EXCL``): the atomic claim of something new,
-    which fails for the second of two processes that claim it at the same instant.
+    which fails for the second of two processes that claim it at the same instant. ``wait``: wait for
+    a lock that is held only briefly (instead of refusing).
     """
     import fcntl
 
@@ -123,7 +124,7 @@ def hold_lock(path, what: str, *, exclusive_create: bool = False) -> HeldLock:
     except FileExistsError:
         raise ConfigError(f"{what} was claimed by another process at the same moment ({_holder(path)})") from None
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
     except BlockingIOError:
         os.close(fd)
         raise ConfigError(f"{what} is in use by another process ({_holder(path)}); wait for it to end, or stop "

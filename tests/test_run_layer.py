@@ -273,3 +273,70 @@ def test_out_still_refuses_a_directory_with_other_files(tmp_path, capsys):
     code = train_main([*CLI, "--out", str(out)])
     one_error_line(capsys, code, "never reused")
     assert (out / "notes.txt").read_text() == "mine"
+
+
+# ------------------------------------------------------------------ sizes checked before allocating
+@pytest.mark.parametrize("argv, needle", [
+    (["--set", "batch=100000000"], "batch=100000000 (200000000 elements"),
+    (["--set", "trajectory_samples=2000000000"], "trajectory_samples=2000000000"),
+    (["--chunk-steps", "100000000000", "--set", "periods=2000000", "--set", "checkpoint_every=2000000"],
+     "needs about"),
+])
+def test_sizes_that_cannot_fit_are_refused_before_allocating(tmp_path, capsys, argv, needle):
+    """A size that asks for more memory than is available is one line with both byte counts, before anything
+    of that size is built, and leaves no directory."""
+    code = train_main([*CLI, *argv, "--out", str(tmp_path / "r")])
+    line = one_error_line(capsys, code, needle)
+    assert "needs about" in line and "is available" in line
+    assert not (tmp_path / "r").exists()
+
+
+def test_eval_sizes_are_checked_before_any_scenario_runs(tmp_path, capsys):
+    """eval refuses a batch that cannot fit before it runs or writes anything."""
+    code = eval_main(["--scenarios", "paper", "--set", "batch=100000000", "--out", str(tmp_path / "e")])
+    one_error_line(capsys, code, "needs about")
+    assert not (tmp_path / "e").exists()
+
+
+def test_the_size_check_uses_the_available_memory(monkeypatch):
+    """The same run passes or is refused depending only on the memory available (the estimate is fixed)."""
+    from neurofuzzy.app import sizes
+
+    need, _ = sizes.run_bytes(tiny())
+    monkeypatch.setattr(sizes, "available_bytes", lambda: need + 1)
+    sizes.check_run(tiny())
+    monkeypatch.setattr(sizes, "available_bytes", lambda: need - 1)
+    with pytest.raises(ConfigError, match=f"needs about {sizes.human(need)}"):
+        sizes.check_run(tiny())
+    monkeypatch.setattr(sizes, "available_bytes", lambda: None)  # unknown: nothing is refused
+    sizes.check_run(apply_overrides(tiny(), ["batch=100000000"]))
+
+
+# ------------------------------------------------------------------ Ray: a bounded connect
+def test_a_ray_address_where_nothing_listens_is_one_error_line():
+    """Nothing listening at the address: refused at once (connection refused), naming the address."""
+    import socket
+
+    from neurofuzzy.sim.sweep_ray import probe
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        with pytest.raises(ConfigError, match=rf"no Ray cluster answers at 127.0.0.1:{port} within 10 s"):
+            probe(address)
+
+
+def test_a_ray_address_that_accepts_but_never_answers_fails_within_the_connect_timeout():
+    """A port that accepts connections but never answers like Ray is refused when the connect timeout ends."""
+    import socket
+
+    from neurofuzzy.sim.sweep_ray import probe
+
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        port = listener.getsockname()[1]
+        with pytest.raises(ConfigError, match=r"within 0.2 s \(no answer\)"):
+            probe(f"127.0.0.1:{port}", 0.2)

@@ -298,6 +298,7 @@ def _eval(argv) -> int:
             raise ConfigError(f"--scenarios {' '.join(args.scenarios)!r} names no scenario; give one or more of "
                               f"{', '.join(SCENARIOS)} (or leave --scenarios out for all)")
     overrides = parse_overrides(_items(args))
+    _check_eval_sizes(names, overrides, args.quick)
     if args.update_readme and not Path(args.update_readme).is_file():
         raise ConfigError(f"--update-readme: no file {args.update_readme}")
     trained = trained_from_checkpoint(args.checkpoint) if args.checkpoint else None
@@ -323,6 +324,17 @@ def _eval(argv) -> int:
         update_readme(args.update_readme, report.markdown)
         print(f"updated {args.update_readme}")
     return 0
+
+
+def _check_eval_sizes(names, overrides: dict, quick: bool) -> None:
+    """Each known scenario's run must fit in memory before anything runs (:mod:`neurofuzzy.app.sizes`)."""
+    from ..experiments.scenarios import SCENARIOS, scenario_config
+    from .evaluate import quick_overrides
+    from .sizes import check_run
+
+    for name in names:
+        if name in SCENARIOS:
+            check_run(scenario_config(name, quick_overrides(name, overrides) if quick else overrides))
 
 
 def eval_main(argv=None) -> int:

@@ -66,7 +66,7 @@ from ..experiments.config import ExperimentConfig
 from ..sim.simulation import Divergence
 from ..sim.sweep import using
 from . import history as hist_io
-from . import tb
+from . import sizes, tb
 from .checkpoint import (
     CHECKPOINT_NAME,
     CheckpointError,
@@ -373,8 +373,11 @@ class _Run:
 
 # ------------------------------------------------------------------------------ stage 1: build
 def _build(cfg: ExperimentConfig, chunk_steps: int | None) -> _Run:
-    """Validate and build everything; raises before any file is written."""
-    return _Run(cfg.validate(), _positive_int("chunk_steps", chunk_steps))
+    """Validate and build everything; raises before any file is written, and before anything of the
+    configured sizes is allocated when they cannot fit in memory (:mod:`neurofuzzy.app.sizes`)."""
+    cfg, chunk_steps = cfg.validate(), _positive_int("chunk_steps", chunk_steps)
+    sizes.check_run(cfg, chunk_steps)
+    return _Run(cfg, chunk_steps)
 
 
 # ------------------------------------------------------------------------------ stage 2: claim / resume

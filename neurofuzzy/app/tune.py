@@ -12,6 +12,7 @@ import shlex
 import sys
 
 from ..errors import ConfigError
+from ..experiments.config import SEED_LIMIT
 from ..experiments.tuning.objective import TUNING_SEED_MIN
 from ..experiments.tuning.spaces import CONTROLLERS
 from .cli import EXIT_ERROR, EXIT_SIGINT, _one_line, _Parser
@@ -111,7 +112,15 @@ def _tune(argv: list[str]) -> int:
                           f"{args.robots}")
     if args.seed < TUNING_SEED_MIN:
         raise ConfigError(f"--seed must be >= {TUNING_SEED_MIN} (seeds 0-99999 are the evaluation's), got {args.seed}")
+    if not (math.isfinite(args.periods) and args.periods > 0):
+        raise ConfigError(f"--periods must be a finite positive number, got {args.periods!r}")
+    if args.seed + args.robots - 1 >= SEED_LIMIT:
+        raise ConfigError(f"--seed {args.seed} is out of range: the training seeds seed … seed + robots - 1 must lie "
+                          f"below 2**61")
     from ..sim.engines import ENGINE_NAMES
+    from .sizes import check_tune
+
+    check_tune(args.batch, args.robots, args.periods)
 
     if args.engine not in ENGINE_NAMES:
         raise ConfigError(f"--engine {args.engine!r} is not allowed; choose one of {list(ENGINE_NAMES)}")

@@ -193,7 +193,9 @@ class SlotineLiController(nn.Module):
 
     ``lam`` (Λ), ``kd`` (K_D) and ``gamma`` (Γ) are scalars times the identity, one number
     or one per element (shape ``batch_shape``: a batch of differently tuned controllers);
-    they are buffers of shape ``(*batch_shape, 1)``.
+    they are buffers of shape ``(*batch_shape, 1)``. Every buffer is per element, so the
+    controller (alone or in a :class:`ControllerBank`) can be cut at any element
+    (:mod:`neurofuzzy.sim.sweep` splits it along ``batch_shape``).
     """
 
     def __init__(self, nominal, *, batch_shape: Sequence[int] = (), lam=10.0, kd=200.0, gamma=5.0):
@@ -201,6 +203,7 @@ class SlotineLiController(nn.Module):
         if getattr(nominal, "n", None) != 2 or not hasattr(nominal, "preset"):
             raise ConfigError("SlotineLiController needs a TwoLinkArm model (its regressor is two-link only)")
         self.preset = nominal.preset
+        self.batch_shape = torch.Size(batch_shape)
         a0 = two_link_parameters(nominal).detach()
         self.register_buffer("a_hat", a0.expand(*batch_shape, 6).clone())
         factory = {"device": a0.device, "dtype": a0.dtype}

@@ -35,8 +35,9 @@ its direct parameters and buffers with leading dim ``B`` are per-element; everyt
 (the membership labels of a shared rule base, a nominal model, the disturbance) is shared
 and copied whole to every shard. Special cases, named here because they do not say
 ``batch_shape`` themselves: a :class:`~neurofuzzy.control.baselines.ControllerBank` is split by
-its members' rows; :class:`~neurofuzzy.control.baselines.SlotineLiController` keeps its
-per-element estimates in ``a_hat (B, 6)``; a batched membership family
+its members' rows, each member cut at its own rows, so a shard boundary may fall anywhere
+inside a member (:class:`~neurofuzzy.control.baselines.SlotineLiController`'s estimates
+``a_hat (B, 6)`` and gains ``(B, 1)`` included); a batched membership family
 (``MEMBERSHIPS``) has per-element parameters and shared ``(d, L)`` buffers. After a shard
 ran, its per-element tensors are written back into the job's modules at its rows (the
 controller adapted, a payload event changed the robot); a shared tensor that the runs
@@ -72,7 +73,7 @@ from typing import Callable, Iterator, Sequence
 import torch
 from torch import nn
 
-from ..control.baselines import ControllerBank, SlotineLiController
+from ..control.baselines import ControllerBank
 from ..errors import ConfigError, SweepError
 from ..fuzzy.membership import MEMBERSHIPS
 from .period_stats import PeriodStats
@@ -186,9 +187,6 @@ def _batched(module: nn.Module, B: int) -> bool:
 def _element_names(module: nn.Module, B: int) -> list[tuple[str, str]]:
     """``(kind, name)`` of the per-element tensors held directly by ``module`` (see the module docstring)."""
     out = []
-    if isinstance(module, SlotineLiController):
-        a = module.a_hat
-        return [("_buffers", "a_hat")] if a.dim() == 2 and a.shape[0] == B else []
     if not _batched(module, B):
         return out
     family = isinstance(module, tuple(MEMBERSHIPS.values()))

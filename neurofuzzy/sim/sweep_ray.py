@@ -9,7 +9,13 @@ it, and only when a :class:`RayBackend` is made. Where to run is a spec string (
 * ``env`` — join the cluster in ``RAY_ADDRESS``.
 
 If Ray is already initialised in this process (a notebook, a test session), that session
-is used as it is and left running. Every node must have the same ``neurofuzzy`` and torch
+is used as it is and left running.
+
+Joining a cluster is bounded: before ``ray.init`` the address is probed (:func:`probe`: a TCP
+connection and a gRPC greeting, the protocol of Ray's GCS and client servers), and an address
+where nothing answers within ``connect_timeout`` (:data:`CONNECT_TIMEOUT_S`, 10 s) is one
+``ConfigError`` line instead of a wait without end. The probe leaves signals alone, so SIGTERM
+or Ctrl-C end the process while it waits. Every node must have the same ``neurofuzzy`` and torch
 installed; the numba kernels are compiled (and cached) on each node on first use.
 
 Each task needs one CPU (Ray runs its workers with one torch thread), so ``workers`` is the
@@ -26,13 +32,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import socket
 import time
 from typing import Callable, Sequence
 
 from ..errors import ConfigError
 from .sweep import Sweep, TaskFailed
 
-__all__ = ["RayBackend", "INSTALL", "parse_spec", "open_sweep", "sweep_for"]
+__all__ = ["RayBackend", "INSTALL", "parse_spec", "open_sweep", "sweep_for", "probe", "CONNECT_TIMEOUT_S"]
 
 #: What to install for ``--ray``.
 INSTALL = 'pip install -e ".[distributed]"  (or: pip install "ray>=2.9")'
@@ -45,6 +52,41 @@ def _ray():
         raise ConfigError(f"--ray needs Ray, which is not installed; install the distributed extra: "
                           f"{INSTALL}") from None
     return ray
+
+
+#: Seconds an address may take to answer the connection probe (:func:`probe`).
+CONNECT_TIMEOUT_S = 10.0
+#: The HTTP/2 connection preface and an empty SETTINGS frame: a gRPC server answers with its SETTINGS.
+_GRPC_HELLO = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+
+
+def _host_port(address: str) -> tuple[str, int] | None:
+    """``HOST:PORT``, ``ray://HOST:PORT``, ``[IPv6]:PORT`` → ``(host, port)``; ``None`` where there is no port
+    (``auto``, a bare host)."""
+    rest = address.split("://", 1)[1] if "://" in address else address
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit():
+        return None
+    return host.strip("[]") or "127.0.0.1", int(port)
+
+
+def probe(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """Raise ``ConfigError`` unless something answers like a gRPC server at ``address`` within ``timeout`` s."""
+    where = _host_port(address)
+    if where is None:
+        return
+    deadline = time.monotonic() + timeout
+    try:
+        with socket.create_connection(where, timeout=timeout) as sock:
+            sock.settimeout(max(0.001, deadline - time.monotonic()))
+            sock.sendall(_GRPC_HELLO)
+            if not sock.recv(9):
+                raise ConnectionError("the connection was closed without an answer")
+    except (OSError, ConnectionError) as err:
+        why = "no answer" if isinstance(err, socket.timeout) else (err.strerror or str(err) or type(err).__name__)
+        raise ConfigError(f"--ray {address}: no Ray cluster answers at {where[0]}:{where[1]} within {timeout:g} s "
+                          f"({why}); start one there (ray start --head) or give another address, or --ray local[:N]"
+                          ) from None
 
 
 def parse_spec(spec: str) -> tuple[str | None, int | None]:
@@ -105,16 +147,20 @@ class RayBackend:
         spec: where to run: ``local``, ``local:N``, ``env`` or a cluster address.
         max_retries: Ray retries of a task whose worker died.
         interval: seconds between progress reports of a task (and polls of the driver).
+        connect_timeout: seconds an address may take to answer (:func:`probe`) before joining it.
 
     Use it as a context manager (or call :meth:`close`): a Ray it started is shut down.
     """
 
     remote = True
 
-    def __init__(self, spec: str = "local", *, max_retries: int = 3, interval: float = 0.5):
-        ray = _ray()
+    def __init__(self, spec: str = "local", *, max_retries: int = 3, interval: float = 0.5,
+                 connect_timeout: float = CONNECT_TIMEOUT_S):
         address, num_cpus = parse_spec(spec)
+        ray = _ray()
         self.owner = not ray.is_initialized()
+        if self.owner and address is not None:
+            probe(address, connect_timeout)
         if self.owner:
             kw = dict(include_dashboard=False, logging_level=logging.WARNING)
             try:

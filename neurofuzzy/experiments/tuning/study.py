@@ -16,16 +16,24 @@ robots cost one simulation of ``T·R`` elements.
   were being told (its told trials then count and move the later batches' boundaries), or the
   rerun asks for another ``trials``; CMA-ES also mixes each trial's number, failed ones counted,
   into its draws, so after a batch cut short it goes on with valid but other draws.
+* One process per study: with a SQLite storage the study is locked (:func:`_study_lock`, a lock
+  file ``<db>.<study>.lock`` beside the database, held while :func:`run_study` runs; the
+  database's own ``<db>.lock`` while a study is created or opened), so a second ``tune`` of
+  the same study is refused with one line naming the process that runs it, instead of marking
+  that process's running trials as failed; two studies of one database run side by side.
+  Other storages (a database server) are not locked.
 * Every study stores what defines its objective (controller, training seed, robots, horizon,
   dtype, search space, objective constants) and the seeding scheme (``DRAWS``) as user
   attributes; resuming a study with other settings, or one begun under another scheme, is refused.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import math
 import sys
+import urllib.parse
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
@@ -34,6 +42,7 @@ import numpy as np
 import optuna
 from optuna.trial import TrialState
 
+from ..._files import hold_lock
 from ..._version import __version__
 from ...errors import ConfigError
 from .objective import (
@@ -115,14 +124,38 @@ def _storage(url: str | None):
     return url
 
 
+def _sqlite_path(url: str | None) -> Path | None:
+    return Path(url[len("sqlite:///"):]) if url and url.startswith("sqlite:///") else None
+
+
+@contextlib.contextmanager
+def _study_lock(storage: str | None, name: str):
+    """Hold study ``name``'s lock file beside a SQLite ``storage`` (nothing for other storages)."""
+    db = _sqlite_path(storage)
+    if db is None:
+        yield
+        return
+    _storage(storage)  # the folder
+    lock = db.with_name(f"{db.name}.{urllib.parse.quote(name, safe='')}.lock")
+    with hold_lock(lock, f"study {name!r} in {storage}"):
+        yield
+
+
 def open_study(settings: StudySettings, ranges, *, storage: str | None, name: str) -> optuna.Study:
     """Create or continue study ``name`` in ``storage`` (``None``: memory); refuse a stored study
     made with other settings or begun under another seeding scheme. (Its sampler is the first
     batch's; :func:`run_study` sets each batch's own.)"""
     sampler = batch_sampler(settings, 0)
+    db = _sqlite_path(storage)
     try:
-        study = optuna.create_study(storage=_storage(storage), sampler=sampler, study_name=name, direction="minimize",
-                                    load_if_exists=True)
+        with contextlib.ExitStack() as stack:
+            if db is not None:  # creating the tables or the study: one process at a time
+                _storage(storage)
+                stack.enter_context(hold_lock(db.with_name(db.name + ".lock"), f"storage {storage}", wait=True))
+            study = optuna.create_study(storage=_storage(storage), sampler=sampler, study_name=name,
+                                        direction="minimize", load_if_exists=True)
+    except ConfigError:
+        raise
     except Exception as err:  # noqa: BLE001 - a bad URL, an unknown dialect, an unreadable file: one line
         raise ConfigError(f"cannot open storage {storage!r}: {' '.join(str(err).split())}") from None
     attrs = {"settings": asdict(settings), "space": [[p.name, p.low, p.high] for p in ranges],
@@ -151,13 +184,19 @@ def run_study(settings: StudySettings, trials: int, *, storage: str | None = Non
     build one controller of batch ``T·robots`` (:func:`~neurofuzzy.experiments.tuning.spaces.build_batch`),
     score them in one batched run, tell every value (and its parts as user attributes:
     ``e_last``, ``u_rms``, ``peak``, ``diverged``). Trials not told when an exception (Ctrl-C)
-    stops a batch are told as failed."""
+    stops a batch are told as failed. With a SQLite storage the study is locked while this runs
+    (see the module docstring): a second process gets ``ConfigError`` naming this one."""
     settings.check()
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"trials must be a positive int, got {trials!r}")
+    name = name or default_study_name(settings)
+    with _study_lock(storage, name):
+        return _run_locked(settings, trials, storage, name, engine, echo)
+
+
+def _run_locked(settings: StudySettings, trials: int, storage, name: str, engine: str, echo) -> optuna.Study:
     setup = training_setup(settings.robots, settings.periods, settings.seed, settings.dtype)
     ranges = space_ranges(settings.controller, setup)
-    name = name or default_study_name(settings)
     study = open_study(settings, ranges, storage=storage, name=name)
     for stale in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):  # left by a killed run
         study.tell(stale.number, state=TrialState.FAIL)
