@@ -226,6 +226,37 @@ def test_two_claims_of_one_lock_file_at_once_give_exactly_one_winner(tmp_path):
         wins[0].release()
 
 
+@pytest.mark.parametrize("exists", [False, True])
+def test_two_runs_claiming_one_out_at_once_give_exactly_one_winner(tmp_path, exists):
+    """Several runs claim one --out (new, or an existing empty directory) at the same instant: exactly one
+    gets it, the others get a one-line ConfigError."""
+    from types import SimpleNamespace
+
+    from neurofuzzy.app.train import _claim_run_dir
+
+    for trial in range(5):
+        out, barrier, wins, errors = tmp_path / f"r{trial}", threading.Barrier(4), [], []
+        if exists:
+            out.mkdir()
+
+        def claim():
+            run = SimpleNamespace(cfg=tiny(), lock=None)
+            barrier.wait()
+            try:
+                _claim_run_dir(run, out, None)
+                wins.append(run.lock)
+            except ConfigError as err:
+                errors.append(str(err))
+
+        threads = [threading.Thread(target=claim) for _ in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert len(wins) == 1 and len(errors) == 3, errors
+        wins[0].release()
+
+
 def test_a_live_run_is_locked_against_a_second_resume(tmp_path, finished, capsys):
     """While a process holds a run's lock, --resume of that run is one line naming the holder, and nothing changes."""
     run = copy_run(finished[0], tmp_path / "r")

@@ -252,6 +252,37 @@ def test_bad_ray_specs_are_one_line_errors(spec, monkeypatch):
         parse_spec(spec)
 
 
+def _tuned_bank_job(dtype="float64", k=2, engine="numba") -> Job:
+    """The tuned presets' baseline bank (as the evaluation builds it: ``k`` robots per member, Slotine–Li
+    included) on the Monte Carlo scenario's sampled robots, 20 control steps."""
+    from neurofuzzy.control.baselines import ControllerBank
+    from neurofuzzy.experiments.tuning import load_preset, preset_names
+
+    setup = ex.build_setup(_cfg(dtype, k, periods=0.02 / ex.PERIOD, engine=engine))
+    presets = [p for p in map(load_preset, preset_names()) if p.controller != "fuzzy"]
+    bank = ControllerBank({p.label: p.controller_for(setup, k) for p in presets}, [k] * len(presets))
+    job = _job(setup, bank, k * len(presets), ())
+    job.options["engine"] = engine
+    return job
+
+
+def _every_shard_count_matches(proto: Job, sweep_for) -> None:
+    ref, ref_job = _unsharded(proto)
+    for count in range(1, proto.B + 4):  # one-element shards and shards that cut every member included
+        job = copy.deepcopy(proto)
+        assert_same_result(ref, sweep_for(count).run([job])[0])
+        assert_same_modules(ref_job.controller, job.controller)
+
+
+def test_a_tuned_bank_can_be_cut_at_every_shard_boundary():
+    """For every shard count 1 … B + 3 the sharded tuned bank (numba, float64) is the unsharded run bit for
+    bit, its members' adapted state included: a boundary may fall inside any member."""
+    proto = _tuned_bank_job()
+    assert "Slotine–Li adaptive (tuned)" in proto.controller.labels
+    assert len(Sweep(shards=proto.B).plan([proto])) == proto.B  # numba: really split
+    _every_shard_count_matches(proto, lambda count: Sweep(shards=count))
+
+
 # ------------------------------------------------------------------------------ on Ray
 @pytest.fixture(scope="module")
 def ray_session():
@@ -368,3 +399,9 @@ def test_ray_train_is_the_same_run(ray_backend, tmp_path):
     for key in ha:
         assert torch.equal(ha[key], hb[key]), key
     assert_same_modules(a.controller, b.controller)
+
+
+@pytest.mark.slow
+def test_a_tuned_bank_on_ray_matches_at_every_shard_boundary(ray_backend):
+    """The same on Ray: every shard count 1 … B + 3 over the tuned bank gives the unsharded run bit for bit."""
+    _every_shard_count_matches(_tuned_bank_job(), lambda count: Sweep(ray_backend, shards=count))

@@ -203,6 +203,9 @@ def test_preset_round_trip_and_committed_presets(tmp_path):
     (["--trials", "many"], "invalid int value"),
     (["--controller", "pd", "--storage", "nodb://x"], "cannot open storage"),
     (["--engine", "warp"], "--engine"),
+    (["--controller", "pd", "--batch", "1", "--robots", "200000000"], "needs about"),
+    (["--periods", "nan"], "--periods must be a finite positive number"),
+    (["--seed", str(2 ** 61)], "out of range"),
 ])
 def test_cli_bad_input_is_one_line_and_exit_2(argv, says, capsys):
     try:
@@ -220,3 +223,21 @@ def test_cli_ctrl_c_says_how_to_resume(tmp_path, monkeypatch, capsys):
                                "--storage", url])
     err = capsys.readouterr().err
     assert code == 130 and "kept in " + url in err and "resume with: python -m tune --controller pd" in err
+
+
+def test_a_study_another_process_runs_is_refused_and_left_alone(tmp_path, capsys):
+    """While another process holds a SQLite study's lock, a second tune of it is one line naming that process,
+    and the first process's running trials stay running (they are not marked failed as if left by a kill)."""
+    from neurofuzzy._files import hold_lock
+
+    db = tmp_path / "t.db"
+    url = f"sqlite:///{db}"
+    study = optuna.create_study(storage=url, study_name="s", direction="minimize")
+    running = study.ask()
+    with hold_lock(db.with_name("t.db.s.lock"), "test"):
+        code = tune_cli.tune_main(["--controller", "pd", "--trials", "1", "--periods", "0.005", "--robots", "1",
+                                   "--storage", url, "--study", "s"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and "study 's' in " + url + " is in use by another process (pid " in err[0]
+    states = [t.state for t in optuna.load_study(study_name="s", storage=url).get_trials(deepcopy=False)]
+    assert states == [optuna.trial.TrialState.RUNNING] and running.number == 0
