@@ -371,3 +371,52 @@ def test_a_ray_address_that_accepts_but_never_answers_fails_within_the_connect_t
         port = listener.getsockname()[1]
         with pytest.raises(ConfigError, match=r"within 0.2 s \(no answer\)"):
             probe(f"127.0.0.1:{port}", 0.2)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["train", "eval"])
+def test_sigterm_ends_a_wait_for_a_ray_address(tmp_path, command):
+    """While ``--ray ADDRESS`` waits for an address that accepts but never answers, SIGTERM ends the process."""
+    import signal
+    import socket
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("ray")
+    from tests.waiting import HANG_GUARD_S, wait_until
+
+    root = Path(__file__).resolve().parent.parent
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        listener.setblocking(False)
+        args = ["--scenarios", "paper", "--quick"] if command == "eval" else ["--config", "quick"]
+        proc = subprocess.Popen([sys.executable, "-m", command, *args, "--out", str(tmp_path / "o"), "--ray",
+                                 f"127.0.0.1:{listener.getsockname()[1]}"], cwd=root, stderr=subprocess.PIPE,
+                                stdout=subprocess.DEVNULL, text=True)
+
+        def accepted():
+            try:
+                return listener.accept()[0]
+            except BlockingIOError:
+                return None
+
+        conn = wait_until(accepted, proc, "the connection to the address")
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=HANG_GUARD_S)  # a hang guard only
+        conn.close()
+    assert proc.returncode in (-signal.SIGTERM, 128 + signal.SIGTERM), proc.stderr.read()
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("name", ["../../escape", "/abs/path", "a\x00b", "..", "a/b"])
+def test_a_study_lock_file_stays_beside_its_database(tmp_path, name):
+    """Whatever the study name, its lock file is one file in the database's folder."""
+    pytest.importorskip("optuna")
+    from neurofuzzy.experiments.tuning.study import _study_lock
+
+    (tmp_path / "db").mkdir()
+    with _study_lock(f"sqlite:///{tmp_path / 'db' / 't.db'}", name):
+        locks = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert len(locks) == 1 and locks[0].parent == tmp_path / "db" and locks[0].name.startswith("t.db.")
