@@ -86,6 +86,13 @@ class HeldLock:
     def __init__(self, path: Path, fd: int):
         self.path, self._fd = path, fd
 
+    def sign(self) -> None:
+        """Write this process's name into the lock file (what a second process's message shows)."""
+        stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+        line = f"pid {os.getpid()} on host {socket.gethostname()}, since {stamp}\n".encode()
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, line, 0)
+
     def release(self) -> None:
         if self._fd is not None:
             os.close(self._fd)  # closing the descriptor drops the flock
@@ -107,13 +114,15 @@ def _holder(path: Path) -> str:
     return text or "a process that has not written its name yet"
 
 
-def hold_lock(path, what: str, *, exclusive_create: bool = False, wait: bool = False) -> HeldLock:
+def hold_lock(path, what: str, *, exclusive_create: bool = False, wait: bool = False, sign: bool = True) -> HeldLock:
     """Take the lock file ``path`` for ``what`` (e.g. ``"run directory runs/x"``), or raise ``ConfigError``
     naming the process that holds it.
 
     ``exclusive_create``: the file must not exist yet (``O_EXCL``): the atomic claim of something new,
     which fails for the second of two processes that claim it at the same instant. ``wait``: wait for
-    a lock that is held only briefly (instead of refusing).
+    a lock that is held only briefly (instead of refusing). ``sign``: write this process's name into the
+    file now (else call :meth:`HeldLock.sign` once the holder knows it goes ahead: a refused command
+    then leaves the file as it was).
     """
     import fcntl
 
@@ -132,8 +141,7 @@ def hold_lock(path, what: str, *, exclusive_create: bool = False, wait: bool = F
     except BaseException:
         os.close(fd)
         raise
-    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
-    line = f"pid {os.getpid()} on host {socket.gethostname()}, since {stamp}\n".encode()
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, line, 0)
-    return HeldLock(path, fd)
+    lock = HeldLock(path, fd)
+    if sign:
+        lock.sign()
+    return lock

@@ -27,7 +27,7 @@ from tests.waiting import HANG_GUARD_S, wait_until
 from neurofuzzy.app.checkpoint import CHECKPOINT_NAME, MAGIC, CheckpointError, load_checkpoint
 from neurofuzzy.experiments.config import apply_overrides, load_config
 from neurofuzzy.app.history import HISTORY_DIR, part_path, read_history, verify_parts
-from neurofuzzy.app.train import LOCK_NAME, train
+from neurofuzzy.app.train import train
 
 pytestmark = pytest.mark.slow  # subprocesses of python -m train, killed, starved of disk, resumed
 
@@ -97,10 +97,7 @@ def assert_resumes_to_reference(run_dir: Path, reference, *extra):
 
 
 def snapshot(run_dir: Path) -> dict[str, bytes]:
-    """Every file of the run directory but the lock file, which is informational: each process that takes
-    the lock writes its name there, whatever it does next."""
-    return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*"))
-            if p.is_file() and p.name != LOCK_NAME}
+    return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*")) if p.is_file()}
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])

@@ -437,7 +437,7 @@ def _load_for_resume(resume, run_dir, overrides):
     in it is read, so a second ``--resume`` of a live run is refused before it touches a file."""
     path = Path(resume)
     if path.is_dir() and not (path / CHECKPOINT_NAME).is_file() and (path / LOCK_NAME).is_file():
-        with hold_lock(path / LOCK_NAME, f"run directory {path}"):
+        with hold_lock(path / LOCK_NAME, f"run directory {path}", sign=False):
             pass  # in use: that error; free: the run was killed before its first checkpoint
         raise CheckpointError(f"no checkpoint in {path}: that run was stopped before its first checkpoint, so "
                               f"nothing was learned; start it again in the same directory with --out {shlex.quote(str(path))}")
@@ -445,7 +445,7 @@ def _load_for_resume(resume, run_dir, overrides):
     if run_dir is not None and Path(run_dir).resolve() != ckpt_path.parent.resolve():
         raise ConfigError(f"a resumed run continues in its own directory {ckpt_path.parent}; "
                           f"run_dir={str(run_dir)!r} differs")
-    lock = hold_lock(ckpt_path.parent / LOCK_NAME, f"run directory {ckpt_path.parent}")
+    lock = hold_lock(ckpt_path.parent / LOCK_NAME, f"run directory {ckpt_path.parent}", sign=False)
     try:
         ckpt = load_checkpoint(ckpt_path)
         return ckpt, ckpt_path.parent, resume_config(ckpt["config"], overrides), lock
@@ -667,6 +667,7 @@ def train(cfg: ExperimentConfig | None = None, *, run_dir=None, runs_dir="runs",
             lock.release()
             raise
         run.lock = lock
+        lock.sign()  # verified: from here on the run writes
         del ckpt
         hist_io.discard_uncommitted(run.run_dir, run.parts)
         remove_stale_temporaries(run.run_dir, "*")  # of the checkpoint, config.json, the figures
