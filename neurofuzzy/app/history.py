@@ -116,7 +116,7 @@ def read_history(run_dir, count: int | None = None) -> dict[str, torch.Tensor]:
 
 
 def discard_uncommitted(run_dir, count: int) -> None:
-    """Delete parts ``≥ count`` and temporary files that a killed run left behind (call it with the run's lock held)."""
+    """Delete parts ``≥ count`` and temporary files that a killed run left behind (with the run's lock held)."""
     folder = Path(run_dir) / HISTORY_DIR
     if not folder.is_dir():
         return

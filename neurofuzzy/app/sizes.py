@@ -98,7 +98,8 @@ def run_bytes(cfg: ExperimentConfig, elements: int | None = None, rows_held: int
     S = cfg.trajectory_samples + cfg.region_samples
     per_sample = SAMPLE_COPIES * size * (m + n * n + 8 * n)
     need = int(B * per_element + S * per_sample)
-    what = (f"batch={cfg.batch} ({B} element{'s' if B != 1 else ''}, {human(per_element)} each) with trajectory_samples="
+    elements = f"{B} element{'s' if B != 1 else ''}"
+    what = (f"batch={cfg.batch} ({elements}, {human(per_element)} each) with trajectory_samples="
             f"{cfg.trajectory_samples} and region_samples={cfg.region_samples}")
     return need, what
 

@@ -401,11 +401,15 @@ def _claim_run_dir(run: _Run, run_dir, runs_dir) -> Path:
         leftovers = _early_leftovers(path)
         if leftovers is None:
             raise ConfigError(f"run directory {path} already exists and is not empty; a run directory is never "
-                              f"reused: choose a new --out, or continue that run with: {resume_command(path)}") from None
+                              f"reused: choose a new --out, or continue that run with: {resume_command(path)}"
+                              ) from None
         if (path / LOCK_NAME).exists():
             run.lock = hold_lock(path / LOCK_NAME, f"run directory {path}")
             for p in leftovers:
-                shutil.rmtree(p) if p.is_dir() else p.unlink()
+                if p.is_dir():
+                    shutil.rmtree(p)
+                else:
+                    p.unlink()
             return path
     run.lock = hold_lock(path / LOCK_NAME, f"run directory {path}", exclusive_create=True)
     return path
@@ -440,7 +444,8 @@ def _load_for_resume(resume, run_dir, overrides):
         with hold_lock(path / LOCK_NAME, f"run directory {path}", sign=False):
             pass  # in use: that error; free: the run was killed before its first checkpoint
         raise CheckpointError(f"no checkpoint in {path}: that run was stopped before its first checkpoint, so "
-                              f"nothing was learned; start it again in the same directory with --out {shlex.quote(str(path))}")
+                              f"nothing was learned; start it again in the same directory with --out "
+                              f"{shlex.quote(str(path))}")
     ckpt_path = resolve_checkpoint(resume)
     if run_dir is not None and Path(run_dir).resolve() != ckpt_path.parent.resolve():
         raise ConfigError(f"a resumed run continues in its own directory {ckpt_path.parent}; "
