@@ -241,3 +241,28 @@ def test_a_study_another_process_runs_is_refused_and_left_alone(tmp_path, capsys
         assert code == 2 and len(err) == 1 and "study 's' in " + url + " is in use by another process (pid " in err[0]
     states = [t.state for t in optuna.load_study(study_name="s", storage=url).get_trials(deepcopy=False)]
     assert states == [optuna.trial.TrialState.RUNNING] and running.number == 0
+
+
+def test_studies_created_at_once_in_a_new_database_all_open(tmp_path):
+    """Several studies created at the same instant in one new SQLite file all open (the tables are made once,
+    under the database's lock), over several rounds."""
+    import threading
+
+    settings = StudySettings("pd", robots=1, periods=TINY)
+    ranges = space_ranges("pd", training_setup(1, TINY))
+    for round_ in range(3):
+        url, barrier, opened, errors = f"sqlite:///{tmp_path / f'new{round_}.db'}", threading.Barrier(3), [], []
+
+        def create(i):
+            barrier.wait()
+            try:
+                opened.append(tune_study.open_study(settings, ranges, storage=url, name=f"s{i}").study_name)
+            except Exception as err:  # noqa: BLE001 - any failure is the test's failure, reported below
+                errors.append(f"{type(err).__name__}: {err}")
+
+        threads = [threading.Thread(target=create, args=(i,)) for i in range(3)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert errors == [] and sorted(opened) == ["s0", "s1", "s2"]
