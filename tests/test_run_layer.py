@@ -420,3 +420,43 @@ def test_a_study_lock_file_stays_beside_its_database(tmp_path, name):
     with _study_lock(f"sqlite:///{tmp_path / 'db' / 't.db'}", name):
         locks = [p for p in tmp_path.rglob("*") if p.is_file()]
     assert len(locks) == 1 and locks[0].parent == tmp_path / "db" and locks[0].name.startswith("t.db.")
+
+
+KILL_AT_FIRST_CHECKPOINT = """
+import os, runpy, signal, sys
+import neurofuzzy.app.checkpoint as ck
+
+real = ck.atomic_write
+
+def dying(path, write):
+    if path.name == "checkpoint.pt":  # the run's first checkpoint, before a byte of it is written
+        os.kill(os.getpid(), signal.SIGKILL)
+    return real(path, write)
+
+ck.atomic_write = dying
+sys.argv = ["train", *sys.argv[1:]]
+runpy.run_module("train", run_name="__main__", alter_sys=True)
+"""
+
+
+@pytest.mark.slow
+def test_a_run_sigkilled_before_its_first_checkpoint_is_restarted_by_out(tmp_path, capsys):
+    """A real SIGKILL just before the first checkpoint (its first history part already written): --resume
+    says nothing was learned, and --out of the same directory runs it from the start."""
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tests.waiting import HANG_GUARD_S
+
+    out = tmp_path / "r"
+    proc = subprocess.run([sys.executable, "-c", KILL_AT_FIRST_CHECKPOINT, *CLI, "--out", str(out)],
+                          cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True,
+                          timeout=HANG_GUARD_S)  # a hang guard only
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert part_path(out, 0).exists() and not (out / CHECKPOINT_NAME).exists() and (out / LOCK_NAME).exists()
+    code = train_main(["--resume", str(out), "--no-progress"])
+    one_error_line(capsys, code, "stopped before its first checkpoint")
+    assert train_main([*CLI, "--out", str(out)]) == 0
+    assert load_checkpoint(out)["done"] and read_history(out)["t"].shape[0] == 9
