@@ -334,12 +334,12 @@ def test_the_size_check_uses_the_available_memory(monkeypatch):
     from neurofuzzy.app import sizes
 
     need, _ = sizes.run_bytes(tiny())
-    monkeypatch.setattr(sizes, "available_bytes", lambda: need + 1)
+    monkeypatch.setattr(sizes, "available_bytes", lambda device=None: need + 1)
     sizes.check_run(tiny())
-    monkeypatch.setattr(sizes, "available_bytes", lambda: need - 1)
+    monkeypatch.setattr(sizes, "available_bytes", lambda device=None: need - 1)
     with pytest.raises(ConfigError, match=f"needs about {sizes.human(need)}"):
         sizes.check_run(tiny())
-    monkeypatch.setattr(sizes, "available_bytes", lambda: None)  # unknown: nothing is refused
+    monkeypatch.setattr(sizes, "available_bytes", lambda device=None: None)  # unknown: nothing is refused
     sizes.check_run(apply_overrides(tiny(), ["batch=100000000"]))
 
 

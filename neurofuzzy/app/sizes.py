@@ -4,8 +4,8 @@ Every size that sets an allocation (``batch``, the ρ variants, ``trajectory_sam
 ``region_samples``, the rows held between checkpoints; ``python -m tune``'s ``--batch × --robots``)
 is turned into an estimate of the bytes the run needs *before* anything of that size is
 built; a run whose estimate exceeds the available memory (``MemAvailable`` of
-``/proc/meminfo``, else the free physical pages) is refused with one line that gives both
-numbers. The estimate (:func:`run_bytes`) measures the per-element tensors of the same
+``/proc/meminfo``, else the free physical pages; on a CUDA device the device's free memory) is
+refused with one line that gives both numbers. The estimate (:func:`run_bytes`) measures the per-element tensors of the same
 controller built for one element and adds the simulation's per-element state and the recorded
 rows held at once; it is an estimate, meant to refuse what cannot fit (a typo such as
 ``batch=100000000``), not to budget a run to the last megabyte. Where the available memory
@@ -35,8 +35,11 @@ RECORD_FIELDS = 7
 SAMPLE_COPIES = 4
 
 
-def available_bytes() -> int | None:
-    """Memory a new allocation can get now: ``MemAvailable`` (Linux), else free physical pages, else None."""
+def available_bytes(device: torch.device | None = None) -> int | None:
+    """Memory a new allocation can get now: on a CUDA ``device`` its free memory; else ``MemAvailable``
+    (Linux), else free physical pages, else None."""
+    if device is not None and device.type == "cuda":
+        return int(torch.cuda.mem_get_info(device)[0])
     try:
         with open("/proc/meminfo") as f:
             for line in f:
@@ -59,12 +62,13 @@ def human(n: float) -> str:
     return f"{n:.3g} PB"
 
 
-def check_fits(need: int, what: str) -> None:
+def check_fits(need: int, what: str, device: torch.device | None = None) -> None:
     """Raise ``ConfigError`` when ``need`` bytes exceed :func:`available_bytes` (``what`` names the sizes)."""
-    have = available_bytes()
+    have = available_bytes(device)
     if have is not None and need > have:
-        raise ConfigError(f"{what} needs about {human(need)} of memory, but {human(have)} is available: choose "
-                          f"smaller sizes")
+        where = f" on {device}" if device is not None and device.type == "cuda" else ""
+        raise ConfigError(f"{what} needs about {human(need)} of memory{where}, but {human(have)} is available: "
+                          f"choose smaller sizes")
 
 
 def _tensor_bytes(module: torch.nn.Module) -> int:
@@ -112,7 +116,7 @@ def check_run(cfg: ExperimentConfig, chunk_steps: int | None = None) -> None:
         steps = math.floor(cfg.periods * ex.PERIOD / cfg.control_period + 1e-9)
         per_ckpt = max(1, round(cfg.checkpoint_every * ex.PERIOD / cfg.control_period))
         rows = math.ceil(min(steps, max(per_ckpt, chunk_steps)) / cfg.record_every)
-    check_fits(*run_bytes(cfg, rows_held=rows))
+    check_fits(*run_bytes(cfg, rows_held=rows), ex.resolve_device(cfg.device))
 
 
 def check_tune(batch: int, robots: int, periods: float) -> None:
