@@ -64,7 +64,7 @@ def committed_step(run_dir: Path) -> int:
     if not (run_dir / CHECKPOINT_NAME).exists():
         return -1
     ckpt = load_checkpoint(run_dir)
-    verify_parts(run_dir, ckpt["history"]["parts"], ckpt["history"]["rows"])
+    verify_parts(run_dir, ckpt["history"]["parts"], ckpt["history"]["rows"], ckpt["run"])
     return ckpt["plant"]["step"]
 
 
