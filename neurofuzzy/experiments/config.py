@@ -109,7 +109,7 @@ class ExperimentConfig:
     checkpoint_every: float = 1.0
     #: Simulation engine: a name of ``neurofuzzy.sim.engines.ENGINE_NAMES``: ``"auto"`` (the first of
     #: numba, fused, eager that supports the setup), ``"numba"``, ``"fused"``, ``"compile"`` or
-    #: ``"eager"`` (see ``simulate``; ``"native"`` is an old name of ``"numba"``).
+    #: ``"eager"`` (see ``simulate``; ``"native"``, an alias, runs ``"numba"``: ``engines.ALIASES``).
     engine: str = "auto"
     #: Tolerance band (rad) for "periods until |e| stays inside".
     tolerance: float = 0.05
