@@ -1,4 +1,8 @@
-"""The same controllers on different plants: last-period RMS error side by side, from metrics.json files.
+"""
+The same controllers on different plants
+========================================
+
+Last-period RMS error side by side, from ``metrics.json`` files.
 
 Each source is ``[LABEL=]PATH:SCENARIO`` (a ``metrics.json`` that ``python -m eval`` wrote, one of
 its scenarios, and the column's name, by default the scenario's). For every controller of the
@@ -8,6 +12,7 @@ source, element by element (the sources must draw the same c_u(0) per element in
 seed and config).
 
 Run: ``python examples/compare_plants.py runs/x/metrics.json:physical "MuJoCo RK4=runs/x/metrics.json:mujoco"``
+(this page: the ``physical`` and ``mujoco`` scenarios of the committed ``results/metrics.json``)
 """
 from __future__ import annotations
 
@@ -48,6 +53,6 @@ def table(sources: list[str]) -> str:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().split("\n")[0])
     ap.add_argument("sources", nargs="+", metavar="PATH:SCENARIO")
     print(table(ap.parse_args().sources))

@@ -1,10 +1,14 @@
-"""Which of the paper controller's 256 rules did the adaptation law teach?
+"""
+Which rules did the adaptation law teach?
+=========================================
+
+Which of the paper controller's 256 rules did the adaptation law teach?
 
 Runs the adaptive controller (Sec. 6 gains, LS initialisation) on the paper's arm and
 trajectory for a few periods, then lists the rules whose consequents
 ``θ_c`` changed most, as readable text with their learned ``F`` and ``D``.
 
-Run: ``python examples/controller_rules.py [--periods 2] [--top 10]``
+Run: ``python examples/controller_rules.py [--periods 2] [--top 10]`` (this page: ``--periods 1 --top 5``)
 """
 from __future__ import annotations
 
@@ -28,7 +32,7 @@ def learned_rules(periods: float = 2.0, top: int = 10) -> list[str]:
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().split("\n")[0])
     ap.add_argument("--periods", type=float, default=2.0)
     ap.add_argument("--top", type=int, default=10)
     a = ap.parse_args()

@@ -1,4 +1,8 @@
-"""Fit ``sin(x) cos(y)`` on ``[-π, π]^2`` with a fuzzy system built from the layers.
+"""
+Fitting a function with the layers by gradient descent
+======================================================
+
+Fit ``sin(x) cos(y)`` on ``[-π, π]^2`` with a fuzzy system built from the layers.
 
 Rule matching with learnable Gaussian labels (7 per input, 49 rules, normalised
 fuzzy basis functions) feeds the implication layer's consequent sum

@@ -1,4 +1,8 @@
-"""How far MuJoCo's model of the physical arm is from the closed form of ``TwoLinkArm``.
+"""
+MuJoCo's model of the arm against the closed form
+=================================================
+
+How far MuJoCo's model of the physical arm is from the closed form of ``TwoLinkArm``.
 
 Builds the MJCF from ``TwoLinkArm("physical")`` (and, with ``--print-mjcf``, prints it), then
 compares at ``--states`` random states (q ∈ (−π, π)², q̇ ∈ (−3, 3)², q̈ ∈ (−10, 10)², u ∈
@@ -8,6 +12,7 @@ disturbance applied as a generalized force with ``TwoLinkArm.forward_dynamics``.
 uncertain robots (±20 % masses and rotor inertias) when ``--sampled`` is given.
 
 Run: ``python examples/mujoco_plant.py [--states 1000] [--sampled 8] [--print-mjcf]``
+(this page: ``--states 100 --sampled 2``)
 (needs ``pip install -e ".[mujoco]"``).
 """
 from __future__ import annotations
@@ -52,7 +57,7 @@ def _element(robot, b: int):
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.strip().split("\n")[0])
     ap.add_argument("--states", type=int, default=1000)
     ap.add_argument("--sampled", type=int, default=0, help="also this many uncertain robots")
     ap.add_argument("--print-mjcf", action="store_true")
