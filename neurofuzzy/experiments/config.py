@@ -58,7 +58,7 @@ class ExperimentConfig:
     adaptation_weights: Optional[list] = None
     #: Dead-zone size d0 of Sec. 4.2 (not given in the paper).
     d0: float = 3e-5
-    #: Radius of the ball M_θ = {|θ_i| ≤ radius} of eqs. (22)-(23) (not given in the paper).
+    #: Radius of the ball ``M_θ = {|θ_i| ≤ radius}`` of eqs. (22)-(23) (not given in the paper).
     radius: float = 2000.0
     #: ε* of eq. (23) (Sec. 6: 0.05).
     eps_star: float = 0.05
@@ -98,7 +98,7 @@ class ExperimentConfig:
     #: numba, fused, eager that supports the setup), ``"numba"``, ``"fused"``, ``"compile"`` or
     #: ``"eager"`` (see ``simulate``; ``"native"`` is an old name of ``"numba"``).
     engine: str = "auto"
-    #: Tolerance band (rad) for "periods until |e| stays inside".
+    #: Tolerance band (rad) for "periods until ``|e|`` stays inside".
     tolerance: float = 0.05
 
     # ------------------------------------------------------------------ helpers
