@@ -60,6 +60,11 @@ def _find(metrics: dict, prefix: str) -> list[str]:
     return [label for label in metrics if label.startswith(prefix)]
 
 
+def _md(label: str) -> str:
+    """A controller label inside markdown bold: its ``*`` (as in ``1.05 γ*``) escaped, so it stays a character."""
+    return label.replace("*", "\\*")
+
+
 def _long_horizon(data: dict) -> list[str]:
     res = data.get("paper_long")
     if not res or "long_horizon" not in res:
@@ -70,7 +75,7 @@ def _long_horizon(data: dict) -> list[str]:
     for label in rhos + [label for label in lh if label not in rhos]:
         e = lh[label]
         band = e["periods_to_band"]
-        text = (f"`paper_long`, **{label}**: max abs e stays below {cfg['tolerance']:g} rad "
+        text = (f"`paper_long`, **{_md(label)}**: max abs e stays below {cfg['tolerance']:g} rad "
                 f"{_from_period(band['median'])} (median; range {_f(band['min'], '.0f')}–{_f(band['max'], '.0f')}, "
                 f"{band['reached']}/{band['seeds']} seeds reach it within {cfg['periods']:g} periods)")
         if "overtakes_ablation" in e:
@@ -82,7 +87,7 @@ def _long_horizon(data: dict) -> list[str]:
         a, b = (lh[r]["periods_to_band"] for r in rhos[:2])
         faster = rhos[0] if a["median"] < b["median"] else rhos[1] if b["median"] < a["median"] else None
         out.append("`paper_long`, which ρ enters the band sooner: "
-                   + (f"**{faster}** (median {_f(min(a['median'], b['median']), '.0f')} against "
+                   + (f"**{_md(faster)}** (median {_f(min(a['median'], b['median']), '.0f')} against "
                       f"{_f(max(a['median'], b['median']), '.0f')} periods)." if faster else
                       f"neither (both medians {_f(a['median'], '.0f')})."))
     drift = {label: row for label, row in res["metrics"].items() if "theta_drift" in row and label in rhos}
