@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import torch
 
 import neurofuzzy
 from neurofuzzy.fuzzy.tsk import fit_hybrid, rmse, tsk_from_data
@@ -28,6 +29,7 @@ from neurofuzzy.fuzzy.tsk import fit_hybrid, rmse, tsk_from_data
 sys.path.insert(0, str(Path(neurofuzzy.__file__).resolve().parents[1] / "benchmarks"))
 from tsk_benchmark import mackey_glass, mg_data  # noqa: E402  (the benchmark's generator and its split)
 
+torch.set_num_threads(1)  # tensors this small: torch's thread pool costs more than it saves
 EPOCHS = 100
 x_train, y_train, x_check, y_check = mg_data(delay="held")   # (500, 4), (500,) each, float64
 model = tsk_from_data(x_train, y_train, rules="grid", num_labels=2, membership="generalized_bell", firing="linear")

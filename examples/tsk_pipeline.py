@@ -7,8 +7,9 @@ behind a scaler and its settings are chosen by cross-validation like any other m
 the grid is the rule count and the premise step of the hybrid method (Adam, or Jang's
 original steepest descent), on Friedman #1 with 5 inputs.
 
-Quick settings here: **300 training samples, 20 epochs, 3 folds, a 2 × 2 grid**.
+Quick settings here: **300 training samples, 15 epochs, 2 folds, a 2 × 2 grid**.
 """
+import torch
 from sklearn.datasets import make_friedman1
 from sklearn.model_selection import GridSearchCV, train_test_split
 from sklearn.pipeline import make_pipeline
@@ -16,12 +17,13 @@ from sklearn.preprocessing import StandardScaler
 
 from neurofuzzy import TSKRegressor
 
+torch.set_num_threads(1)  # tensors this small: torch's thread pool costs more than it saves
 X, y = make_friedman1(450, n_features=5, noise=0.1, random_state=0)
 X_train, X_test, y_train, y_test = train_test_split(X, y, test_size=150, random_state=0)
 
-pipe = make_pipeline(StandardScaler(), TSKRegressor(rules="cluster", tnorm="geometric", epochs=20, random_state=0))
+pipe = make_pipeline(StandardScaler(), TSKRegressor(rules="cluster", tnorm="geometric", epochs=15, random_state=0))
 grid = GridSearchCV(pipe, {"tskregressor__n_rules": [4, 8], "tskregressor__premise": ["adam", "jang"]},
-                    cv=3, scoring="neg_root_mean_squared_error")
+                    cv=2, scoring="neg_root_mean_squared_error")
 grid.fit(X_train, y_train)
 
 # %%
