@@ -39,16 +39,21 @@ def _layer_of(module: str) -> str:
 
 def _data_block(module: str, name: str) -> list[str]:
     """A registry dict: its ``#:`` comment in the defining module and its keys."""
+    import inspect
+
     from sphinx.pycode import ModuleAnalyzer
 
     full = "neurofuzzy" + module
     doc = ModuleAnalyzer.for_module(full).find_attr_docs().get(("", name), [])
     value = getattr(importlib.import_module(full), name)
     lines = [f".. py:data:: neurofuzzy.{name}", ""]
-    lines += [f"   {line}" for line in doc if line.strip()] or [f"   Registry defined in ``{full}``."]
+    lines += [f"   {line}" for line in doc if line.strip()] + ([""] if doc else [])
     if isinstance(value, dict):
-        lines += ["", "   Keys: " + ", ".join(f"``{k}``" for k in value) + "."]
-    lines += ["", f"   Defined in ``{full}``.", ""]
+        kinds = sorted({"class" if inspect.isclass(v) else "function" if callable(v) else type(v).__name__
+                        for v in value.values()})
+        lines += ["   A registry, ``{name: " + " | ".join(kinds) + "}``. Keys: "
+                  + ", ".join(f"``{k}``" for k in value) + ".", ""]
+    lines += [f"   Defined in ``{full}``.", ""]
     return lines
 
 

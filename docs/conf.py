@@ -117,6 +117,16 @@ def _escape_trailing_underscore_attributes(app, what, name, obj, options, lines)
         lines[:] = [line.replace("; history_:", "; ``history_``:") for line in lines]
 
 
+def _summary_without_abbreviation_stops():
+    """autosummary's one-line summaries end at the first ". " that is not a known abbreviation; the
+    docstrings cite "eq. (18)" and "Sec. 6", so add those to the abbreviations it knows."""
+    import sphinx.ext.autosummary as autosummary
+
+    extra = tuple(f"{pre}{word}." for word in ("eq", "eqs", "Eq", "Sec", "Fig") for pre in (" ", "("))
+    autosummary.WELL_KNOWN_ABBREVIATIONS = (*autosummary.WELL_KNOWN_ABBREVIATIONS, *extra)
+
+
 def setup(app):
+    _summary_without_abbreviation_stops()
     app.connect("autodoc-skip-member", _skip_sklearn_request_methods)
     app.connect("autodoc-process-docstring", _escape_trailing_underscore_attributes)
