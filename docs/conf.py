@@ -76,10 +76,7 @@ if os.environ.get("NEUROFUZZY_DOCS_INTERSPHINX") == "1":
 sphinx_gallery_conf = {
     "examples_dirs": str(ROOT / "examples"),
     "gallery_dirs": "auto_examples",
-    # Execute every example (not only plot_*.py) but ray_sweep.py: a local Ray started inside the
-    # Sphinx process, after the other examples ran there, fails to import numpy in its workers
-    # (the same script run on its own works); its page says so and shows the code.
-    "filename_pattern": r"/(?!ray_sweep\.py$)[^/]*\.py$",
+    "filename_pattern": r".*\.py$",       # execute every example, not only plot_*.py
     # tsk_quickstart.py is left out: its docstring has no reST title, which a gallery page needs
     # (a title line underlined with "=" makes it a page); the TSK pages link to it instead.
     "ignore_pattern": r"tsk_quickstart\.py$",

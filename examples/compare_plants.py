@@ -21,7 +21,7 @@ import json
 
 import torch
 
-from neurofuzzy.app.evaluate import from_strict_json
+from neurofuzzy.experiments.report.strict_json import from_strict_json
 
 
 def load(source: str) -> tuple[str, dict]:

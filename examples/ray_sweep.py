@@ -7,17 +7,11 @@ runs each shard as a ``simulate`` call of its own; with
 :class:`neurofuzzy.sim.sweep_ray.RayBackend` each shard is a Ray task. A sharded run gives the
 same bits as the unsharded one (for jobs on the numba engine), which this page checks.
 
-Quick settings: **a local Ray of 2 workers, 8 uncertain robots for one period**. Run it as
-``python examples/ray_sweep.py`` (``pip install -e ".[distributed]"``): about 30 s on the 2-core
-development machine, most of it Ray starting (``ray.init`` and the workers importing torch and
-loading the kernel); the simulation itself takes a few seconds. Ray pays off for runs of a
-minute or more (``benchmarks/ray_sweep.py`` measures the overhead).
-
-**This page is not executed when the documentation is built**, unlike the others: a local Ray
-started inside the Sphinx process, after the other examples have run there, fails to import
-numpy in its workers. The script prints the Ray start-up time, the sharded run's time and
-whether the sharded run is bit-identical to the single batch (``True True`` when it was last
-run by hand).
+Quick settings here: **a local Ray of 2 workers, 8 uncertain robots for one period**. Much of
+this page's run time is Ray starting (``ray.init``, then the workers importing torch and loading
+the kernel during the first sharded run): the output below gives both times.
+Ray pays off for runs of a minute or more (``benchmarks/ray_sweep.py`` measures the overhead).
+Run it on its own with ``python examples/ray_sweep.py`` (``pip install -e ".[distributed]"``).
 """
 import copy
 import time
