@@ -10,6 +10,7 @@ page without an edit.
 from __future__ import annotations
 
 import importlib
+import inspect
 import pkgutil
 from pathlib import Path
 
@@ -39,8 +40,6 @@ def _layer_of(module: str) -> str:
 
 def _data_block(module: str, name: str) -> list[str]:
     """A registry dict: its ``#:`` comment in the defining module and its keys."""
-    import inspect
-
     from sphinx.pycode import ModuleAnalyzer
 
     full = "neurofuzzy" + module
@@ -79,8 +78,6 @@ def _export_page(key: str, title: str, about: str, exports: dict, modules: dict)
 
 
 def _is_data(full: str, name: str) -> bool:
-    import inspect
-
     value = getattr(importlib.import_module(full), name)
     return not (inspect.isclass(value) or inspect.isroutine(value))
 

@@ -15,7 +15,6 @@ Build: ``python -m sphinx -W -b html docs docs/_build/html`` (after ``pip instal
 from __future__ import annotations
 
 import os
-import pkgutil
 import sys
 from pathlib import Path
 
