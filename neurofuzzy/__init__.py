@@ -2,9 +2,9 @@
 
 The public API is re-exported here and loaded on first use (PEP 562): ``import neurofuzzy``
 imports neither torch nor numba and changes no process-wide setting; ``neurofuzzy.simulate``
-loads what it needs the first time it is named. The README fixes the shape symbols
+loads what it needs the first time it is named. The documentation (``docs/concepts.md``) fixes the shape symbols
 (``B`` batch, ``n`` joints, ``d = 2n`` rule inputs, ``L`` labels, ``m = L**d`` rules) and
-describes the layers of the package (Architecture).
+``docs/architecture.md`` describes the layers of the package.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The package's dependency rule, checked on every import statement of its source.
 
 ``neurofuzzy`` is built in layers; a module may import its own layer and the layers below it,
-never one above (README, Architecture):
+never one above (``docs/architecture.md``):
 
 ====  ===============================================================================
 rank  subpackages

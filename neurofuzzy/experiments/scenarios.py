@@ -9,7 +9,7 @@ Everything ``train/`` and ``eval/`` do is here, importable and testable:
   ablation is the variant with every ``R = ∞`` and ``θ_c = 0``.
 * :func:`build_baselines` — PD, computed torque (nominal and true model), Slotine–Li in
   one :class:`~neurofuzzy.control.baselines.ControllerBank`.
-* :data:`SCENARIOS` and :func:`evaluate` — the results tables of the README.
+* :data:`SCENARIOS` and :func:`evaluate` — the results tables (``docs/results.md``).
 
 **Seeds.** ``cfg.batch`` is the number of seeds of every entry: element ``j`` of each
 variant (and of each baseline) is seed ``cfg.seed + j``. One seed fixes every random draw of
@@ -494,7 +494,7 @@ def scenario_paper_long(cfg: ExperimentConfig, options: dict, **_) -> dict[str, 
     fuzzy = build_fuzzy(setup, variants)
     theta0 = fuzzy.theta
     early = {}
-    at = 10 * PERIOD  # the horizon of the earlier single-draw README row
+    at = 10 * PERIOD  # the drift after period 10 (the docstring's first measurement)
 
     def observe(t):
         early["theta"] = fuzzy.theta

@@ -146,7 +146,7 @@ SPACES: dict[str, Space] = {s.name: s for s in (
           "ExperimentConfig(rhos=[rho], adaptation_weights=fuzzy_weights(r_c, r_w), d0=d0); "
           "AdaptiveFuzzyController(2, rho=rho, adaptation_weights=fuzzy_weights(r_c, r_w), d0=d0, ...)", _fuzzy),
 )}
-#: The controllers the tuner knows, in the order of the README's table.
+#: The controllers the tuner knows, in the order of the tuning table (``docs/tuning.md``).
 CONTROLLERS: tuple[str, ...] = tuple(SPACES)
 
 

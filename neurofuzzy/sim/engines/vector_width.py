@@ -5,7 +5,7 @@ LLVM's x86 back end prefers 256-bit vectors on Intel's AVX-512 cores (its tuning
 register. On this project's development machine (an AVX-512 Xeon) the pass over θ is bound by
 its multiply-adds, and with 512-bit vectors a batched simulation does 5 to 8 % more robot-steps
 per second on one thread, while ``ControlStep`` (one control step per call) is about 6 % slower
-(README, Performance). Other AVX-512 processors (those that lower their clock for 512-bit
+(``docs/performance.md``). Other AVX-512 processors (those that lower their clock for 512-bit
 instructions, AMD's) were not measured. Numba compiles for the host's feature string, or
 ``numba.config.CPU_FEATURES`` when that is set (from ``NUMBA_CPU_FEATURES`` or
 ``.numba_config.yaml``); :func:`prefer_512_bit_vectors` sets it to the host's features plus
