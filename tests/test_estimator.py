@@ -67,3 +67,21 @@ def test_bad_premise_settings_are_refused_with_what_is_allowed(kw, what):
     X, y = make_friedman1(40, n_features=5, random_state=0)
     with pytest.raises(neurofuzzy.ConfigError, match=what):
         TSKRegressor(n_rules=3, epochs=2, **kw).fit(X, y)
+
+
+def test_random_state_takes_what_scikit_learn_takes():
+    """An int seeds the fit; a RandomState or Generator gives the same fit as the int it draws (and advances);
+    None fits; anything else is refused with a ConfigError naming what is allowed."""
+    X, y = make_friedman1(60, n_features=5, random_state=0)
+    kw = {"n_rules": 3, "epochs": 2, "method": "adam", "batch_size": 16}
+    base = TSKRegressor(random_state=7, **kw).fit(X, y).predict(X)
+    assert np.array_equal(TSKRegressor(random_state=np.int64(7), **kw).fit(X, y).predict(X), base)
+    for make, draw in ((np.random.RandomState, lambda r: r.randint(2 ** 31)),
+                       (np.random.default_rng, lambda r: r.integers(2 ** 31))):
+        for seed in (0, 1, 2):
+            seed_int = int(draw(make(seed)))
+            got = TSKRegressor(random_state=make(seed), **kw).fit(X, y).predict(X)
+            assert np.array_equal(got, TSKRegressor(random_state=seed_int, **kw).fit(X, y).predict(X))
+    assert TSKRegressor(random_state=None, **kw).fit(X, y).predict(X).shape == (60,)
+    with pytest.raises(neurofuzzy.ConfigError, match="random_state must be"):
+        TSKRegressor(random_state="seven", **kw).fit(X, y)

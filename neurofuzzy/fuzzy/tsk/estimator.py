@@ -19,6 +19,7 @@ import torch
 
 try:
     from sklearn.base import BaseEstimator, RegressorMixin
+    from sklearn.utils import check_random_state
     from sklearn.utils.validation import check_is_fitted, validate_data
 except ImportError as exc:  # pragma: no cover - exercised only without scikit-learn
     raise ImportError("neurofuzzy.TSKRegressor needs scikit-learn: pip install 'neurofuzzy[sklearn]'") from exc
@@ -26,11 +27,29 @@ except ImportError as exc:  # pragma: no cover - exercised only without scikit-l
 from ...errors import ConfigError
 from .guards import warn_zero_firing
 from .model import tsk_from_data
-from .training import PREMISE_STEPS, fit_adam, fit_hybrid
+from .training import PREMISE_STEPS, check_batch_size, check_ridge, fit_adam, fit_hybrid
 
 __all__ = ["TSKRegressor"]
 
 _DT = {"float32": (torch.float32, np.float32), "float64": (torch.float64, np.float64)}
+
+
+def _seed(random_state) -> int:
+    """The one integer seed of a fit from scikit-learn's ``random_state`` conventions.
+
+    An int is the seed itself; ``None`` draws one from NumPy's global random state; a
+    ``numpy.random.RandomState`` or ``Generator`` gives the next draw from it (so, as in
+    scikit-learn, it advances and repeated fits differ).
+    """
+    if isinstance(random_state, np.random.Generator):
+        return int(random_state.integers(2 ** 31))
+    try:
+        if isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool):
+            return int(random_state)
+        return int(check_random_state(random_state).randint(2 ** 31))
+    except ValueError:
+        raise ConfigError(f"random_state must be None, an int, a numpy.random.RandomState or Generator, "
+                          f"got {random_state!r}") from None
 
 
 class TSKRegressor(RegressorMixin, BaseEstimator):
@@ -93,12 +112,14 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         if self.method == "adam" and self.premise != "adam":
             raise ConfigError(f"premise={self.premise!r} needs method='hybrid' (method='adam' trains every "
                               f"parameter with Adam)")
+        check_ridge(self.ridge)
+        check_batch_size(self.batch_size, 1)
         tdt, ndt = _DT[self.dtype]
         X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=ndt)
         self._y_1d = y.ndim == 1
         x = torch.tensor(np.asarray(X), dtype=tdt)  # a copy: X may be read-only
         yt = torch.tensor(np.asarray(y), dtype=tdt).reshape(len(X), -1)
-        seed = 0 if self.random_state is None else int(self.random_state)
+        seed = _seed(self.random_state)
         kw = {"num_rules": min(int(self.n_rules), len(X))} if self.rules == "cluster" else {}
         self.model_ = tsk_from_data(x, yt, rules=self.rules, num_labels=int(self.n_labels), membership=self.membership,
                                     tnorm=self.tnorm, firing=self.firing, order=int(self.order),

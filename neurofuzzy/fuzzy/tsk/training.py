@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 import time
 from typing import Callable, Iterator, Optional
 
@@ -45,11 +46,11 @@ from torch import nn
 from torch.func import functional_call
 
 from ...errors import ConfigError
-from .guards import warn_zero_firing
+from .guards import check_pass_memory, warn_zero_firing
 from .model import TSK
 
-__all__ = ["CHUNK_BYTES", "History", "PREMISE_STEPS", "fit_adam", "fit_hybrid", "jang_step_factor",
-           "least_squares_", "models_per_chunk", "rmse"]
+__all__ = ["CHUNK_BYTES", "History", "PREMISE_STEPS", "check_batch_size", "check_ridge", "check_training_memory",
+           "fit_adam", "fit_hybrid", "jang_step_factor", "least_squares_", "models_per_chunk", "rmse"]
 
 #: Target size of the widest tensor of one group of models: 2 MiB, the L2 cache of one core of
 #: the 2-core development VM. One Friedman model (d = 10, 20 cluster rules, N = 1000, float64)
@@ -85,20 +86,76 @@ def _targets(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return y.to(model.consequent.theta.dtype)
 
 
-def models_per_chunk(model: TSK, n_samples: int) -> int:
-    """Models per group: the widest per-model tensor of one pass, ``N × w`` numbers, times the
-    group size stays near :data:`CHUNK_BYTES` (at least 1, at most the batch).
-
-    ``w`` is the widest per-sample row: the label degrees ``d L``, the rules' own
-    degrees ``d R`` (cluster rules and rule lists), the rule outputs ``o R`` and the
-    regressor ``P``.
-    """
-    B = math.prod(model.batch_shape)
+def _widest_row(model: TSK, regressor: bool = True) -> int:
+    """``w``, the widest per-sample row of one pass: the label degrees ``d L``, the rules' own
+    degrees ``d R`` (cluster rules and rule lists), the rule outputs ``o R`` and (with
+    ``regressor``) the regressor ``P``."""
     a, c = model.antecedent, model.consequent
     d, L, R = a.membership.d, a.membership.num_labels, model.num_rules
-    w = max(d * L, R * (1 if a.rules.kind == "grid" else d), c.o * R, c.num_coefficients)
-    per_model = max(1, n_samples * w * c.theta.dtype.itemsize)
+    return max(d * L, R * (1 if a.rules.kind == "grid" else d), c.o * R, c.num_coefficients if regressor else 0)
+
+
+def models_per_chunk(model: TSK, n_samples: int) -> int:
+    """Models per group: the widest per-model tensor of one pass, ``N × w`` numbers
+    (:func:`_widest_row`), times the group size stays near :data:`CHUNK_BYTES` (at least 1,
+    at most the batch).
+    """
+    B = math.prod(model.batch_shape)
+    per_model = max(1, n_samples * _widest_row(model) * model.consequent.theta.dtype.itemsize)
     return int(min(max(B, 1), max(1, CHUNK_BYTES // per_model)))
+
+
+_FEWER_RULES = "use one rule per cluster (rules='cluster', n_rules / num_rules) or fewer labels per input"
+
+
+def check_training_memory(model: TSK, n_samples: int, models: int, *, least_squares: bool,
+                          max_bytes: Optional[int] = None) -> int:
+    """Refuse, before anything is allocated, a pass whose widest tensors exceed the limit.
+
+    The tensors of one group of ``models`` models on ``n_samples`` samples: the
+    firing and rule outputs (``N × w``, :func:`_widest_row` without ``P``), and with
+    ``least_squares`` the design matrix ``Φ`` (``N × P``) and the normal equations
+    ``ΦᵀΦ`` (``P × P``) of hybrid learning. The limit is ``max_bytes``, else the
+    model's (``tsk_from_data(..., max_bytes=)``), else
+    :data:`~neurofuzzy.fuzzy.tsk.guards.DEFAULT_MAX_BYTES`. Returns the largest size.
+    Raises :class:`~neurofuzzy.errors.RuleBaseTooLargeError` with the sizes and the ways out.
+    """
+    item, N, R = model.consequent.theta.dtype.itemsize, int(n_samples), model.num_rules
+    P, w = model.consequent.num_coefficients, _widest_row(model, regressor=False)
+    group = f"{models} model{'s' if models > 1 else ''} per group"
+    sizes = {f"firing and rule outputs ({N} samples × {w}, {group})": N * w * item * models}
+    advice = _FEWER_RULES.capitalize()
+    if least_squares:
+        sizes[f"least-squares design matrix Φ ({N} × {P}, {group})"] = N * P * item * models
+        sizes[f"normal equations ΦᵀΦ ({P} × {P}, {group})"] = P * P * item * models
+        advice += ", or train by gradient alone (method='adam', fit_adam: no least squares)"
+    limit = model.antecedent.max_bytes if max_bytes is None else max_bytes
+    return check_pass_memory(sizes, R, what="hybrid learning" if least_squares else "training",
+                             advice=advice, max_bytes=limit)
+
+
+def check_batch_size(batch_size, n_samples: int) -> int:
+    """``batch_size`` as an int (None: ``n_samples``), refused unless a positive integer."""
+    if batch_size is None:
+        return n_samples
+    try:
+        bs = operator.index(batch_size)
+    except TypeError:
+        bs = 0
+    if isinstance(batch_size, bool) or bs < 1:
+        raise ConfigError(f"batch_size must be a positive integer or None (the full batch), got {batch_size!r}")
+    return bs
+
+
+def check_ridge(ridge) -> float:
+    """``ridge`` as a float, refused unless finite and ``>= 0``."""
+    try:
+        r = float(ridge)
+    except (TypeError, ValueError):
+        raise ConfigError(f"ridge must be a finite number >= 0, got {ridge!r}") from None
+    if not math.isfinite(r) or r < 0:
+        raise ConfigError(f"ridge must be a finite number >= 0 (the least-squares penalty), got {ridge!r}")
+    return r
 
 
 class _Method(nn.Module):
@@ -228,7 +285,7 @@ def _scaled_targets(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tenso
 
 @torch.no_grad()
 def least_squares_(model: TSK, x: torch.Tensor, y: torch.Tensor, ridge: float = 1e-9, *,
-                   models_per_chunk: Optional[int] = None) -> int:
+                   models_per_chunk: Optional[int] = None, max_bytes: Optional[int] = None) -> int:
     """Set the consequents to the least-squares fit for the current premises (per model).
 
     Solves ``min |Φ c - (y - y_offset)/y_scale|² + ridge |c|²`` by a Cholesky
@@ -237,10 +294,13 @@ def least_squares_(model: TSK, x: torch.Tensor, y: torch.Tensor, ridge: float = 
     CPU, batched or not, and as accurate here); where the factorisation fails
     (rank-deficient without ridge), by LAPACK's SVD-based ``gelsd``. The models
     of a batch are solved in groups (module docstring). Returns the number of
-    samples that fire no rule (summed over models).
+    samples that fire no rule (summed over models). ``ridge`` must be finite and
+    ``>= 0``; the sizes are checked first (:func:`check_training_memory`).
     """
-    yts = _scaled_targets(model, x, y)
+    ridge = check_ridge(ridge)
     groups = _Groups(model, x, models_per_chunk)
+    check_training_memory(model, x.shape[0], groups.c, least_squares=True, max_bytes=max_bytes)
+    yts = _scaled_targets(model, x, y)
     parts, no_rule = [], 0
     for s, e in groups:
         _, coef, f, _ = _lsq_group(model, groups, x, yts, s, e, ridge)
@@ -325,12 +385,15 @@ def _record(h: History, model, x, y, x_val, y_val, t0, no_rule, chunk, k=None) -
 def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100, lr: float = 0.01,
                premise: str = "adam", ridge: float = 1e-9, x_val: Optional[torch.Tensor] = None,
                y_val: Optional[torch.Tensor] = None, callback: Optional[Callable[[int, History], bool]] = None,
-               log_every: int = 1, models_per_chunk: Optional[int] = None) -> History:
+               log_every: int = 1, models_per_chunk: Optional[int] = None,
+               max_bytes: Optional[int] = None) -> History:
     """Jang's hybrid learning (module docstring). ``callback(epoch, history)`` returning True stops early.
 
     ``premise``: ``"adam"`` (step ``lr``) or ``"jang"`` (initial step length ``k = lr``).
     The history is recorded every ``log_every`` epochs (0: only after the last
     one; the callback runs when a record is made) and after the final solve.
+    Before any pass, the sizes of the design matrix and normal equations are
+    checked against ``max_bytes`` (:func:`check_training_memory`).
 
     Shape: x ``(N, d)``; y ``(N,)``, ``(N, o)`` or ``(N, *batch, o)``.
     """
@@ -338,8 +401,11 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
         raise ConfigError(f"epochs must be >= 0, got {epochs}")
     if premise not in PREMISE_STEPS:
         raise ConfigError(f"premise must be one of {PREMISE_STEPS}, got {premise!r}")
-    yts = _scaled_targets(model, x, y)
+    ridge = check_ridge(ridge)
     groups = _Groups(model, x, models_per_chunk)
+    for n in (x.shape[0],) if x_val is None else (x.shape[0], x_val.shape[0]):
+        check_training_memory(model, n, groups.c, least_squares=True, max_bytes=max_bytes)
+    yts = _scaled_targets(model, x, y)
     params = model.premise_parameters()
     opt = torch.optim.Adam(params, lr=lr) if premise == "adam" else \
         _JangStep(params, model.batch_shape, lr, model.consequent.theta)
@@ -357,7 +423,7 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
             _record(h, model, x, y, x_val, y_val, t0, no_rule, groups.c, k)
             if callback is not None and callback(epoch, h):
                 break
-    no_rule = least_squares_(model, x, y, ridge, models_per_chunk=groups.c)
+    no_rule = least_squares_(model, x, y, ridge, models_per_chunk=groups.c, max_bytes=max_bytes)
     _record(h, model, x, y, x_val, y_val, t0, no_rule, groups.c, k)
     warn_zero_firing(no_rule, x.shape[0] * max(1, int(torch.Size(model.batch_shape).numel())),
                      model.consequent.theta.dtype)
@@ -367,22 +433,28 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
 def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100, lr: float = 0.01,
              batch_size: Optional[int] = None, seed: int = 0, x_val: Optional[torch.Tensor] = None,
              y_val: Optional[torch.Tensor] = None, callback: Optional[Callable[[int, History], bool]] = None,
-             log_every: int = 1, models_per_chunk: Optional[int] = None) -> History:
+             log_every: int = 1, models_per_chunk: Optional[int] = None,
+             max_bytes: Optional[int] = None) -> History:
     """Adam on every parameter (premises and consequents), full batch or mini-batches of ``batch_size``.
 
     The history is recorded every ``log_every`` epochs and after the last (0: only after the last).
+    ``batch_size`` must be a positive integer (None: the full batch). Before any
+    pass the sizes of one pass over all ``N`` samples (the recorded training RMSE)
+    are checked against ``max_bytes`` (:func:`check_training_memory`).
 
     Mini-batches are drawn by a generator seeded with ``seed`` (the same
     permutation for every model of the batch).
     """
     if epochs < 0:
         raise ConfigError(f"epochs must be >= 0, got {epochs}")
+    N = x.shape[0]
+    bs = check_batch_size(batch_size, N)
+    groups = _Groups(model, x[:bs], models_per_chunk)
+    for n in (N,) if x_val is None else (N, x_val.shape[0]):
+        check_training_memory(model, n, groups.c, least_squares=False, max_bytes=max_bytes)
     yt = _targets(model, x, y)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(int(seed))
-    N = x.shape[0]
-    bs = N if batch_size is None else int(batch_size)
-    groups = _Groups(model, x[:bs], models_per_chunk)
     h, t0 = History(), time.perf_counter()
     for epoch in range(epochs):
         perm = torch.randperm(N, generator=gen).to(x.device) if bs < N else None
