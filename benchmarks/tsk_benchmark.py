@@ -4,7 +4,7 @@ Tasks (each printed as a markdown table; the last line of output is one JSON obj
 
 1. **Mackey-Glass, Jang's setup.** τ = 17, x(0) = 1.2, x(t) = 0 for t < 0,
    integrated by RK4 with step 0.1 as Jang's own generator of the series does
-   (the delayed value held over each step; :func:`mackey_glass`), sampled at
+   (the delayed value held over each step; :func:`neurofuzzy.datasets.mackey_glass`), sampled at
    integer t. Inputs x(t-18), x(t-12), x(t-6), x(t) → x(t+6) for
    t = 118..1117; the first 500 pairs train, the last 500 check. 16 rules
    (2 generalised-bell labels per input, evenly covering each input's range,
@@ -54,52 +54,15 @@ import warnings
 import numpy as np
 import torch
 
+from neurofuzzy.datasets import mackey_glass_benchmark
 from neurofuzzy.fuzzy.tsk import fit_adam, fit_hybrid, models_per_chunk, rmse, tsk_from_data
 
 TARGET_MG = 0.0015
 
 
-def mackey_glass(t_end: int, tau: float = 17.0, dt: float = 0.1, x0: float = 1.2, delay: str = "held") -> torch.Tensor:
-    """x(t) at t = 0, 1, ..., t_end of dx/dt = 0.2 x(t-τ)/(1 + x(t-τ)^10) - 0.1 x(t), x(t<0) = 0, by RK4 of step dt.
-
-    ``delay="held"`` is the scheme of Jang's own generator of this series (his C
-    program of 1992, step 0.1): the delayed value comes from a ring of the last
-    τ/dt computed values and is held over all four stages of a step; the ring
-    holds x after each step, so the value read at step i is x_{i - τ/dt + 1}
-    (0 while i < τ/dt). ``delay="interpolated"`` reads x(t-τ) at each stage's
-    own time, linearly interpolated at the half step: a more accurate solution
-    of the same equation, and a different chaotic series.
-    """
-    if delay not in ("held", "interpolated"):
-        raise ValueError(f"delay must be 'held' or 'interpolated', got {delay!r}")
-    lag, sub = int(round(tau / dt)), int(round(1 / dt))
-    x = [x0]
-
-    def f(xt, xl):
-        return 0.2 * xl / (1.0 + xl ** 10) - 0.1 * xt
-
-    for i in range(t_end * sub):
-        if delay == "held":
-            a = b = c = x[i - lag + 1] if i >= lag else 0.0
-        else:
-            a = x[i - lag] if i >= lag else 0.0
-            c = x[i - lag + 1] if i - lag + 1 >= 0 else 0.0
-            b = 0.5 * (a + c)
-        xt = x[i]
-        k1 = f(xt, a)
-        k2 = f(xt + 0.5 * dt * k1, b)
-        k3 = f(xt + 0.5 * dt * k2, b)
-        k4 = f(xt + dt * k3, c)
-        x.append(xt + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
-    return torch.tensor(x[::sub], dtype=torch.float64)
-
-
 def mg_data(delay: str = "held"):
-    s = mackey_glass(1200, delay=delay)
-    t = torch.arange(118, 1118)
-    X = torch.stack([s[t - 18], s[t - 12], s[t - 6], s[t]], 1)
-    Y = s[t + 6]
-    return X[:500], Y[:500], X[500:], Y[500:]
+    """Jang's Mackey-Glass task (:func:`neurofuzzy.datasets.mackey_glass_benchmark`) as float64 tensors."""
+    return tuple(torch.from_numpy(a) for a in mackey_glass_benchmark(delay))
 
 
 def n_params(model) -> int:

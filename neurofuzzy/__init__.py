@@ -39,8 +39,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".sim.control_step": ("ControlStep",),
     ".sim.trajectories": ("TRAJECTORIES", "PaperTrajectory", "QuinticTrajectory", "Reference", "SinusoidTrajectory"),
 }
-#: Modules re-exported by name (``neurofuzzy.functional``).
-_MODULES = {"functional": ".fuzzy.functional"}
+#: Modules re-exported by name (``neurofuzzy.functional``, ``neurofuzzy.datasets``).
+_MODULES = {"functional": ".fuzzy.functional", "datasets": ".datasets"}
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 
 __all__ = sorted([*_WHERE, *_MODULES, "__version__"])

@@ -7,7 +7,7 @@ never one above (README, Architecture):
 rank  subpackages
 ====  ===============================================================================
 0     the foundation: ``errors``, ``_checks``, ``_files``, ``_version`` (import only each other)
-1     ``fuzzy`` (membership, functional, layers, tsk: the reusable toolkit)
+1     ``fuzzy`` (membership, functional, layers, tsk: the reusable toolkit), ``datasets``
 2     ``control`` (controllers, the law) and ``plants`` (arms, disturbances, MuJoCo model),
       which do not import each other
 3     ``sim`` (simulate, engines, ControlStep, sweeps)
@@ -30,7 +30,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "neurofuzzy"
 
 #: The rule, written once: the rank of each top-level part of the package.
-RANK = {"errors": 0, "_checks": 0, "_files": 0, "_version": 0, "fuzzy": 1, "control": 2, "plants": 2, "sim": 3,
+RANK = {"errors": 0, "_checks": 0, "_files": 0, "_version": 0, "fuzzy": 1, "datasets": 1, "control": 2, "plants": 2, "sim": 3,
         "experiments": 4, "app": 5}
 
 

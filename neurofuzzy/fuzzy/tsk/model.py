@@ -10,6 +10,12 @@ data (labels by :mod:`neurofuzzy.fuzzy.tsk.init`), :class:`TSKConfig` describes 
 consequents), evaluated in one call: ``x: (N, d)`` (shared inputs) or
 ``(N, *batch_shape, d)`` gives ``y: (N, *batch_shape, o)``.
 
+Input types (the dtype rule): a ``torch.Tensor`` is used as it is; anything else
+(a NumPy array, a list) is converted once, by :meth:`TSK.as_tensor`, to the
+model's dtype and device, whatever its own dtype. :func:`tsk_from_data` keeps a
+float32 or float64 input's dtype (NumPy or torch) and makes any other NumPy
+input float64. :meth:`TSK.predict` answers a NumPy array for non-tensor input.
+
 Shape symbols: ``N`` samples, ``d`` inputs, ``L`` labels, ``R`` rules, ``o`` outputs, ``B`` models.
 """
 from __future__ import annotations
@@ -127,12 +133,32 @@ class TSK(nn.Module):
     def num_rules(self) -> int:
         return self.antecedent.num_rules
 
+    def as_tensor(self, x) -> torch.Tensor:
+        """``x`` as a tensor: a tensor unchanged; a NumPy array or list converted once to the model's dtype/device."""
+        if isinstance(x, torch.Tensor):
+            return x
+        try:
+            return torch.as_tensor(x, dtype=self.x_offset.dtype, device=self.x_offset.device)
+        except (TypeError, ValueError, RuntimeError) as exc:
+            raise ConfigError(f"TSK input must be a tensor or an array of numbers, got {type(x).__name__}: "
+                              f"{exc}") from None
+
+    @torch.no_grad()
+    def predict(self, x):
+        """The outputs without gradient tracking: a tensor for a tensor, a NumPy array for anything else.
+
+        Shape: ``(N, d)`` or ``(N, *batch_shape, d)`` -> ``(N, *batch_shape, o)``.
+        """
+        y = self(x)
+        return y if isinstance(x, torch.Tensor) else y.cpu().numpy()
+
     def premise_parameters(self) -> list:
         """The membership parameters (what hybrid learning trains by gradient)."""
         return list(self.antecedent.parameters())
 
     def standardize(self, x: torch.Tensor) -> torch.Tensor:
         """``z = (x - x_offset) / x_scale``, batch dims inserted. Shape: ``(N, [*batch,] d) -> (N, *batch, d)``."""
+        x = self.as_tensor(x)
         check_trailing("x", x, (self.d,), "(N, d) or (N, *batch_shape, d)")
         if x.dim() == 2 and len(self.batch_shape):
             x = x.reshape(x.shape[0], *(1,) * len(self.batch_shape), self.d)
@@ -194,11 +220,15 @@ def tsk_from_data(x: torch.Tensor, y: torch.Tensor, *, rules: str = "grid", num_
     ``"fcm"``) seeded with ``seed``; each of the ``batch_shape`` models gets its
     own draw. The grid and rule lists use ``num_labels`` evenly spaced labels.
     ``standardize`` scales inputs and outputs to zero mean and unit deviation.
-    The dtype is ``x``'s.
+    The dtype is ``x``'s (module docstring: NumPy input other than float32 becomes float64).
 
     Shape:
         x: ``(N, d)``; y: ``(N,)`` or ``(N, o)``.
     """
+    if not isinstance(x, torch.Tensor):
+        x = torch.as_tensor(x)
+        x = x if x.dtype in _DTYPES.values() else x.to(torch.float64)
+    y = torch.as_tensor(y, dtype=x.dtype, device=x.device)
     if x.dim() != 2 or not x.is_floating_point() or x.dtype not in _DTYPES.values():
         raise ConfigError(f"x must be a float32/float64 (N, d) tensor, got {tuple(x.shape)} {x.dtype}")
     y2 = y.reshape(y.shape[0], -1)

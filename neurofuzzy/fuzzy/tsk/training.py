@@ -75,6 +75,11 @@ class History:
         return torch.stack([torch.as_tensor(v) for v in getattr(self, name)])
 
 
+def _inputs(model: TSK, *arrays):
+    """Each of ``arrays`` as a tensor (:meth:`TSK.as_tensor`: NumPy converted once); None stays None."""
+    return tuple(None if a is None else model.as_tensor(a) for a in arrays)
+
+
 def _targets(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """``y`` as ``(N, *batch, o)`` (broadcast over the models)."""
     y = y.reshape(y.shape[0], *y.shape[1:]) if y.dim() > 1 else y.unsqueeze(-1)
@@ -245,6 +250,7 @@ def _grouped_mse(groups: _Groups, x: torch.Tensor, yt: torch.Tensor, backward: b
 
 def rmse(model: TSK, x: torch.Tensor, y: torch.Tensor, *, models_per_chunk: Optional[int] = None) -> torch.Tensor:
     """Root mean squared error of each model. Shape: ``-> (*batch_shape,)``."""
+    x, y = _inputs(model, x, y)
     with torch.no_grad():
         return _grouped_mse(_Groups(model, x, models_per_chunk), x, _targets(model, x, y), False).sqrt()
 
@@ -298,6 +304,7 @@ def least_squares_(model: TSK, x: torch.Tensor, y: torch.Tensor, ridge: float = 
     ``>= 0``; the sizes are checked first (:func:`check_training_memory`).
     """
     ridge = check_ridge(ridge)
+    x, y = _inputs(model, x, y)
     groups = _Groups(model, x, models_per_chunk)
     check_training_memory(model, x.shape[0], groups.c, least_squares=True, max_bytes=max_bytes)
     yts = _scaled_targets(model, x, y)
@@ -402,6 +409,7 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
     if premise not in PREMISE_STEPS:
         raise ConfigError(f"premise must be one of {PREMISE_STEPS}, got {premise!r}")
     ridge = check_ridge(ridge)
+    x, y, x_val, y_val = _inputs(model, x, y, x_val, y_val)
     groups = _Groups(model, x, models_per_chunk)
     for n in (x.shape[0],) if x_val is None else (x.shape[0], x_val.shape[0]):
         check_training_memory(model, n, groups.c, least_squares=True, max_bytes=max_bytes)
@@ -447,6 +455,7 @@ def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100,
     """
     if epochs < 0:
         raise ConfigError(f"epochs must be >= 0, got {epochs}")
+    x, y, x_val, y_val = _inputs(model, x, y, x_val, y_val)
     N = x.shape[0]
     bs = check_batch_size(batch_size, N)
     groups = _Groups(model, x[:bs], models_per_chunk)
