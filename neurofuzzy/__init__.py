@@ -24,6 +24,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".fuzzy.tsk": ("TSK", "Antecedent", "ClusterRules", "Consequent", "GridRules", "RuleList", "TSKConfig",
                    "fit_adam", "fit_hybrid", "load_model", "rules_as_text", "save_model", "tsk_from_data"),
     ".fuzzy.tsk.estimator": ("TSKRegressor",),
+    ".fuzzy.tsk.classifier": ("TSKClassifier",),
     ".control.baselines": ("BASELINES", "ComputedTorqueController", "ControllerBank", "PDController",
                            "PIDController", "SlotineLiController"),
     ".control.controller": ("AdaptiveFuzzyController", "paper_adaptation_weights", "resolve_rho"),

@@ -5,8 +5,8 @@
   consequents (:mod:`.consequents`), the model (:mod:`.model`), data initialisation
   (:mod:`.init`, :mod:`.clustering`), training (:mod:`.training`), guards
   (:mod:`.guards`), interpretability (:mod:`.interpret`), save/load (:mod:`.io`);
-- the scikit-learn estimator ``TSKRegressor`` (:mod:`.estimator`, needs scikit-learn),
-  loaded on first access.
+- the scikit-learn estimators ``TSKRegressor`` (:mod:`.estimator`) and ``TSKClassifier``
+  (:mod:`.classifier`), which need scikit-learn, loaded on first access.
 
 Shape symbols: ``N`` samples, ``d`` inputs, ``L`` labels, ``R`` rules, ``o`` outputs,
 ``B`` independent models (``batch_shape``).
@@ -36,7 +36,7 @@ from .training import (
 
 __all__ = [
     "Antecedent", "ClusterRules", "Consequent", "Firing", "GridRules", "History", "RuleBaseTooLargeError",
-    "RuleList", "TSK", "TSKConfig", "TSKRegressor", "ZeroFiringWarning", "build_tsk", "check_rule_memory",
+    "RuleList", "TSK", "TSKClassifier", "TSKConfig", "TSKRegressor", "ZeroFiringWarning", "build_tsk", "check_rule_memory",
     "controller_rules_as_text", "fit_adam", "fit_hybrid", "fuzzy_cmeans", "jang_step_factor", "kmeans",
     "least_squares_", "load_model", "models_per_chunk", "plot_memberships", "plot_surface", "rmse",
     "rules_as_text", "save_model", "tsk_from_data",
@@ -48,4 +48,8 @@ def __getattr__(name):
         from .estimator import TSKRegressor
 
         return TSKRegressor
+    if name == "TSKClassifier":
+        from .classifier import TSKClassifier
+
+        return TSKClassifier
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,4 +1,5 @@
-"""``TSKRegressor``: a scikit-learn estimator around :class:`~neurofuzzy.fuzzy.tsk.TSK`.
+"""``TSKRegressor``: a scikit-learn estimator around :class:`~neurofuzzy.fuzzy.tsk.TSK`, and the base it
+shares with :class:`~neurofuzzy.fuzzy.tsk.classifier.TSKClassifier`.
 
 Follows scikit-learn's estimator contract (parameters only stored by
 ``__init__``, learned attributes end in ``_``, ``fit`` returns ``self``), so it
@@ -10,7 +11,7 @@ raises an ``ImportError`` that says so.
 Decisions: inputs and targets are standardised inside the model (labels live
 on standardised inputs); the rule count of cluster rules is capped at the
 number of samples; ``y`` of shape ``(N,)`` predicts ``(N,)``, ``(N, o)``
-predicts ``(N, o)``.
+predicts ``(N, o)``; ``random_state`` follows scikit-learn (:func:`fit_seed`).
 """
 from __future__ import annotations
 
@@ -29,12 +30,12 @@ from .guards import warn_zero_firing
 from .model import tsk_from_data
 from .training import PREMISE_STEPS, check_batch_size, check_ridge, fit_adam, fit_hybrid
 
-__all__ = ["TSKRegressor"]
+__all__ = ["TSKRegressor", "fit_seed"]
 
 _DT = {"float32": (torch.float32, np.float32), "float64": (torch.float64, np.float64)}
 
 
-def _seed(random_state) -> int:
+def fit_seed(random_state) -> int:
     """The one integer seed of a fit from scikit-learn's ``random_state`` conventions.
 
     An int is the seed itself; ``None`` draws one from NumPy's global random state; a
@@ -43,16 +44,53 @@ def _seed(random_state) -> int:
     """
     if isinstance(random_state, np.random.Generator):
         return int(random_state.integers(2 ** 31))
+    if isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool):
+        return int(random_state)
     try:
-        if isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool):
-            return int(random_state)
         return int(check_random_state(random_state).randint(2 ** 31))
     except ValueError:
         raise ConfigError(f"random_state must be None, an int, a numpy.random.RandomState or Generator, "
                           f"got {random_state!r}") from None
 
 
-class TSKRegressor(RegressorMixin, BaseEstimator):
+class TSKEstimatorBase(BaseEstimator):
+    """What the TSK estimators share: settings checks, data to tensors, the model from data, outputs.
+
+    Subclasses store their parameters in ``__init__`` (scikit-learn's contract) and
+    define ``fit``; the parameters read here are ``rules``, ``n_rules``, ``n_labels``,
+    ``membership``, ``order``, ``tnorm``, ``firing``, ``cluster``, ``dtype``,
+    ``ridge``, ``batch_size`` and ``random_state``, and ``spread`` where present.
+    """
+
+    def _check_settings(self) -> None:
+        if self.dtype not in _DT:
+            raise ConfigError(f"dtype must be one of {sorted(_DT)}, got {self.dtype!r}")
+        check_ridge(getattr(self, "ridge", 0.0))
+        check_batch_size(self.batch_size, 1)
+
+    def _tensor(self, X) -> torch.Tensor:
+        return torch.tensor(np.asarray(X), dtype=_DT[self.dtype][0])  # a copy: X may be read-only
+
+    def _build(self, x: torch.Tensor, yt: torch.Tensor, seed: int, standardize_targets: bool = True):
+        """The initial model on ``x``, ``yt (N, o)`` (cluster rules capped at the sample count)."""
+        kw = {"num_rules": min(int(self.n_rules), len(x))} if self.rules == "cluster" else {}
+        return tsk_from_data(x, yt, rules=self.rules, num_labels=int(self.n_labels), membership=self.membership,
+                             tnorm=self.tnorm, firing=self.firing, order=int(self.order),
+                             spread=bool(getattr(self, "spread", False)), cluster=self.cluster, seed=seed,
+                             standardize_targets=standardize_targets, **kw)
+
+    def _outputs(self, X) -> np.ndarray:
+        """The fitted model's outputs on ``X``, with the zero-firing warning. Shape: ``(N, o)``."""
+        check_is_fitted(self, "model_")
+        X = validate_data(self, X, reset=False, dtype=_DT[self.dtype][1])
+        x = self._tensor(X)
+        with torch.no_grad():
+            f = self.model_.fire(x)
+            warn_zero_firing(int(f.no_rule.sum()), len(X), x.dtype)
+            return self.model_(x).numpy()
+
+
+class TSKRegressor(RegressorMixin, TSKEstimatorBase):
     """A first-order (or zero-order) TSK / ANFIS regressor.
 
     Args:
@@ -66,8 +104,9 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
             (Jang's normalised steepest descent with his step-size rules, initial step ``lr``; the
             original ANFIS); only with ``method="hybrid"``.
         epochs, lr: training length and Adam's learning rate; batch_size: Adam mini-batch (None: full).
-        ridge: least-squares regularisation; cluster: ``"kmeans"`` or ``"fcm"``.
-        random_state: seed of the cluster initialisation and mini-batches.
+        ridge: least-squares regularisation (finite, ``>= 0``); cluster: ``"kmeans"`` or ``"fcm"``.
+        random_state: seed of the cluster initialisation and mini-batches: None, an int, a
+            ``numpy.random.RandomState`` or ``Generator`` (:func:`fit_seed`).
         dtype: ``"float64"`` or ``"float32"``.
 
     Attributes:
@@ -103,8 +142,7 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         return tags
 
     def fit(self, X, y):
-        if self.dtype not in _DT:
-            raise ConfigError(f"dtype must be one of {sorted(_DT)}, got {self.dtype!r}")
+        self._check_settings()
         if self.method not in ("hybrid", "adam"):
             raise ConfigError(f"method must be 'hybrid' or 'adam', got {self.method!r}")
         if self.premise not in PREMISE_STEPS:
@@ -112,18 +150,12 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         if self.method == "adam" and self.premise != "adam":
             raise ConfigError(f"premise={self.premise!r} needs method='hybrid' (method='adam' trains every "
                               f"parameter with Adam)")
-        check_ridge(self.ridge)
-        check_batch_size(self.batch_size, 1)
-        tdt, ndt = _DT[self.dtype]
-        X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=ndt)
+        X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=_DT[self.dtype][1])
         self._y_1d = y.ndim == 1
-        x = torch.tensor(np.asarray(X), dtype=tdt)  # a copy: X may be read-only
-        yt = torch.tensor(np.asarray(y), dtype=tdt).reshape(len(X), -1)
-        seed = _seed(self.random_state)
-        kw = {"num_rules": min(int(self.n_rules), len(X))} if self.rules == "cluster" else {}
-        self.model_ = tsk_from_data(x, yt, rules=self.rules, num_labels=int(self.n_labels), membership=self.membership,
-                                    tnorm=self.tnorm, firing=self.firing, order=int(self.order),
-                                    spread=bool(self.spread), cluster=self.cluster, seed=seed, **kw)
+        x = self._tensor(X)
+        yt = self._tensor(y).reshape(len(X), -1)
+        seed = fit_seed(self.random_state)
+        self.model_ = self._build(x, yt, seed)
         if self.method == "hybrid":
             self.history_ = fit_hybrid(self.model_, x, yt, epochs=int(self.epochs), lr=float(self.lr),
                                        premise=self.premise, ridge=float(self.ridge))
@@ -133,13 +165,5 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         return self
 
     def predict(self, X):
-        check_is_fitted(self, "model_")
-        tdt, ndt = _DT[self.dtype]
-        X = validate_data(self, X, reset=False, dtype=ndt)
-        x = torch.tensor(np.asarray(X), dtype=tdt)  # a copy: X may be read-only
-        with torch.no_grad():
-            f = self.model_.fire(x)
-            warn_zero_firing(int(f.no_rule.sum()), len(X), tdt)
-            y = self.model_(x).numpy()
+        y = self._outputs(X)
         return y[:, 0] if self._y_1d else y
-

@@ -213,13 +213,15 @@ def tsk_from_data(x: torch.Tensor, y: torch.Tensor, *, rules: str = "grid", num_
                   num_rules: Optional[int] = None, rule_table=None, membership: str = "gaussian",
                   tnorm: str = "product", firing: str = "auto", order: int = 1, spread: bool = False,
                   batch_shape: Sequence[int] = (), cluster: str = "kmeans", seed: int = 0,
-                  standardize: bool = True, max_bytes: Optional[int] = None) -> TSK:
+                  standardize: bool = True, standardize_targets: bool = True,
+                  max_bytes: Optional[int] = None) -> TSK:
     """A TSK model initialised from data ``x``, ``y`` (consequents 0: train it next).
 
     ``rules="cluster"`` makes ``num_rules`` rules from ``cluster`` (``"kmeans"`` or
     ``"fcm"``) seeded with ``seed``; each of the ``batch_shape`` models gets its
     own draw. The grid and rule lists use ``num_labels`` evenly spaced labels.
-    ``standardize`` scales inputs and outputs to zero mean and unit deviation.
+    ``standardize`` scales inputs and (unless ``standardize_targets=False``, as for
+    class logits) outputs to zero mean and unit deviation.
     The dtype is ``x``'s (module docstring: NumPy input other than float32 becomes float64).
 
     Shape:
@@ -237,7 +239,8 @@ def tsk_from_data(x: torch.Tensor, y: torch.Tensor, *, rules: str = "grid", num_
     dtype_name = {v: k for k, v in _DTYPES.items()}[x.dtype]
     tiny = torch.finfo(x.dtype).eps
     xo, xs = (x.mean(0), x.std(0).clamp_min(tiny)) if standardize and x.shape[0] > 1 else (None, None)
-    yo, ys = (y2.mean(0), y2.std(0).clamp_min(tiny)) if standardize and x.shape[0] > 1 else (None, None)
+    scale_y = standardize and standardize_targets and x.shape[0] > 1
+    yo, ys = (y2.mean(0), y2.std(0).clamp_min(tiny)) if scale_y else (None, None)
     z = x if xo is None else (x - xo) / xs
     if rules == "cluster":
         if num_rules is None:

@@ -49,7 +49,7 @@ from ...errors import ConfigError
 from .guards import check_pass_memory, warn_zero_firing
 from .model import TSK
 
-__all__ = ["CHUNK_BYTES", "History", "PREMISE_STEPS", "check_batch_size", "check_ridge", "check_training_memory",
+__all__ = ["CHUNK_BYTES", "History", "LOSSES", "PREMISE_STEPS", "check_batch_size", "check_ridge", "check_training_memory",
            "fit_adam", "fit_hybrid", "jang_step_factor", "least_squares_", "models_per_chunk", "rmse"]
 
 #: Target size of the widest tensor of one group of models: 2 MiB, the L2 cache of one core of
@@ -67,6 +67,9 @@ class History:
 
     train_rmse: list = dataclasses.field(default_factory=list)
     val_rmse: list = dataclasses.field(default_factory=list)
+    train_loss: list = dataclasses.field(default_factory=list)
+    """Training loss of a ``loss="cross_entropy"`` fit (which records no RMSE)."""
+    val_loss: list = dataclasses.field(default_factory=list)
     wall_s: list = dataclasses.field(default_factory=list)
     no_rule_samples: list = dataclasses.field(default_factory=list)
     step_size: list = dataclasses.field(default_factory=list)
@@ -236,12 +239,26 @@ def _mse(out: torch.Tensor, yt: torch.Tensor) -> torch.Tensor:
     return (out - yt).square().mean(-1).mean(0)
 
 
-def _grouped_mse(groups: _Groups, x: torch.Tensor, yt: torch.Tensor, backward: bool) -> torch.Tensor:
-    """Each model's MSE ``(*batch_shape,)``, detached; with ``backward`` its gradient accumulated."""
+def _cross_entropy(out: torch.Tensor, yt: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of each model's logits, ``-(1/N) Σ_n Σ_k t_nk log softmax(out_n)_k``.
+
+    ``t`` is the one-hot class row times the sample's class weight (so the weights
+    scale each sample's term; they are not renormalised).
+    Shape: ``(N, *b, K), (N, *b, K) -> (*b,)``.
+    """
+    return -(yt * torch.log_softmax(out, -1)).sum(-1).mean(0)
+
+
+#: The losses of :func:`fit_adam`.
+LOSSES = {"mse": _mse, "cross_entropy": _cross_entropy}
+
+
+def _grouped_loss(groups: _Groups, x: torch.Tensor, yt: torch.Tensor, backward: bool, loss=_mse) -> torch.Tensor:
+    """Each model's loss (default MSE) ``(*batch_shape,)``, detached; with ``backward`` its gradient accumulated."""
     parts = []
     for s, e in groups:
         xs, ys = groups.data(x, yt, s, e)
-        err = _mse(groups.call("forward", xs, s, e), ys)
+        err = loss(groups.call("forward", xs, s, e), ys)
         if backward:
             err.sum().backward()
         parts.append(err.detach())
@@ -252,7 +269,7 @@ def rmse(model: TSK, x: torch.Tensor, y: torch.Tensor, *, models_per_chunk: Opti
     """Root mean squared error of each model. Shape: ``-> (*batch_shape,)``."""
     x, y = _inputs(model, x, y)
     with torch.no_grad():
-        return _grouped_mse(_Groups(model, x, models_per_chunk), x, _targets(model, x, y), False).sqrt()
+        return _grouped_loss(_Groups(model, x, models_per_chunk), x, _targets(model, x, y), False).sqrt()
 
 
 def _solve(A: torch.Tensor, Y: torch.Tensor, ridge: float) -> torch.Tensor:
@@ -379,10 +396,21 @@ class _JangStep:
             p.grad = None
 
 
-def _record(h: History, model, x, y, x_val, y_val, t0, no_rule, chunk, k=None) -> None:
-    h.train_rmse.append(rmse(model, x, y, models_per_chunk=chunk))
-    if x_val is not None:
-        h.val_rmse.append(rmse(model, x_val, y_val, models_per_chunk=chunk))
+def _loss(model: TSK, x, y, loss: str, chunk) -> torch.Tensor:
+    """Each model's ``loss`` (a :data:`LOSSES` key) on ``x``, ``y``. Shape: ``-> (*batch_shape,)``."""
+    with torch.no_grad():
+        return _grouped_loss(_Groups(model, x, chunk), x, _targets(model, x, y), False, LOSSES[loss])
+
+
+def _record(h: History, model, x, y, x_val, y_val, t0, no_rule, chunk, k=None, loss: str = "mse") -> None:
+    if loss == "mse":
+        h.train_rmse.append(rmse(model, x, y, models_per_chunk=chunk))
+        if x_val is not None:
+            h.val_rmse.append(rmse(model, x_val, y_val, models_per_chunk=chunk))
+    else:
+        h.train_loss.append(_loss(model, x, y, loss, chunk))
+        if x_val is not None:
+            h.val_loss.append(_loss(model, x_val, y_val, loss, chunk))
     h.wall_s.append(time.perf_counter() - t0)
     h.no_rule_samples.append(no_rule)
     if k is not None:
@@ -442,8 +470,12 @@ def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100,
              batch_size: Optional[int] = None, seed: int = 0, x_val: Optional[torch.Tensor] = None,
              y_val: Optional[torch.Tensor] = None, callback: Optional[Callable[[int, History], bool]] = None,
              log_every: int = 1, models_per_chunk: Optional[int] = None,
-             max_bytes: Optional[int] = None) -> History:
+             max_bytes: Optional[int] = None, loss: str = "mse") -> History:
     """Adam on every parameter (premises and consequents), full batch or mini-batches of ``batch_size``.
+
+    ``loss``: ``"mse"`` (each model's mean squared error; the history records RMSE) or
+    ``"cross_entropy"`` (the outputs are class logits and ``y`` holds one-hot rows,
+    optionally scaled by class weights; the history records the loss in ``train_loss``).
 
     The history is recorded every ``log_every`` epochs and after the last (0: only after the last).
     ``batch_size`` must be a positive integer (None: the full batch). Before any
@@ -455,6 +487,8 @@ def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100,
     """
     if epochs < 0:
         raise ConfigError(f"epochs must be >= 0, got {epochs}")
+    if loss not in LOSSES:
+        raise ConfigError(f"loss must be one of {sorted(LOSSES)}, got {loss!r}")
     x, y, x_val, y_val = _inputs(model, x, y, x_val, y_val)
     N = x.shape[0]
     bs = check_batch_size(batch_size, N)
@@ -471,13 +505,13 @@ def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100,
             idx = None if perm is None else perm[i:i + bs]
             xb, yb = (x, yt) if idx is None else (x[idx], yt[idx])
             opt.zero_grad()
-            _grouped_mse(groups, xb, yb, backward=True)
+            _grouped_loss(groups, xb, yb, True, LOSSES[loss])
             opt.step()
         last = epoch == epochs - 1
         if last or (log_every and (epoch + 1) % log_every == 0):
             with torch.no_grad():
                 no_rule = int(model.fire(x).no_rule.sum())
-            _record(h, model, x, y, x_val, y_val, t0, no_rule, groups.c)
+            _record(h, model, x, y, x_val, y_val, t0, no_rule, groups.c, loss=loss)
             if callback is not None and callback(epoch, h):
                 break
     if h.no_rule_samples:

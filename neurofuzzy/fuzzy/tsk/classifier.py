@@ -1,0 +1,114 @@
+"""``TSKClassifier``: a TSK / ANFIS classifier with scikit-learn's classifier contract.
+
+The model has one output per class, a logit ``z_k = Σ_j ĝ_j c_kj(x)`` (first-order
+consequents by default: every rule has a linear function of the inputs per class),
+and the class probabilities are ``softmax(z)``. Training is Adam on every parameter
+(premises and consequents) against the cross-entropy, each sample's term scaled
+by its class's weight (``class_weight``). It shares its settings, data handling and
+model construction with :class:`~neurofuzzy.fuzzy.tsk.estimator.TSKRegressor`
+(:class:`~neurofuzzy.fuzzy.tsk.estimator.TSKEstimatorBase`).
+
+Decisions: the inputs are standardised inside the model, the logits are not
+(no target scaling); the consequents start at 0 (uniform probabilities); binary
+problems have two logits too, and ``decision_function`` is then ``z_1 - z_0``
+(scikit-learn's convention: positive for ``classes_[1]``); there is no least-squares
+(hybrid) step, since the cross-entropy is not quadratic in the consequents.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.special import softmax
+from sklearn.base import ClassifierMixin
+from sklearn.preprocessing import LabelEncoder
+from sklearn.utils.class_weight import compute_class_weight
+from sklearn.utils.multiclass import check_classification_targets
+from sklearn.utils.validation import validate_data
+
+from ...errors import ConfigError
+from .estimator import _DT, TSKEstimatorBase, fit_seed
+from .training import fit_adam
+
+__all__ = ["TSKClassifier"]
+
+
+class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
+    """A TSK / ANFIS classifier: per-class logits from the rules, softmax, cross-entropy (module docstring).
+
+    Args:
+        rules: ``"cluster"`` (``n_rules`` rules by ``cluster``) or ``"grid"`` (``n_labels**d`` rules).
+        n_rules: rules of a cluster rule base; n_labels: labels per input of a grid.
+        membership: family name (:data:`neurofuzzy.fuzzy.tsk.init.DATA_FAMILIES`).
+        order: consequent order, 1 (a linear function of the inputs per class and rule) or 0.
+        tnorm: ``"product"``, ``"min"`` or ``"geometric"`` (HTSK); firing: ``"linear"``, ``"log"``, ``"auto"``.
+        epochs, lr: Adam's epochs and learning rate; batch_size: mini-batch size (None: full batch).
+        class_weight: None (all 1), ``"balanced"`` (``N / (K n_k)``) or ``{class: weight}``.
+        cluster: ``"kmeans"`` or ``"fcm"``.
+        random_state: seed of the cluster initialisation and mini-batches (as in ``TSKRegressor``).
+        dtype: ``"float64"`` or ``"float32"``.
+
+    Attributes:
+        classes_: the class labels, sorted; model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`
+        (``o = K`` logits); history_: its :class:`~neurofuzzy.fuzzy.tsk.History` (``train_loss``);
+        n_features_in_: ``d``.
+    """
+
+    def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, tnorm="product",
+                 firing="auto", epochs=100, lr=0.02, batch_size=None, class_weight=None, cluster="kmeans",
+                 random_state=0, dtype="float64"):
+        self.rules = rules
+        self.n_rules = n_rules
+        self.n_labels = n_labels
+        self.membership = membership
+        self.order = order
+        self.tnorm = tnorm
+        self.firing = firing
+        self.epochs = epochs
+        self.lr = lr
+        self.batch_size = batch_size
+        self.class_weight = class_weight
+        self.cluster = cluster
+        self.random_state = random_state
+        self.dtype = dtype
+
+    def fit(self, X, y):
+        self._check_settings()
+        X, y = validate_data(self, X, y, dtype=_DT[self.dtype][1])
+        check_classification_targets(y)
+        enc = LabelEncoder().fit(y)
+        self.classes_ = enc.classes_
+        K = len(self.classes_)
+        if K < 2:
+            raise ConfigError(f"TSKClassifier needs samples of at least 2 classes, got 1 class ({self.classes_[0]!r})")
+        codes = enc.transform(y)
+        try:
+            w = compute_class_weight(self.class_weight, classes=np.arange(K), y=codes) \
+                if not isinstance(self.class_weight, dict) else \
+                np.array([float(self.class_weight.get(c, 1.0)) for c in self.classes_])
+        except ValueError as exc:
+            raise ConfigError(f"class_weight must be None, 'balanced' or a dict {{class: weight}}: {exc}") from None
+        x = self._tensor(X)
+        target = torch.zeros(len(X), K, dtype=x.dtype)
+        target[torch.arange(len(X)), torch.from_numpy(codes)] = torch.as_tensor(w[codes], dtype=x.dtype)
+        seed = fit_seed(self.random_state)
+        self.model_ = self._build(x, target, seed, standardize_targets=False)
+        self.history_ = fit_adam(self.model_, x, target, epochs=int(self.epochs), lr=float(self.lr),
+                                 batch_size=self.batch_size, seed=seed, loss="cross_entropy")
+        return self
+
+    def decision_function(self, X):
+        """Class logits ``(N, K)``; for two classes ``z_1 - z_0``, shape ``(N,)``."""
+        z = self._outputs(X)
+        return z[:, 1] - z[:, 0] if z.shape[1] == 2 else z
+
+    def predict_proba(self, X):
+        """``softmax`` of the logits. Shape: ``(N, K)``, rows summing to 1."""
+        return softmax(self._outputs(X), axis=1)
+
+    def predict_log_proba(self, X):
+        z = self._outputs(X)
+        return z - np.logaddexp.reduce(z, axis=1, keepdims=True)
+
+    def predict(self, X):
+        z = self._outputs(X)
+        return self.classes_[np.argmax(z, axis=1)]
