@@ -22,7 +22,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".fuzzy.layers": ("DefuzzificationLayer", "Implication", "ImplicationLayer", "InputLayer", "LayerInput",
                       "RuleMatchingLayer"),
     ".fuzzy.tsk": ("TSK", "Antecedent", "ClusterRules", "Consequent", "GridRules", "RuleList", "TSKConfig",
-                   "fit_adam", "fit_hybrid", "load_model", "rules_as_text", "save_model", "tsk_from_data"),
+                   "fit_adam", "fit_hybrid", "load_fis", "load_model", "rules_as_text", "save_fis", "save_model",
+                   "tsk_from_data"),
     ".fuzzy.tsk.estimator": ("TSKRegressor",),
     ".fuzzy.tsk.classifier": ("TSKClassifier",),
     ".control.baselines": ("BASELINES", "ComputedTorqueController", "ControllerBank", "PDController",
@@ -40,8 +41,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".sim.control_step": ("ControlStep",),
     ".sim.trajectories": ("TRAJECTORIES", "PaperTrajectory", "QuinticTrajectory", "Reference", "SinusoidTrajectory"),
 }
-#: Modules re-exported by name (``neurofuzzy.functional``, ``neurofuzzy.datasets``).
-_MODULES = {"functional": ".fuzzy.functional", "datasets": ".datasets"}
+#: Modules re-exported by name (``neurofuzzy.functional``, ``neurofuzzy.datasets``, ``neurofuzzy.tsk``).
+_MODULES = {"functional": ".fuzzy.functional", "datasets": ".datasets", "tsk": ".fuzzy.tsk"}
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 
 __all__ = sorted([*_WHERE, *_MODULES, "__version__"])

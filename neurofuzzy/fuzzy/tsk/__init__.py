@@ -4,7 +4,8 @@
 - rule bases (:mod:`.rules`), firing in the linear or log domain (:mod:`.antecedent`),
   consequents (:mod:`.consequents`), the model (:mod:`.model`), data initialisation
   (:mod:`.init`, :mod:`.clustering`), training (:mod:`.training`), guards
-  (:mod:`.guards`), interpretability (:mod:`.interpret`), save/load (:mod:`.io`);
+  (:mod:`.guards`), interpretability (:mod:`.interpret`), save/load (:mod:`.io`), MATLAB
+  ``.fis`` files (:mod:`.fis`);
 - the scikit-learn estimators ``TSKRegressor`` (:mod:`.estimator`) and ``TSKClassifier``
   (:mod:`.classifier`), which need scikit-learn, loaded on first access.
 
@@ -14,6 +15,7 @@ Shape symbols: ``N`` samples, ``d`` inputs, ``L`` labels, ``R`` rules, ``o`` out
 from .antecedent import Antecedent, Firing
 from .clustering import fuzzy_cmeans, kmeans
 from .consequents import Consequent
+from .fis import load_fis, save_fis
 from .guards import RuleBaseTooLargeError, ZeroFiringWarning, check_rule_memory
 from .interpret import (
     controller_rules_as_text,
@@ -36,10 +38,11 @@ from .training import (
 
 __all__ = [
     "Antecedent", "ClusterRules", "Consequent", "Firing", "GridRules", "History", "RuleBaseTooLargeError",
-    "RuleList", "TSK", "TSKClassifier", "TSKConfig", "TSKRegressor", "ZeroFiringWarning", "build_tsk", "check_rule_memory",
+    "RuleList", "TSK", "TSKClassifier", "TSKConfig", "TSKRegressor", "ZeroFiringWarning", "build_tsk",
+    "check_rule_memory",
     "controller_rules_as_text", "fit_adam", "fit_hybrid", "fuzzy_cmeans", "jang_step_factor", "kmeans",
-    "least_squares_", "load_model", "models_per_chunk", "plot_memberships", "plot_surface", "rmse",
-    "rules_as_text", "save_model", "tsk_from_data",
+    "least_squares_", "load_fis", "load_model", "models_per_chunk", "plot_memberships", "plot_surface", "rmse",
+    "rules_as_text", "save_fis", "save_model", "tsk_from_data",
 ]
 
 

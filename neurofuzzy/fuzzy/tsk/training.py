@@ -49,8 +49,9 @@ from ...errors import ConfigError
 from .guards import check_pass_memory, warn_zero_firing
 from .model import TSK
 
-__all__ = ["CHUNK_BYTES", "History", "LOSSES", "PREMISE_STEPS", "check_batch_size", "check_ridge", "check_training_memory",
-           "fit_adam", "fit_hybrid", "jang_step_factor", "least_squares_", "models_per_chunk", "rmse"]
+__all__ = ["CHUNK_BYTES", "History", "LOSSES", "PREMISE_STEPS", "check_batch_size", "check_ridge",
+           "check_training_memory", "fit_adam", "fit_hybrid", "jang_step_factor", "least_squares_",
+           "models_per_chunk", "rmse"]
 
 #: Target size of the widest tensor of one group of models: 2 MiB, the L2 cache of one core of
 #: the 2-core development VM. One Friedman model (d = 10, 20 cluster rules, N = 1000, float64)
