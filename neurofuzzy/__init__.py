@@ -16,7 +16,7 @@ from ._version import __version__
 _EXPORTS: dict[str, tuple[str, ...]] = {
     ".errors": ("CheckpointError", "ConfigError", "EngineFallbackWarning", "InfeasibleAttenuationError",
                 "NeurofuzzyError", "NeurofuzzyWarning", "NonFiniteError", "RuleBaseTooLargeError", "ShapeError",
-                "SingularGainError", "SweepError", "ZeroFiringWarning"),
+                "SingularGainError", "SweepError", "ZeroFiringWarning", "OverparameterizedWarning"),
     ".fuzzy.membership": ("MEMBERSHIPS", "Gaussian", "GeneralizedBell", "LabelSet", "PartitionBell", "PiShaped",
                           "Sigmoid", "SShaped", "Trapezoidal", "Triangular", "ZShaped", "paper_labels"),
     ".fuzzy.layers": ("DefuzzificationLayer", "Implication", "ImplicationLayer", "InputLayer", "LayerInput",

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 __all__ = ["NeurofuzzyError", "NeurofuzzyWarning", "ShapeError", "NonFiniteError", "SingularGainError", "ConfigError",
            "CheckpointError", "RuleBaseTooLargeError", "InfeasibleAttenuationError", "SweepError",
-           "EngineFallbackWarning", "ZeroFiringWarning"]
+           "EngineFallbackWarning", "OverparameterizedWarning", "ZeroFiringWarning"]
 
 
 class NeurofuzzyError(Exception):
@@ -84,3 +84,7 @@ class EngineFallbackWarning(NeurofuzzyWarning):
 
 class ZeroFiringWarning(NeurofuzzyWarning):
     """Some samples fire no rule: their normalised output and gradient are 0."""
+
+
+class OverparameterizedWarning(NeurofuzzyWarning):
+    """A model has more free parameters than training samples: it can interpolate them."""

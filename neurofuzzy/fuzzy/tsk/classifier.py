@@ -46,16 +46,18 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
         cluster: ``"kmeans"`` or ``"fcm"``.
         random_state: seed of the cluster initialisation and mini-batches (as in ``TSKRegressor``).
         dtype: ``"float64"`` or ``"float32"``.
+        n_iter_no_change, validation_fraction, tol: early stopping on the held-out cross-entropy
+            (:mod:`~neurofuzzy.fuzzy.tsk.estimator`; off by default).
 
     Attributes:
         classes_: the class labels, sorted; model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`
         (``o = K`` logits); history_: its :class:`~neurofuzzy.fuzzy.tsk.History` (``train_loss``);
-        n_features_in_: ``d``.
+        n_iter_: epochs run; n_features_in_: ``d``.
     """
 
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, tnorm="product",
                  firing="auto", epochs=100, lr=0.02, batch_size=None, class_weight=None, cluster="kmeans",
-                 random_state=0, dtype="float64"):
+                 random_state=0, dtype="float64", n_iter_no_change=None, validation_fraction=0.1, tol=1e-4):
         self.rules = rules
         self.n_rules = n_rules
         self.n_labels = n_labels
@@ -70,6 +72,9 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
         self.cluster = cluster
         self.random_state = random_state
         self.dtype = dtype
+        self.n_iter_no_change = n_iter_no_change
+        self.validation_fraction = validation_fraction
+        self.tol = tol
 
     def fit(self, X, y):
         self._check_settings()
@@ -91,9 +96,12 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
         target = torch.zeros(len(X), K, dtype=x.dtype)
         target[torch.arange(len(X)), torch.from_numpy(codes)] = torch.as_tensor(w[codes], dtype=x.dtype)
         seed = fit_seed(self.random_state)
+        x, target, xv, tv = self._split(x, target, seed)
         self.model_ = self._build(x, target, seed, standardize_targets=False)
         self.history_ = fit_adam(self.model_, x, target, epochs=int(self.epochs), lr=float(self.lr),
-                                 batch_size=self.batch_size, seed=seed, loss="cross_entropy")
+                                 batch_size=self.batch_size, seed=seed, loss="cross_entropy", x_val=xv, y_val=tv,
+                                 callback=self._stopper())
+        self.n_iter_ = len(self.history_.train_loss)
         return self
 
     def decision_function(self, X):

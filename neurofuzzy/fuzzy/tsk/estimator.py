@@ -12,8 +12,19 @@ Decisions: inputs and targets are standardised inside the model (labels live
 on standardised inputs); the rule count of cluster rules is capped at the
 number of samples; ``y`` of shape ``(N,)`` predicts ``(N,)``, ``(N, o)``
 predicts ``(N, o)``; ``random_state`` follows scikit-learn (:func:`fit_seed`).
+
+Early stopping (both estimators), as in scikit-learn's gradient boosting: off by
+default (``n_iter_no_change=None``); with ``n_iter_no_change=n`` a seeded random
+``validation_fraction`` of the samples is held out (the model is built and trained
+on the rest), its score (RMSE, or the classifier's cross-entropy) is taken every
+epoch, and training stops once it has not improved by ``tol`` for ``n`` epochs;
+the parameters of the best epoch are restored (for hybrid learning, its premises,
+then the final least-squares solve). ``n_iter_`` is the number of epochs run.
 """
 from __future__ import annotations
+
+import copy
+import math
 
 import numpy as np
 import torch
@@ -59,7 +70,8 @@ class TSKEstimatorBase(BaseEstimator):
     Subclasses store their parameters in ``__init__`` (scikit-learn's contract) and
     define ``fit``; the parameters read here are ``rules``, ``n_rules``, ``n_labels``,
     ``membership``, ``order``, ``tnorm``, ``firing``, ``cluster``, ``dtype``,
-    ``ridge``, ``batch_size`` and ``random_state``, and ``spread`` where present.
+    ``ridge``, ``batch_size``, ``random_state``, ``n_iter_no_change``,
+    ``validation_fraction`` and ``tol``, and ``spread`` where present.
     """
 
     def _check_settings(self) -> None:
@@ -67,6 +79,40 @@ class TSKEstimatorBase(BaseEstimator):
             raise ConfigError(f"dtype must be one of {sorted(_DT)}, got {self.dtype!r}")
         check_ridge(getattr(self, "ridge", 0.0))
         check_batch_size(self.batch_size, 1)
+
+    def _split(self, x: torch.Tensor, t: torch.Tensor, seed: int):
+        """``(x_fit, t_fit, x_val, t_val)``: the seeded hold-out of early stopping (``None`` parts when off)."""
+        n, frac = self.n_iter_no_change, self.validation_fraction
+        if n is None:
+            return x, t, None, None
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ConfigError(f"n_iter_no_change must be None or a positive integer, got {n!r}")
+        if not 0.0 < float(frac) < 1.0:
+            raise ConfigError(f"validation_fraction must be in (0, 1), got {frac!r}")
+        n_val = max(1, int(round(float(frac) * len(x))))
+        if len(x) - n_val < 2:
+            raise ConfigError(f"early stopping holds out {n_val} of {len(x)} samples, leaving fewer than 2 to fit")
+        perm = torch.randperm(len(x), generator=torch.Generator().manual_seed(seed))
+        return x[perm[n_val:]], t[perm[n_val:]], x[perm[:n_val]], t[perm[:n_val]]
+
+    def _stopper(self):
+        """The fit callback of early stopping (module docstring), or None when it is off."""
+        if self.n_iter_no_change is None:
+            return None
+        best = {"score": math.inf, "state": None, "since": 0}
+
+        def callback(epoch, h) -> bool:
+            score = float((h.val_rmse or h.val_loss)[-1])
+            if score < best["score"] - float(self.tol):
+                best.update(score=score, since=0, state=copy.deepcopy(self.model_.state_dict()))
+            else:
+                best["since"] += 1
+            if best["since"] >= int(self.n_iter_no_change):
+                self.model_.load_state_dict(best["state"])
+                return True
+            return False
+
+        return callback
 
     def _tensor(self, X) -> torch.Tensor:
         return torch.tensor(np.asarray(X), dtype=_DT[self.dtype][0])  # a copy: X may be read-only
@@ -104,19 +150,22 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
             (Jang's normalised steepest descent with his step-size rules, initial step ``lr``; the
             original ANFIS); only with ``method="hybrid"``.
         epochs, lr: training length and Adam's learning rate; batch_size: Adam mini-batch (None: full).
-        ridge: least-squares regularisation (finite, ``>= 0``); cluster: ``"kmeans"`` or ``"fcm"``.
+        ridge: least-squares regularisation (finite, ``>= 0``), or ``"gcv"`` (chosen per solve by generalised
+            cross-validation, :mod:`~neurofuzzy.fuzzy.tsk.ridge`); cluster: ``"kmeans"`` or ``"fcm"``.
         random_state: seed of the cluster initialisation and mini-batches: None, an int, a
             ``numpy.random.RandomState`` or ``Generator`` (:func:`fit_seed`).
         dtype: ``"float64"`` or ``"float32"``.
+        n_iter_no_change, validation_fraction, tol: early stopping (module docstring; off by default).
 
     Attributes:
         model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`; history_: its :class:`~neurofuzzy.fuzzy.tsk.History`;
-        n_features_in_: ``d``.
+        n_iter_: epochs run; n_features_in_: ``d``.
     """
 
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, spread=False,
                  tnorm="product", firing="auto", method="hybrid", epochs=100, lr=0.01, batch_size=None,
-                 ridge=1e-9, cluster="kmeans", random_state=0, dtype="float64", premise="adam"):
+                 ridge=1e-9, cluster="kmeans", random_state=0, dtype="float64", premise="adam",
+                 n_iter_no_change=None, validation_fraction=0.1, tol=1e-4):
         self.rules = rules
         self.n_rules = n_rules
         self.n_labels = n_labels
@@ -134,6 +183,9 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         self.cluster = cluster
         self.random_state = random_state
         self.dtype = dtype
+        self.n_iter_no_change = n_iter_no_change
+        self.validation_fraction = validation_fraction
+        self.tol = tol
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -152,16 +204,16 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
                               f"parameter with Adam)")
         X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=_DT[self.dtype][1])
         self._y_1d = y.ndim == 1
-        x = self._tensor(X)
-        yt = self._tensor(y).reshape(len(X), -1)
         seed = fit_seed(self.random_state)
+        x, yt, xv, yv = self._split(self._tensor(X), self._tensor(y).reshape(len(X), -1), seed)
         self.model_ = self._build(x, yt, seed)
+        kw = {"epochs": int(self.epochs), "lr": float(self.lr), "x_val": xv, "y_val": yv, "callback": self._stopper()}
         if self.method == "hybrid":
-            self.history_ = fit_hybrid(self.model_, x, yt, epochs=int(self.epochs), lr=float(self.lr),
-                                       premise=self.premise, ridge=float(self.ridge))
+            self.history_ = fit_hybrid(self.model_, x, yt, premise=self.premise, ridge=check_ridge(self.ridge), **kw)
+            self.n_iter_ = len(self.history_.train_rmse) - 1
         else:
-            self.history_ = fit_adam(self.model_, x, yt, epochs=int(self.epochs), lr=float(self.lr),
-                                     batch_size=self.batch_size, seed=seed)
+            self.history_ = fit_adam(self.model_, x, yt, batch_size=self.batch_size, seed=seed, **kw)
+            self.n_iter_ = len(self.history_.train_rmse)
         return self
 
     def predict(self, X):

@@ -13,6 +13,10 @@ after the parameters fit.
 Zero firing: where every rule's matching degree is 0 (or below the dtype's
 smallest normal number) a normalised TSK output and its gradient are silently
 0. :func:`warn_zero_firing` turns the count into a :class:`ZeroFiringWarning`.
+
+Parameters against samples: a model with more free parameters than training
+samples (a 3**6 grid of first-order rules has 5,103 consequent coefficients) can
+interpolate them and generalise poorly; :func:`warn_overparameterized` says so.
 """
 from __future__ import annotations
 
@@ -22,10 +26,10 @@ from typing import Sequence
 
 import torch
 
-from ...errors import RuleBaseTooLargeError, ZeroFiringWarning
+from ...errors import OverparameterizedWarning, RuleBaseTooLargeError, ZeroFiringWarning
 
-__all__ = ["DEFAULT_MAX_BYTES", "RuleBaseTooLargeError", "ZeroFiringWarning", "check_pass_memory",
-           "check_rule_memory", "warn_zero_firing"]
+__all__ = ["DEFAULT_MAX_BYTES", "OverparameterizedWarning", "RuleBaseTooLargeError", "ZeroFiringWarning",
+           "check_pass_memory", "check_rule_memory", "warn_overparameterized", "warn_zero_firing"]
 
 #: Default limit of :func:`check_rule_memory`: 2 GiB.
 DEFAULT_MAX_BYTES = 2 * 1024 ** 3
@@ -87,3 +91,13 @@ def warn_zero_firing(count: int, total: int, dtype: torch.dtype, stacklevel: int
             f"{count} of {total} samples fire no rule (total firing <= {torch.finfo(dtype).tiny:.3g} in "
             f"{dtype}): their normalised output and gradient are 0; use firing='log' (or 'auto'), wider "
             f"labels, or cluster rules", ZeroFiringWarning, stacklevel=stacklevel)
+
+
+def warn_overparameterized(num_params: int, n_samples: int, num_rules: int, stacklevel: int = 3) -> None:
+    """Warn (:class:`OverparameterizedWarning`) when one model's ``num_params`` exceed the ``n_samples``."""
+    if num_params > n_samples:
+        warnings.warn(
+            f"{num_params} parameters per model ({num_rules} rules) for {n_samples} training samples: the model "
+            f"can interpolate the data and generalise poorly; use fewer rules (rules='cluster' with fewer rules, "
+            f"or fewer labels), a larger ridge, or early stopping on a validation split (n_iter_no_change)",
+            OverparameterizedWarning, stacklevel=stacklevel)

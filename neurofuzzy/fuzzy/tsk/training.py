@@ -46,8 +46,9 @@ from torch import nn
 from torch.func import functional_call
 
 from ...errors import ConfigError
-from .guards import check_pass_memory, warn_zero_firing
+from .guards import check_pass_memory, warn_overparameterized, warn_zero_firing
 from .model import TSK
+from .ridge import gcv_solve
 
 __all__ = ["CHUNK_BYTES", "History", "LOSSES", "PREMISE_STEPS", "check_batch_size", "check_ridge",
            "check_training_memory", "fit_adam", "fit_hybrid", "jang_step_factor", "least_squares_",
@@ -143,6 +144,13 @@ def check_training_memory(model: TSK, n_samples: int, models: int, *, least_squa
                              advice=advice, max_bytes=limit)
 
 
+def _warn_size(model: TSK, n_samples: int) -> None:
+    """:func:`~neurofuzzy.fuzzy.tsk.guards.warn_overparameterized` with one model's parameter count."""
+    per = max(1, math.prod(model.batch_shape))
+    warn_overparameterized(sum(p.numel() for p in model.parameters()) // per, n_samples, model.num_rules,
+                           stacklevel=4)
+
+
 def check_batch_size(batch_size, n_samples: int) -> int:
     """``batch_size`` as an int (None: ``n_samples``), refused unless a positive integer."""
     if batch_size is None:
@@ -156,14 +164,16 @@ def check_batch_size(batch_size, n_samples: int) -> int:
     return bs
 
 
-def check_ridge(ridge) -> float:
-    """``ridge`` as a float, refused unless finite and ``>= 0``."""
+def check_ridge(ridge):
+    """``ridge`` as a float, refused unless finite and ``>= 0``; or ``"gcv"`` (:mod:`.ridge`)."""
+    if ridge == "gcv":
+        return ridge
     try:
         r = float(ridge)
     except (TypeError, ValueError):
-        raise ConfigError(f"ridge must be a finite number >= 0, got {ridge!r}") from None
+        raise ConfigError(f"ridge must be a finite number >= 0 or 'gcv', got {ridge!r}") from None
     if not math.isfinite(r) or r < 0:
-        raise ConfigError(f"ridge must be a finite number >= 0 (the least-squares penalty), got {ridge!r}")
+        raise ConfigError(f"ridge must be a finite number >= 0 (the least-squares penalty) or 'gcv', got {ridge!r}")
     return r
 
 
@@ -273,8 +283,13 @@ def rmse(model: TSK, x: torch.Tensor, y: torch.Tensor, *, models_per_chunk: Opti
         return _grouped_loss(_Groups(model, x, models_per_chunk), x, _targets(model, x, y), False).sqrt()
 
 
-def _solve(A: torch.Tensor, Y: torch.Tensor, ridge: float) -> torch.Tensor:
-    """``argmin |A c - Y|² + ridge |c|²``. Shape: ``A (*, N, P), Y (*, N, o) -> (*, P, o)``."""
+def _solve(A: torch.Tensor, Y: torch.Tensor, ridge) -> torch.Tensor:
+    """``argmin |A c - Y|² + ridge |c|²`` (``ridge="gcv"``: :func:`.ridge.gcv_solve`).
+
+    Shape: ``A (*, N, P), Y (*, N, o) -> (*, P, o)``.
+    """
+    if ridge == "gcv":
+        return gcv_solve(A, Y)[0]
     P = A.shape[-1]
     eye = torch.eye(P, dtype=A.dtype, device=A.device)
     At = A.mT
@@ -319,7 +334,9 @@ def least_squares_(model: TSK, x: torch.Tensor, y: torch.Tensor, ridge: float = 
     (rank-deficient without ridge), by LAPACK's SVD-based ``gelsd``. The models
     of a batch are solved in groups (module docstring). Returns the number of
     samples that fire no rule (summed over models). ``ridge`` must be finite and
-    ``>= 0``; the sizes are checked first (:func:`check_training_memory`).
+    ``>= 0``, or ``"gcv"``: each model's penalty chosen by generalised
+    cross-validation at every solve (:mod:`~neurofuzzy.fuzzy.tsk.ridge`, one SVD);
+    the sizes are checked first (:func:`check_training_memory`).
     """
     ridge = check_ridge(ridge)
     x, y = _inputs(model, x, y)
@@ -429,7 +446,9 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
     The history is recorded every ``log_every`` epochs (0: only after the last
     one; the callback runs when a record is made) and after the final solve.
     Before any pass, the sizes of the design matrix and normal equations are
-    checked against ``max_bytes`` (:func:`check_training_memory`).
+    checked against ``max_bytes`` (:func:`check_training_memory`), and an
+    :class:`~neurofuzzy.errors.OverparameterizedWarning` is issued where one model
+    has more parameters than samples.
 
     Shape: x ``(N, d)``; y ``(N,)``, ``(N, o)`` or ``(N, *batch, o)``.
     """
@@ -442,6 +461,7 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
     groups = _Groups(model, x, models_per_chunk)
     for n in (x.shape[0],) if x_val is None else (x.shape[0], x_val.shape[0]):
         check_training_memory(model, n, groups.c, least_squares=True, max_bytes=max_bytes)
+    _warn_size(model, x.shape[0])
     yts = _scaled_targets(model, x, y)
     params = model.premise_parameters()
     opt = torch.optim.Adam(params, lr=lr) if premise == "adam" else \
@@ -481,7 +501,8 @@ def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100,
     The history is recorded every ``log_every`` epochs and after the last (0: only after the last).
     ``batch_size`` must be a positive integer (None: the full batch). Before any
     pass the sizes of one pass over all ``N`` samples (the recorded training RMSE)
-    are checked against ``max_bytes`` (:func:`check_training_memory`).
+    are checked against ``max_bytes`` (:func:`check_training_memory`); more
+    parameters per model than samples warns (``OverparameterizedWarning``).
 
     Mini-batches are drawn by a generator seeded with ``seed`` (the same
     permutation for every model of the batch).
@@ -496,6 +517,7 @@ def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100,
     groups = _Groups(model, x[:bs], models_per_chunk)
     for n in (N,) if x_val is None else (N, x_val.shape[0]):
         check_training_memory(model, n, groups.c, least_squares=False, max_bytes=max_bytes)
+    _warn_size(model, N)
     yt = _targets(model, x, y)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(int(seed))
