@@ -49,7 +49,7 @@ def test_jangs_premise_step_is_the_toolkits_and_records_its_step_size():
     from neurofuzzy.fuzzy.tsk import fit_hybrid, tsk_from_data
 
     X, y = make_friedman1(120, n_features=5, random_state=2)
-    est = TSKRegressor(n_rules=4, epochs=8, lr=0.05, premise="jang").fit(X, y)
+    est = TSKRegressor(n_rules=4, epochs=8, lr=0.05, premise="jang", ridge=1e-9).fit(X, y)
     x, yt = torch.tensor(X), torch.tensor(y).reshape(-1, 1)
     model = tsk_from_data(x, yt, rules="cluster", num_rules=4, membership="gaussian", tnorm="product",
                           firing="auto", order=1, spread=False, cluster="kmeans", seed=0)
@@ -57,7 +57,7 @@ def test_jangs_premise_step_is_the_toolkits_and_records_its_step_size():
     with torch.no_grad():
         assert torch.equal(est.model_(x), model(x))
     assert len(est.history_.step_size) == len(hist.step_size) > 0
-    adam = TSKRegressor(n_rules=4, epochs=8, lr=0.05).fit(X, y)
+    adam = TSKRegressor(n_rules=4, epochs=8, lr=0.05, ridge=1e-9).fit(X, y)
     assert not np.array_equal(adam.predict(X), est.predict(X))
 
 
@@ -67,6 +67,24 @@ def test_bad_premise_settings_are_refused_with_what_is_allowed(kw, what):
     X, y = make_friedman1(40, n_features=5, random_state=0)
     with pytest.raises(neurofuzzy.ConfigError, match=what):
         TSKRegressor(n_rules=3, epochs=2, **kw).fit(X, y)
+
+
+def test_the_default_penalty_is_chosen_by_gcv():
+    """ridge defaults to "gcv": the fit equals fit_hybrid(..., ridge="gcv") from the same initial model,
+    and differs from a fixed near-zero penalty."""
+    import torch
+
+    from neurofuzzy.fuzzy.tsk import fit_hybrid, tsk_from_data
+
+    X, y = make_friedman1(150, n_features=5, noise=1.0, random_state=3)
+    est = TSKRegressor(n_rules=6, epochs=4).fit(X, y)
+    assert est.get_params()["ridge"] == "gcv"
+    x, yt = torch.tensor(X), torch.tensor(y).reshape(-1, 1)
+    model = tsk_from_data(x, yt, rules="cluster", num_rules=6, seed=0)
+    fit_hybrid(model, x, yt, epochs=4, ridge="gcv")
+    with torch.no_grad():
+        assert torch.equal(est.model_(x), model(x))
+    assert not np.array_equal(TSKRegressor(n_rules=6, epochs=4, ridge=1e-9).fit(X, y).predict(X), est.predict(X))
 
 
 def test_random_state_takes_what_scikit_learn_takes():

@@ -5,7 +5,8 @@
   consequents (:mod:`.consequents`), the model (:mod:`.model`), data initialisation
   (:mod:`.init`, :mod:`.clustering`), training (:mod:`.training`), guards
   (:mod:`.guards`), interpretability (:mod:`.interpret`), save/load (:mod:`.io`), MATLAB
-  ``.fis`` files (:mod:`.fis`);
+  ``.fis`` files (:mod:`.fis`), the GCV penalty (:mod:`.ridge`), online least squares
+  (:mod:`.online`);
 - the scikit-learn estimators ``TSKRegressor`` (:mod:`.estimator`) and ``TSKClassifier``
   (:mod:`.classifier`), which need scikit-learn, loaded on first access.
 
@@ -25,6 +26,7 @@ from .interpret import (
 )
 from .io import load_model, save_model
 from .model import TSK, TSKConfig, build_tsk, tsk_from_data
+from .online import RecursiveLeastSquares
 from .rules import ClusterRules, GridRules, RuleList
 from .training import (
     History,
@@ -37,12 +39,11 @@ from .training import (
 )
 
 __all__ = [
-    "Antecedent", "ClusterRules", "Consequent", "Firing", "GridRules", "History", "RuleBaseTooLargeError",
-    "RuleList", "TSK", "TSKClassifier", "TSKConfig", "TSKRegressor", "ZeroFiringWarning", "build_tsk",
-    "check_rule_memory",
-    "controller_rules_as_text", "fit_adam", "fit_hybrid", "fuzzy_cmeans", "jang_step_factor", "kmeans",
-    "least_squares_", "load_fis", "load_model", "models_per_chunk", "plot_memberships", "plot_surface", "rmse",
-    "rules_as_text", "save_fis", "save_model", "tsk_from_data",
+    "Antecedent", "ClusterRules", "Consequent", "Firing", "GridRules", "History", "RecursiveLeastSquares",
+    "RuleBaseTooLargeError", "RuleList", "TSK", "TSKClassifier", "TSKConfig", "TSKRegressor", "ZeroFiringWarning",
+    "build_tsk", "check_rule_memory", "controller_rules_as_text", "fit_adam", "fit_hybrid", "fuzzy_cmeans",
+    "jang_step_factor", "kmeans", "least_squares_", "load_fis", "load_model", "models_per_chunk",
+    "plot_memberships", "plot_surface", "rmse", "rules_as_text", "save_fis", "save_model", "tsk_from_data",
 ]
 
 

@@ -9,7 +9,9 @@ works in ``Pipeline``, ``GridSearchCV`` and ``clone``, and it passes
 raises an ``ImportError`` that says so.
 
 Decisions: inputs and targets are standardised inside the model (labels live
-on standardised inputs); the rule count of cluster rules is capped at the
+on standardised inputs); the regressor's consequent penalty is chosen by
+generalised cross-validation unless ``ridge`` is given (the toolkit's functions
+keep a fixed 1e-9); the rule count of cluster rules is capped at the
 number of samples; ``y`` of shape ``(N,)`` predicts ``(N,)``, ``(N, o)``
 predicts ``(N, o)``; ``random_state`` follows scikit-learn (:func:`fit_seed`).
 
@@ -39,6 +41,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without scikit-l
 from ...errors import ConfigError
 from .guards import warn_zero_firing
 from .model import tsk_from_data
+from .online import RecursiveLeastSquares
 from .training import PREMISE_STEPS, check_batch_size, check_ridge, fit_adam, fit_hybrid
 
 __all__ = ["TSKRegressor", "fit_seed"]
@@ -150,12 +153,14 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
             (Jang's normalised steepest descent with his step-size rules, initial step ``lr``; the
             original ANFIS); only with ``method="hybrid"``.
         epochs, lr: training length and Adam's learning rate; batch_size: Adam mini-batch (None: full).
-        ridge: least-squares regularisation (finite, ``>= 0``), or ``"gcv"`` (chosen per solve by generalised
-            cross-validation, :mod:`~neurofuzzy.fuzzy.tsk.ridge`); cluster: ``"kmeans"`` or ``"fcm"``.
+        ridge: least-squares regularisation (finite, ``>= 0``), or ``"gcv"`` (the default: chosen per solve by
+            generalised cross-validation, :mod:`~neurofuzzy.fuzzy.tsk.ridge`; about twice the cost of a fixed
+            penalty); cluster: ``"kmeans"`` or ``"fcm"``.
         random_state: seed of the cluster initialisation and mini-batches: None, an int, a
             ``numpy.random.RandomState`` or ``Generator`` (:func:`fit_seed`).
         dtype: ``"float64"`` or ``"float32"``.
         n_iter_no_change, validation_fraction, tol: early stopping (module docstring; off by default).
+        forgetting: ``partial_fit``'s recursive least-squares forgetting factor in ``(0, 1]``.
 
     Attributes:
         model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`; history_: its :class:`~neurofuzzy.fuzzy.tsk.History`;
@@ -164,8 +169,8 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
 
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, spread=False,
                  tnorm="product", firing="auto", method="hybrid", epochs=100, lr=0.01, batch_size=None,
-                 ridge=1e-9, cluster="kmeans", random_state=0, dtype="float64", premise="adam",
-                 n_iter_no_change=None, validation_fraction=0.1, tol=1e-4):
+                 ridge="gcv", cluster="kmeans", random_state=0, dtype="float64", premise="adam",
+                 n_iter_no_change=None, validation_fraction=0.1, tol=1e-4, forgetting=1.0):
         self.rules = rules
         self.n_rules = n_rules
         self.n_labels = n_labels
@@ -186,6 +191,7 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         self.n_iter_no_change = n_iter_no_change
         self.validation_fraction = validation_fraction
         self.tol = tol
+        self.forgetting = forgetting
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -214,6 +220,33 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         else:
             self.history_ = fit_adam(self.model_, x, yt, batch_size=self.batch_size, seed=seed, **kw)
             self.n_iter_ = len(self.history_.train_rmse)
+        return self
+
+    def partial_fit(self, X, y):
+        """Online learning: update the consequents by recursive least squares on this batch.
+
+        The first call (or the first after ``fit``) starts the estimator: without a fitted
+        model it builds one from this batch (labels, standardisation, as ``fit`` does) and
+        then fits its consequents; after ``fit`` it continues from the trained premises. The
+        premises stay fixed; the consequents minimise the forgetting-weighted squared error
+        over every batch seen since (:class:`~neurofuzzy.fuzzy.tsk.online.RecursiveLeastSquares`,
+        initial information ``ridge`` or 1e-9 where ``ridge`` is 0 or ``"gcv"``). With
+        ``forgetting=1`` this is the batch least squares of everything seen.
+        """
+        self._check_settings()
+        started = hasattr(self, "model_")
+        X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=_DT[self.dtype][1],
+                             reset=not started)
+        x, yt = self._tensor(X), self._tensor(y).reshape(len(X), -1)
+        if not started:
+            self._y_1d = y.ndim == 1
+            self.model_ = self._build(x, yt, fit_seed(self.random_state))
+        if yt.shape[1] != self.model_.o:
+            raise ConfigError(f"partial_fit got {yt.shape[1]} outputs, the model has {self.model_.o}")
+        if getattr(self, "rls_", None) is None or self.rls_.model is not self.model_:
+            delta = self.ridge if not isinstance(self.ridge, str) and float(self.ridge) > 0 else 1e-9
+            self.rls_ = RecursiveLeastSquares(self.model_, forgetting=self.forgetting, ridge=delta)
+        self.rls_.update_(x, yt)
         return self
 
     def predict(self, X):

@@ -52,7 +52,7 @@ from .ridge import gcv_solve
 
 __all__ = ["CHUNK_BYTES", "History", "LOSSES", "PREMISE_STEPS", "check_batch_size", "check_ridge",
            "check_training_memory", "fit_adam", "fit_hybrid", "jang_step_factor", "least_squares_",
-           "models_per_chunk", "rmse"]
+           "models_per_chunk", "rmse", "scaled_targets"]
 
 #: Target size of the widest tensor of one group of models: 2 MiB, the L2 cache of one core of
 #: the 2-core development VM. One Friedman model (d = 10, 20 cluster rules, N = 1000, float64)
@@ -318,7 +318,8 @@ def _lsq_group(model: TSK, groups: "_Groups", x, yts, s: int, e: int, ridge: flo
     return phi, _solve(A, Y, ridge), f, ys
 
 
-def _scaled_targets(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+def scaled_targets(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """``(y - y_offset) / y_scale`` as ``(N, *batch, o)``: what the consequents' least squares fits."""
     return (_targets(model, x, y) - model.y_offset) / model.y_scale  # (N, *batch, o)
 
 
@@ -342,7 +343,7 @@ def least_squares_(model: TSK, x: torch.Tensor, y: torch.Tensor, ridge: float = 
     x, y = _inputs(model, x, y)
     groups = _Groups(model, x, models_per_chunk)
     check_training_memory(model, x.shape[0], groups.c, least_squares=True, max_bytes=max_bytes)
-    yts = _scaled_targets(model, x, y)
+    yts = scaled_targets(model, x, y)
     parts, no_rule = [], 0
     for s, e in groups:
         _, coef, f, _ = _lsq_group(model, groups, x, yts, s, e, ridge)
@@ -462,7 +463,7 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
     for n in (x.shape[0],) if x_val is None else (x.shape[0], x_val.shape[0]):
         check_training_memory(model, n, groups.c, least_squares=True, max_bytes=max_bytes)
     _warn_size(model, x.shape[0])
-    yts = _scaled_targets(model, x, y)
+    yts = scaled_targets(model, x, y)
     params = model.premise_parameters()
     opt = torch.optim.Adam(params, lr=lr) if premise == "adam" else \
         _JangStep(params, model.batch_shape, lr, model.consequent.theta)
