@@ -16,14 +16,16 @@ from ._version import __version__
 _EXPORTS: dict[str, tuple[str, ...]] = {
     ".errors": ("CheckpointError", "ConfigError", "EngineFallbackWarning", "InfeasibleAttenuationError",
                 "NeurofuzzyError", "NeurofuzzyWarning", "NonFiniteError", "RuleBaseTooLargeError", "ShapeError",
-                "SingularGainError", "SweepError", "ZeroFiringWarning"),
+                "SingularGainError", "SweepError", "ZeroFiringWarning", "OverparameterizedWarning"),
     ".fuzzy.membership": ("MEMBERSHIPS", "Gaussian", "GeneralizedBell", "LabelSet", "PartitionBell", "PiShaped",
                           "Sigmoid", "SShaped", "Trapezoidal", "Triangular", "ZShaped", "paper_labels"),
     ".fuzzy.layers": ("DefuzzificationLayer", "Implication", "ImplicationLayer", "InputLayer", "LayerInput",
                       "RuleMatchingLayer"),
     ".fuzzy.tsk": ("TSK", "Antecedent", "ClusterRules", "Consequent", "GridRules", "RuleList", "TSKConfig",
-                   "fit_adam", "fit_hybrid", "load_model", "rules_as_text", "save_model", "tsk_from_data"),
+                   "fit_adam", "fit_hybrid", "load_fis", "load_model", "rules_as_text", "save_fis", "save_model",
+                   "tsk_from_data"),
     ".fuzzy.tsk.estimator": ("TSKRegressor",),
+    ".fuzzy.tsk.classifier": ("TSKClassifier",),
     ".control.baselines": ("BASELINES", "ComputedTorqueController", "ControllerBank", "PDController",
                            "PIDController", "SlotineLiController"),
     ".control.controller": ("AdaptiveFuzzyController", "paper_adaptation_weights", "resolve_rho"),
@@ -39,8 +41,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".sim.control_step": ("ControlStep",),
     ".sim.trajectories": ("TRAJECTORIES", "PaperTrajectory", "QuinticTrajectory", "Reference", "SinusoidTrajectory"),
 }
-#: Modules re-exported by name (``neurofuzzy.functional``).
-_MODULES = {"functional": ".fuzzy.functional"}
+#: Modules re-exported by name (``neurofuzzy.functional``, ``neurofuzzy.datasets``, ``neurofuzzy.tsk``).
+_MODULES = {"functional": ".fuzzy.functional", "datasets": ".datasets", "tsk": ".fuzzy.tsk"}
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 
 __all__ = sorted([*_WHERE, *_MODULES, "__version__"])

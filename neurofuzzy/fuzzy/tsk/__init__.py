@@ -4,9 +4,11 @@
 - rule bases (:mod:`.rules`), firing in the linear or log domain (:mod:`.antecedent`),
   consequents (:mod:`.consequents`), the model (:mod:`.model`), data initialisation
   (:mod:`.init`, :mod:`.clustering`), training (:mod:`.training`), guards
-  (:mod:`.guards`), interpretability (:mod:`.interpret`), save/load (:mod:`.io`);
-- the scikit-learn estimator ``TSKRegressor`` (:mod:`.estimator`, needs scikit-learn),
-  loaded on first access.
+  (:mod:`.guards`), interpretability (:mod:`.interpret`), save/load (:mod:`.io`), MATLAB
+  ``.fis`` files (:mod:`.fis`), the GCV penalty (:mod:`.ridge`), online least squares
+  (:mod:`.online`);
+- the scikit-learn estimators ``TSKRegressor`` (:mod:`.estimator`) and ``TSKClassifier``
+  (:mod:`.classifier`), which need scikit-learn, loaded on first access.
 
 Shape symbols: ``N`` samples, ``d`` inputs, ``L`` labels, ``R`` rules, ``o`` outputs,
 ``B`` independent models (``batch_shape``).
@@ -14,6 +16,7 @@ Shape symbols: ``N`` samples, ``d`` inputs, ``L`` labels, ``R`` rules, ``o`` out
 from .antecedent import Antecedent, Firing
 from .clustering import fuzzy_cmeans, kmeans
 from .consequents import Consequent
+from .fis import load_fis, save_fis
 from .guards import RuleBaseTooLargeError, ZeroFiringWarning, check_rule_memory
 from .interpret import (
     controller_rules_as_text,
@@ -23,6 +26,7 @@ from .interpret import (
 )
 from .io import load_model, save_model
 from .model import TSK, TSKConfig, build_tsk, tsk_from_data
+from .online import RecursiveLeastSquares
 from .rules import ClusterRules, GridRules, RuleList
 from .training import (
     History,
@@ -35,11 +39,11 @@ from .training import (
 )
 
 __all__ = [
-    "Antecedent", "ClusterRules", "Consequent", "Firing", "GridRules", "History", "RuleBaseTooLargeError",
-    "RuleList", "TSK", "TSKConfig", "TSKRegressor", "ZeroFiringWarning", "build_tsk", "check_rule_memory",
-    "controller_rules_as_text", "fit_adam", "fit_hybrid", "fuzzy_cmeans", "jang_step_factor", "kmeans",
-    "least_squares_", "load_model", "models_per_chunk", "plot_memberships", "plot_surface", "rmse",
-    "rules_as_text", "save_model", "tsk_from_data",
+    "Antecedent", "ClusterRules", "Consequent", "Firing", "GridRules", "History", "RecursiveLeastSquares",
+    "RuleBaseTooLargeError", "RuleList", "TSK", "TSKClassifier", "TSKConfig", "TSKRegressor", "ZeroFiringWarning",
+    "build_tsk", "check_rule_memory", "controller_rules_as_text", "fit_adam", "fit_hybrid", "fuzzy_cmeans",
+    "jang_step_factor", "kmeans", "least_squares_", "load_fis", "load_model", "models_per_chunk",
+    "plot_memberships", "plot_surface", "rmse", "rules_as_text", "save_fis", "save_model", "tsk_from_data",
 ]
 
 
@@ -48,4 +52,8 @@ def __getattr__(name):
         from .estimator import TSKRegressor
 
         return TSKRegressor
+    if name == "TSKClassifier":
+        from .classifier import TSKClassifier
+
+        return TSKClassifier
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,4 +1,5 @@
-"""``TSKRegressor``: a scikit-learn estimator around :class:`~neurofuzzy.fuzzy.tsk.TSK`.
+"""``TSKRegressor``: a scikit-learn estimator around :class:`~neurofuzzy.fuzzy.tsk.TSK`, and the base it
+shares with :class:`~neurofuzzy.fuzzy.tsk.classifier.TSKClassifier`.
 
 Follows scikit-learn's estimator contract (parameters only stored by
 ``__init__``, learned attributes end in ``_``, ``fit`` returns ``self``), so it
@@ -8,17 +9,31 @@ works in ``Pipeline``, ``GridSearchCV`` and ``clone``, and it passes
 raises an ``ImportError`` that says so.
 
 Decisions: inputs and targets are standardised inside the model (labels live
-on standardised inputs); the rule count of cluster rules is capped at the
+on standardised inputs); the regressor's consequent penalty is chosen by
+generalised cross-validation unless ``ridge`` is given (the toolkit's functions
+keep a fixed 1e-9); the rule count of cluster rules is capped at the
 number of samples; ``y`` of shape ``(N,)`` predicts ``(N,)``, ``(N, o)``
-predicts ``(N, o)``.
+predicts ``(N, o)``; ``random_state`` follows scikit-learn (:func:`fit_seed`).
+
+Early stopping (both estimators), as in scikit-learn's gradient boosting: off by
+default (``n_iter_no_change=None``); with ``n_iter_no_change=n`` a seeded random
+``validation_fraction`` of the samples is held out (the model is built and trained
+on the rest), its score (RMSE, or the classifier's cross-entropy) is taken every
+epoch, and training stops once it has not improved by ``tol`` for ``n`` epochs;
+the parameters of the best epoch are restored (for hybrid learning, its premises,
+then the final least-squares solve). ``n_iter_`` is the number of epochs run.
 """
 from __future__ import annotations
+
+import copy
+import math
 
 import numpy as np
 import torch
 
 try:
     from sklearn.base import BaseEstimator, RegressorMixin
+    from sklearn.utils import check_random_state
     from sklearn.utils.validation import check_is_fitted, validate_data
 except ImportError as exc:  # pragma: no cover - exercised only without scikit-learn
     raise ImportError("neurofuzzy.TSKRegressor needs scikit-learn: pip install 'neurofuzzy[sklearn]'") from exc
@@ -26,14 +41,105 @@ except ImportError as exc:  # pragma: no cover - exercised only without scikit-l
 from ...errors import ConfigError
 from .guards import warn_zero_firing
 from .model import tsk_from_data
-from .training import PREMISE_STEPS, fit_adam, fit_hybrid
+from .online import RecursiveLeastSquares
+from .training import PREMISE_STEPS, check_batch_size, check_ridge, fit_adam, fit_hybrid
 
-__all__ = ["TSKRegressor"]
+__all__ = ["TSKRegressor", "fit_seed"]
 
 _DT = {"float32": (torch.float32, np.float32), "float64": (torch.float64, np.float64)}
 
 
-class TSKRegressor(RegressorMixin, BaseEstimator):
+def fit_seed(random_state) -> int:
+    """The one integer seed of a fit from scikit-learn's ``random_state`` conventions.
+
+    An int is the seed itself; ``None`` draws one from NumPy's global random state; a
+    ``numpy.random.RandomState`` or ``Generator`` gives the next draw from it (so, as in
+    scikit-learn, it advances and repeated fits differ).
+    """
+    if isinstance(random_state, np.random.Generator):
+        return int(random_state.integers(2 ** 31))
+    if isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool):
+        return int(random_state)
+    try:
+        return int(check_random_state(random_state).randint(2 ** 31))
+    except ValueError:
+        raise ConfigError(f"random_state must be None, an int, a numpy.random.RandomState or Generator, "
+                          f"got {random_state!r}") from None
+
+
+class TSKEstimatorBase(BaseEstimator):
+    """What the TSK estimators share: settings checks, data to tensors, the model from data, outputs.
+
+    Subclasses store their parameters in ``__init__`` (scikit-learn's contract) and
+    define ``fit``; the parameters read here are ``rules``, ``n_rules``, ``n_labels``,
+    ``membership``, ``order``, ``tnorm``, ``firing``, ``cluster``, ``dtype``,
+    ``ridge``, ``batch_size``, ``random_state``, ``n_iter_no_change``,
+    ``validation_fraction`` and ``tol``, and ``spread`` where present.
+    """
+
+    def _check_settings(self) -> None:
+        if self.dtype not in _DT:
+            raise ConfigError(f"dtype must be one of {sorted(_DT)}, got {self.dtype!r}")
+        check_ridge(getattr(self, "ridge", 0.0))
+        check_batch_size(self.batch_size, 1)
+
+    def _split(self, x: torch.Tensor, t: torch.Tensor, seed: int):
+        """``(x_fit, t_fit, x_val, t_val)``: the seeded hold-out of early stopping (``None`` parts when off)."""
+        n, frac = self.n_iter_no_change, self.validation_fraction
+        if n is None:
+            return x, t, None, None
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ConfigError(f"n_iter_no_change must be None or a positive integer, got {n!r}")
+        if not 0.0 < float(frac) < 1.0:
+            raise ConfigError(f"validation_fraction must be in (0, 1), got {frac!r}")
+        n_val = max(1, int(round(float(frac) * len(x))))
+        if len(x) - n_val < 2:
+            raise ConfigError(f"early stopping holds out {n_val} of {len(x)} samples, leaving fewer than 2 to fit")
+        perm = torch.randperm(len(x), generator=torch.Generator().manual_seed(seed))
+        return x[perm[n_val:]], t[perm[n_val:]], x[perm[:n_val]], t[perm[:n_val]]
+
+    def _stopper(self):
+        """The fit callback of early stopping (module docstring), or None when it is off."""
+        if self.n_iter_no_change is None:
+            return None
+        best = {"score": math.inf, "state": None, "since": 0}
+
+        def callback(epoch, h) -> bool:
+            score = float((h.val_rmse or h.val_loss)[-1])
+            if score < best["score"] - float(self.tol):
+                best.update(score=score, since=0, state=copy.deepcopy(self.model_.state_dict()))
+            else:
+                best["since"] += 1
+            if best["since"] >= int(self.n_iter_no_change):
+                self.model_.load_state_dict(best["state"])
+                return True
+            return False
+
+        return callback
+
+    def _tensor(self, X) -> torch.Tensor:
+        return torch.tensor(np.asarray(X), dtype=_DT[self.dtype][0])  # a copy: X may be read-only
+
+    def _build(self, x: torch.Tensor, yt: torch.Tensor, seed: int, standardize_targets: bool = True):
+        """The initial model on ``x``, ``yt (N, o)`` (cluster rules capped at the sample count)."""
+        kw = {"num_rules": min(int(self.n_rules), len(x))} if self.rules == "cluster" else {}
+        return tsk_from_data(x, yt, rules=self.rules, num_labels=int(self.n_labels), membership=self.membership,
+                             tnorm=self.tnorm, firing=self.firing, order=int(self.order),
+                             spread=bool(getattr(self, "spread", False)), cluster=self.cluster, seed=seed,
+                             standardize_targets=standardize_targets, **kw)
+
+    def _outputs(self, X) -> np.ndarray:
+        """The fitted model's outputs on ``X``, with the zero-firing warning. Shape: ``(N, o)``."""
+        check_is_fitted(self, "model_")
+        X = validate_data(self, X, reset=False, dtype=_DT[self.dtype][1])
+        x = self._tensor(X)
+        with torch.no_grad():
+            f = self.model_.fire(x)
+            warn_zero_firing(int(f.no_rule.sum()), len(X), x.dtype)
+            return self.model_(x).numpy()
+
+
+class TSKRegressor(RegressorMixin, TSKEstimatorBase):
     """A first-order (or zero-order) TSK / ANFIS regressor.
 
     Args:
@@ -47,18 +153,24 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
             (Jang's normalised steepest descent with his step-size rules, initial step ``lr``; the
             original ANFIS); only with ``method="hybrid"``.
         epochs, lr: training length and Adam's learning rate; batch_size: Adam mini-batch (None: full).
-        ridge: least-squares regularisation; cluster: ``"kmeans"`` or ``"fcm"``.
-        random_state: seed of the cluster initialisation and mini-batches.
+        ridge: least-squares regularisation (finite, ``>= 0``), or ``"gcv"`` (the default: chosen per solve by
+            generalised cross-validation, :mod:`~neurofuzzy.fuzzy.tsk.ridge`; about twice the cost of a fixed
+            penalty); cluster: ``"kmeans"`` or ``"fcm"``.
+        random_state: seed of the cluster initialisation and mini-batches: None, an int, a
+            ``numpy.random.RandomState`` or ``Generator`` (:func:`fit_seed`).
         dtype: ``"float64"`` or ``"float32"``.
+        n_iter_no_change, validation_fraction, tol: early stopping (module docstring; off by default).
+        forgetting: ``partial_fit``'s recursive least-squares forgetting factor in ``(0, 1]``.
 
     Attributes:
         model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`; history_: its :class:`~neurofuzzy.fuzzy.tsk.History`;
-        n_features_in_: ``d``.
+        n_iter_: epochs run; n_features_in_: ``d``.
     """
 
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, spread=False,
                  tnorm="product", firing="auto", method="hybrid", epochs=100, lr=0.01, batch_size=None,
-                 ridge=1e-9, cluster="kmeans", random_state=0, dtype="float64", premise="adam"):
+                 ridge="gcv", cluster="kmeans", random_state=0, dtype="float64", premise="adam",
+                 n_iter_no_change=None, validation_fraction=0.1, tol=1e-4, forgetting=1.0):
         self.rules = rules
         self.n_rules = n_rules
         self.n_labels = n_labels
@@ -76,6 +188,10 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         self.cluster = cluster
         self.random_state = random_state
         self.dtype = dtype
+        self.n_iter_no_change = n_iter_no_change
+        self.validation_fraction = validation_fraction
+        self.tol = tol
+        self.forgetting = forgetting
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
@@ -84,8 +200,7 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         return tags
 
     def fit(self, X, y):
-        if self.dtype not in _DT:
-            raise ConfigError(f"dtype must be one of {sorted(_DT)}, got {self.dtype!r}")
+        self._check_settings()
         if self.method not in ("hybrid", "adam"):
             raise ConfigError(f"method must be 'hybrid' or 'adam', got {self.method!r}")
         if self.premise not in PREMISE_STEPS:
@@ -93,32 +208,47 @@ class TSKRegressor(RegressorMixin, BaseEstimator):
         if self.method == "adam" and self.premise != "adam":
             raise ConfigError(f"premise={self.premise!r} needs method='hybrid' (method='adam' trains every "
                               f"parameter with Adam)")
-        tdt, ndt = _DT[self.dtype]
-        X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=ndt)
+        X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=_DT[self.dtype][1])
         self._y_1d = y.ndim == 1
-        x = torch.tensor(np.asarray(X), dtype=tdt)  # a copy: X may be read-only
-        yt = torch.tensor(np.asarray(y), dtype=tdt).reshape(len(X), -1)
-        seed = 0 if self.random_state is None else int(self.random_state)
-        kw = {"num_rules": min(int(self.n_rules), len(X))} if self.rules == "cluster" else {}
-        self.model_ = tsk_from_data(x, yt, rules=self.rules, num_labels=int(self.n_labels), membership=self.membership,
-                                    tnorm=self.tnorm, firing=self.firing, order=int(self.order),
-                                    spread=bool(self.spread), cluster=self.cluster, seed=seed, **kw)
+        seed = fit_seed(self.random_state)
+        x, yt, xv, yv = self._split(self._tensor(X), self._tensor(y).reshape(len(X), -1), seed)
+        self.model_ = self._build(x, yt, seed)
+        kw = {"epochs": int(self.epochs), "lr": float(self.lr), "x_val": xv, "y_val": yv, "callback": self._stopper()}
         if self.method == "hybrid":
-            self.history_ = fit_hybrid(self.model_, x, yt, epochs=int(self.epochs), lr=float(self.lr),
-                                       premise=self.premise, ridge=float(self.ridge))
+            self.history_ = fit_hybrid(self.model_, x, yt, premise=self.premise, ridge=check_ridge(self.ridge), **kw)
+            self.n_iter_ = len(self.history_.train_rmse) - 1
         else:
-            self.history_ = fit_adam(self.model_, x, yt, epochs=int(self.epochs), lr=float(self.lr),
-                                     batch_size=self.batch_size, seed=seed)
+            self.history_ = fit_adam(self.model_, x, yt, batch_size=self.batch_size, seed=seed, **kw)
+            self.n_iter_ = len(self.history_.train_rmse)
+        return self
+
+    def partial_fit(self, X, y):
+        """Online learning: update the consequents by recursive least squares on this batch.
+
+        The first call (or the first after ``fit``) starts the estimator: without a fitted
+        model it builds one from this batch (labels, standardisation, as ``fit`` does) and
+        then fits its consequents; after ``fit`` it continues from the trained premises. The
+        premises stay fixed; the consequents minimise the forgetting-weighted squared error
+        over every batch seen since (:class:`~neurofuzzy.fuzzy.tsk.online.RecursiveLeastSquares`,
+        initial information ``ridge`` or 1e-9 where ``ridge`` is 0 or ``"gcv"``). With
+        ``forgetting=1`` this is the batch least squares of everything seen.
+        """
+        self._check_settings()
+        started = hasattr(self, "model_")
+        X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=_DT[self.dtype][1],
+                             reset=not started)
+        x, yt = self._tensor(X), self._tensor(y).reshape(len(X), -1)
+        if not started:
+            self._y_1d = y.ndim == 1
+            self.model_ = self._build(x, yt, fit_seed(self.random_state))
+        if yt.shape[1] != self.model_.o:
+            raise ConfigError(f"partial_fit got {yt.shape[1]} outputs, the model has {self.model_.o}")
+        if getattr(self, "rls_", None) is None or self.rls_.model is not self.model_:
+            delta = self.ridge if not isinstance(self.ridge, str) and float(self.ridge) > 0 else 1e-9
+            self.rls_ = RecursiveLeastSquares(self.model_, forgetting=self.forgetting, ridge=delta)
+        self.rls_.update_(x, yt)
         return self
 
     def predict(self, X):
-        check_is_fitted(self, "model_")
-        tdt, ndt = _DT[self.dtype]
-        X = validate_data(self, X, reset=False, dtype=ndt)
-        x = torch.tensor(np.asarray(X), dtype=tdt)  # a copy: X may be read-only
-        with torch.no_grad():
-            f = self.model_.fire(x)
-            warn_zero_firing(int(f.no_rule.sum()), len(X), tdt)
-            y = self.model_(x).numpy()
+        y = self._outputs(X)
         return y[:, 0] if self._y_1d else y
-

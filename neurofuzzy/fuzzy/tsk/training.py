@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 import time
 from typing import Callable, Iterator, Optional
 
@@ -45,11 +46,13 @@ from torch import nn
 from torch.func import functional_call
 
 from ...errors import ConfigError
-from .guards import warn_zero_firing
+from .guards import check_pass_memory, warn_overparameterized, warn_zero_firing
 from .model import TSK
+from .ridge import gcv_solve
 
-__all__ = ["CHUNK_BYTES", "History", "PREMISE_STEPS", "fit_adam", "fit_hybrid", "jang_step_factor",
-           "least_squares_", "models_per_chunk", "rmse"]
+__all__ = ["CHUNK_BYTES", "History", "LOSSES", "PREMISE_STEPS", "check_batch_size", "check_ridge",
+           "check_training_memory", "fit_adam", "fit_hybrid", "jang_step_factor", "least_squares_",
+           "models_per_chunk", "rmse", "scaled_targets"]
 
 #: Target size of the widest tensor of one group of models: 2 MiB, the L2 cache of one core of
 #: the 2-core development VM. One Friedman model (d = 10, 20 cluster rules, N = 1000, float64)
@@ -66,12 +69,20 @@ class History:
 
     train_rmse: list = dataclasses.field(default_factory=list)
     val_rmse: list = dataclasses.field(default_factory=list)
+    train_loss: list = dataclasses.field(default_factory=list)
+    """Training loss of a ``loss="cross_entropy"`` fit (which records no RMSE)."""
+    val_loss: list = dataclasses.field(default_factory=list)
     wall_s: list = dataclasses.field(default_factory=list)
     no_rule_samples: list = dataclasses.field(default_factory=list)
     step_size: list = dataclasses.field(default_factory=list)
 
     def stacked(self, name: str) -> torch.Tensor:
         return torch.stack([torch.as_tensor(v) for v in getattr(self, name)])
+
+
+def _inputs(model: TSK, *arrays):
+    """Each of ``arrays`` as a tensor (:meth:`TSK.as_tensor`: NumPy converted once); None stays None."""
+    return tuple(None if a is None else model.as_tensor(a) for a in arrays)
 
 
 def _targets(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -85,20 +96,85 @@ def _targets(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return y.to(model.consequent.theta.dtype)
 
 
-def models_per_chunk(model: TSK, n_samples: int) -> int:
-    """Models per group: the widest per-model tensor of one pass, ``N × w`` numbers, times the
-    group size stays near :data:`CHUNK_BYTES` (at least 1, at most the batch).
-
-    ``w`` is the widest per-sample row: the label degrees ``d L``, the rules' own
-    degrees ``d R`` (cluster rules and rule lists), the rule outputs ``o R`` and the
-    regressor ``P``.
-    """
-    B = math.prod(model.batch_shape)
+def _widest_row(model: TSK, regressor: bool = True) -> int:
+    """``w``, the widest per-sample row of one pass: the label degrees ``d L``, the rules' own
+    degrees ``d R`` (cluster rules and rule lists), the rule outputs ``o R`` and (with
+    ``regressor``) the regressor ``P``."""
     a, c = model.antecedent, model.consequent
     d, L, R = a.membership.d, a.membership.num_labels, model.num_rules
-    w = max(d * L, R * (1 if a.rules.kind == "grid" else d), c.o * R, c.num_coefficients)
-    per_model = max(1, n_samples * w * c.theta.dtype.itemsize)
+    return max(d * L, R * (1 if a.rules.kind == "grid" else d), c.o * R, c.num_coefficients if regressor else 0)
+
+
+def models_per_chunk(model: TSK, n_samples: int) -> int:
+    """Models per group: the widest per-model tensor of one pass, ``N × w`` numbers
+    (:func:`_widest_row`), times the group size stays near :data:`CHUNK_BYTES` (at least 1,
+    at most the batch).
+    """
+    B = math.prod(model.batch_shape)
+    per_model = max(1, n_samples * _widest_row(model) * model.consequent.theta.dtype.itemsize)
     return int(min(max(B, 1), max(1, CHUNK_BYTES // per_model)))
+
+
+_FEWER_RULES = "use one rule per cluster (rules='cluster', n_rules / num_rules) or fewer labels per input"
+
+
+def check_training_memory(model: TSK, n_samples: int, models: int, *, least_squares: bool,
+                          max_bytes: Optional[int] = None) -> int:
+    """Refuse, before anything is allocated, a pass whose widest tensors exceed the limit.
+
+    The tensors of one group of ``models`` models on ``n_samples`` samples: the
+    firing and rule outputs (``N × w``, :func:`_widest_row` without ``P``), and with
+    ``least_squares`` the design matrix ``Φ`` (``N × P``) and the normal equations
+    ``ΦᵀΦ`` (``P × P``) of hybrid learning. The limit is ``max_bytes``, else the
+    model's (``tsk_from_data(..., max_bytes=)``), else
+    :data:`~neurofuzzy.fuzzy.tsk.guards.DEFAULT_MAX_BYTES`. Returns the largest size.
+    Raises :class:`~neurofuzzy.errors.RuleBaseTooLargeError` with the sizes and the ways out.
+    """
+    item, N, R = model.consequent.theta.dtype.itemsize, int(n_samples), model.num_rules
+    P, w = model.consequent.num_coefficients, _widest_row(model, regressor=False)
+    group = f"{models} model{'s' if models > 1 else ''} per group"
+    sizes = {f"firing and rule outputs ({N} samples × {w}, {group})": N * w * item * models}
+    advice = _FEWER_RULES.capitalize()
+    if least_squares:
+        sizes[f"least-squares design matrix Φ ({N} × {P}, {group})"] = N * P * item * models
+        sizes[f"normal equations ΦᵀΦ ({P} × {P}, {group})"] = P * P * item * models
+        advice += ", or train by gradient alone (method='adam', fit_adam: no least squares)"
+    limit = model.antecedent.max_bytes if max_bytes is None else max_bytes
+    return check_pass_memory(sizes, R, what="hybrid learning" if least_squares else "training",
+                             advice=advice, max_bytes=limit)
+
+
+def _warn_size(model: TSK, n_samples: int) -> None:
+    """:func:`~neurofuzzy.fuzzy.tsk.guards.warn_overparameterized` with one model's parameter count."""
+    per = max(1, math.prod(model.batch_shape))
+    warn_overparameterized(sum(p.numel() for p in model.parameters()) // per, n_samples, model.num_rules,
+                           stacklevel=4)
+
+
+def check_batch_size(batch_size, n_samples: int) -> int:
+    """``batch_size`` as an int (None: ``n_samples``), refused unless a positive integer."""
+    if batch_size is None:
+        return n_samples
+    try:
+        bs = operator.index(batch_size)
+    except TypeError:
+        bs = 0
+    if isinstance(batch_size, bool) or bs < 1:
+        raise ConfigError(f"batch_size must be a positive integer or None (the full batch), got {batch_size!r}")
+    return bs
+
+
+def check_ridge(ridge):
+    """``ridge`` as a float, refused unless finite and ``>= 0``; or ``"gcv"`` (:mod:`.ridge`)."""
+    if ridge == "gcv":
+        return ridge
+    try:
+        r = float(ridge)
+    except (TypeError, ValueError):
+        raise ConfigError(f"ridge must be a finite number >= 0 or 'gcv', got {ridge!r}") from None
+    if not math.isfinite(r) or r < 0:
+        raise ConfigError(f"ridge must be a finite number >= 0 (the least-squares penalty) or 'gcv', got {ridge!r}")
+    return r
 
 
 class _Method(nn.Module):
@@ -174,12 +250,26 @@ def _mse(out: torch.Tensor, yt: torch.Tensor) -> torch.Tensor:
     return (out - yt).square().mean(-1).mean(0)
 
 
-def _grouped_mse(groups: _Groups, x: torch.Tensor, yt: torch.Tensor, backward: bool) -> torch.Tensor:
-    """Each model's MSE ``(*batch_shape,)``, detached; with ``backward`` its gradient accumulated."""
+def _cross_entropy(out: torch.Tensor, yt: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of each model's logits, ``-(1/N) Σ_n Σ_k t_nk log softmax(out_n)_k``.
+
+    ``t`` is the one-hot class row times the sample's class weight (so the weights
+    scale each sample's term; they are not renormalised).
+    Shape: ``(N, *b, K), (N, *b, K) -> (*b,)``.
+    """
+    return -(yt * torch.log_softmax(out, -1)).sum(-1).mean(0)
+
+
+#: The losses of :func:`fit_adam`.
+LOSSES = {"mse": _mse, "cross_entropy": _cross_entropy}
+
+
+def _grouped_loss(groups: _Groups, x: torch.Tensor, yt: torch.Tensor, backward: bool, loss=_mse) -> torch.Tensor:
+    """Each model's loss (default MSE) ``(*batch_shape,)``, detached; with ``backward`` its gradient accumulated."""
     parts = []
     for s, e in groups:
         xs, ys = groups.data(x, yt, s, e)
-        err = _mse(groups.call("forward", xs, s, e), ys)
+        err = loss(groups.call("forward", xs, s, e), ys)
         if backward:
             err.sum().backward()
         parts.append(err.detach())
@@ -188,12 +278,18 @@ def _grouped_mse(groups: _Groups, x: torch.Tensor, yt: torch.Tensor, backward: b
 
 def rmse(model: TSK, x: torch.Tensor, y: torch.Tensor, *, models_per_chunk: Optional[int] = None) -> torch.Tensor:
     """Root mean squared error of each model. Shape: ``-> (*batch_shape,)``."""
+    x, y = _inputs(model, x, y)
     with torch.no_grad():
-        return _grouped_mse(_Groups(model, x, models_per_chunk), x, _targets(model, x, y), False).sqrt()
+        return _grouped_loss(_Groups(model, x, models_per_chunk), x, _targets(model, x, y), False).sqrt()
 
 
-def _solve(A: torch.Tensor, Y: torch.Tensor, ridge: float) -> torch.Tensor:
-    """``argmin |A c - Y|² + ridge |c|²``. Shape: ``A (*, N, P), Y (*, N, o) -> (*, P, o)``."""
+def _solve(A: torch.Tensor, Y: torch.Tensor, ridge) -> torch.Tensor:
+    """``argmin |A c - Y|² + ridge |c|²`` (``ridge="gcv"``: :func:`.ridge.gcv_solve`).
+
+    Shape: ``A (*, N, P), Y (*, N, o) -> (*, P, o)``.
+    """
+    if ridge == "gcv":
+        return gcv_solve(A, Y)[0]
     P = A.shape[-1]
     eye = torch.eye(P, dtype=A.dtype, device=A.device)
     At = A.mT
@@ -222,13 +318,14 @@ def _lsq_group(model: TSK, groups: "_Groups", x, yts, s: int, e: int, ridge: flo
     return phi, _solve(A, Y, ridge), f, ys
 
 
-def _scaled_targets(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+def scaled_targets(model: TSK, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """``(y - y_offset) / y_scale`` as ``(N, *batch, o)``: what the consequents' least squares fits."""
     return (_targets(model, x, y) - model.y_offset) / model.y_scale  # (N, *batch, o)
 
 
 @torch.no_grad()
 def least_squares_(model: TSK, x: torch.Tensor, y: torch.Tensor, ridge: float = 1e-9, *,
-                   models_per_chunk: Optional[int] = None) -> int:
+                   models_per_chunk: Optional[int] = None, max_bytes: Optional[int] = None) -> int:
     """Set the consequents to the least-squares fit for the current premises (per model).
 
     Solves ``min |Φ c - (y - y_offset)/y_scale|² + ridge |c|²`` by a Cholesky
@@ -237,10 +334,16 @@ def least_squares_(model: TSK, x: torch.Tensor, y: torch.Tensor, ridge: float = 
     CPU, batched or not, and as accurate here); where the factorisation fails
     (rank-deficient without ridge), by LAPACK's SVD-based ``gelsd``. The models
     of a batch are solved in groups (module docstring). Returns the number of
-    samples that fire no rule (summed over models).
+    samples that fire no rule (summed over models). ``ridge`` must be finite and
+    ``>= 0``, or ``"gcv"``: each model's penalty chosen by generalised
+    cross-validation at every solve (:mod:`~neurofuzzy.fuzzy.tsk.ridge`, one SVD);
+    the sizes are checked first (:func:`check_training_memory`).
     """
-    yts = _scaled_targets(model, x, y)
+    ridge = check_ridge(ridge)
+    x, y = _inputs(model, x, y)
     groups = _Groups(model, x, models_per_chunk)
+    check_training_memory(model, x.shape[0], groups.c, least_squares=True, max_bytes=max_bytes)
+    yts = scaled_targets(model, x, y)
     parts, no_rule = [], 0
     for s, e in groups:
         _, coef, f, _ = _lsq_group(model, groups, x, yts, s, e, ridge)
@@ -312,10 +415,21 @@ class _JangStep:
             p.grad = None
 
 
-def _record(h: History, model, x, y, x_val, y_val, t0, no_rule, chunk, k=None) -> None:
-    h.train_rmse.append(rmse(model, x, y, models_per_chunk=chunk))
-    if x_val is not None:
-        h.val_rmse.append(rmse(model, x_val, y_val, models_per_chunk=chunk))
+def _loss(model: TSK, x, y, loss: str, chunk) -> torch.Tensor:
+    """Each model's ``loss`` (a :data:`LOSSES` key) on ``x``, ``y``. Shape: ``-> (*batch_shape,)``."""
+    with torch.no_grad():
+        return _grouped_loss(_Groups(model, x, chunk), x, _targets(model, x, y), False, LOSSES[loss])
+
+
+def _record(h: History, model, x, y, x_val, y_val, t0, no_rule, chunk, k=None, loss: str = "mse") -> None:
+    if loss == "mse":
+        h.train_rmse.append(rmse(model, x, y, models_per_chunk=chunk))
+        if x_val is not None:
+            h.val_rmse.append(rmse(model, x_val, y_val, models_per_chunk=chunk))
+    else:
+        h.train_loss.append(_loss(model, x, y, loss, chunk))
+        if x_val is not None:
+            h.val_loss.append(_loss(model, x_val, y_val, loss, chunk))
     h.wall_s.append(time.perf_counter() - t0)
     h.no_rule_samples.append(no_rule)
     if k is not None:
@@ -325,12 +439,17 @@ def _record(h: History, model, x, y, x_val, y_val, t0, no_rule, chunk, k=None) -
 def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100, lr: float = 0.01,
                premise: str = "adam", ridge: float = 1e-9, x_val: Optional[torch.Tensor] = None,
                y_val: Optional[torch.Tensor] = None, callback: Optional[Callable[[int, History], bool]] = None,
-               log_every: int = 1, models_per_chunk: Optional[int] = None) -> History:
+               log_every: int = 1, models_per_chunk: Optional[int] = None,
+               max_bytes: Optional[int] = None) -> History:
     """Jang's hybrid learning (module docstring). ``callback(epoch, history)`` returning True stops early.
 
     ``premise``: ``"adam"`` (step ``lr``) or ``"jang"`` (initial step length ``k = lr``).
     The history is recorded every ``log_every`` epochs (0: only after the last
     one; the callback runs when a record is made) and after the final solve.
+    Before any pass, the sizes of the design matrix and normal equations are
+    checked against ``max_bytes`` (:func:`check_training_memory`), and an
+    :class:`~neurofuzzy.errors.OverparameterizedWarning` is issued where one model
+    has more parameters than samples.
 
     Shape: x ``(N, d)``; y ``(N,)``, ``(N, o)`` or ``(N, *batch, o)``.
     """
@@ -338,8 +457,13 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
         raise ConfigError(f"epochs must be >= 0, got {epochs}")
     if premise not in PREMISE_STEPS:
         raise ConfigError(f"premise must be one of {PREMISE_STEPS}, got {premise!r}")
-    yts = _scaled_targets(model, x, y)
+    ridge = check_ridge(ridge)
+    x, y, x_val, y_val = _inputs(model, x, y, x_val, y_val)
     groups = _Groups(model, x, models_per_chunk)
+    for n in (x.shape[0],) if x_val is None else (x.shape[0], x_val.shape[0]):
+        check_training_memory(model, n, groups.c, least_squares=True, max_bytes=max_bytes)
+    _warn_size(model, x.shape[0])
+    yts = scaled_targets(model, x, y)
     params = model.premise_parameters()
     opt = torch.optim.Adam(params, lr=lr) if premise == "adam" else \
         _JangStep(params, model.batch_shape, lr, model.consequent.theta)
@@ -357,7 +481,7 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
             _record(h, model, x, y, x_val, y_val, t0, no_rule, groups.c, k)
             if callback is not None and callback(epoch, h):
                 break
-    no_rule = least_squares_(model, x, y, ridge, models_per_chunk=groups.c)
+    no_rule = least_squares_(model, x, y, ridge, models_per_chunk=groups.c, max_bytes=max_bytes)
     _record(h, model, x, y, x_val, y_val, t0, no_rule, groups.c, k)
     warn_zero_firing(no_rule, x.shape[0] * max(1, int(torch.Size(model.batch_shape).numel())),
                      model.consequent.theta.dtype)
@@ -367,22 +491,37 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
 def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100, lr: float = 0.01,
              batch_size: Optional[int] = None, seed: int = 0, x_val: Optional[torch.Tensor] = None,
              y_val: Optional[torch.Tensor] = None, callback: Optional[Callable[[int, History], bool]] = None,
-             log_every: int = 1, models_per_chunk: Optional[int] = None) -> History:
+             log_every: int = 1, models_per_chunk: Optional[int] = None,
+             max_bytes: Optional[int] = None, loss: str = "mse") -> History:
     """Adam on every parameter (premises and consequents), full batch or mini-batches of ``batch_size``.
 
+    ``loss``: ``"mse"`` (each model's mean squared error; the history records RMSE) or
+    ``"cross_entropy"`` (the outputs are class logits and ``y`` holds one-hot rows,
+    optionally scaled by class weights; the history records the loss in ``train_loss``).
+
     The history is recorded every ``log_every`` epochs and after the last (0: only after the last).
+    ``batch_size`` must be a positive integer (None: the full batch). Before any
+    pass the sizes of one pass over all ``N`` samples (the recorded training RMSE)
+    are checked against ``max_bytes`` (:func:`check_training_memory`); more
+    parameters per model than samples warns (``OverparameterizedWarning``).
 
     Mini-batches are drawn by a generator seeded with ``seed`` (the same
     permutation for every model of the batch).
     """
     if epochs < 0:
         raise ConfigError(f"epochs must be >= 0, got {epochs}")
+    if loss not in LOSSES:
+        raise ConfigError(f"loss must be one of {sorted(LOSSES)}, got {loss!r}")
+    x, y, x_val, y_val = _inputs(model, x, y, x_val, y_val)
+    N = x.shape[0]
+    bs = check_batch_size(batch_size, N)
+    groups = _Groups(model, x[:bs], models_per_chunk)
+    for n in (N,) if x_val is None else (N, x_val.shape[0]):
+        check_training_memory(model, n, groups.c, least_squares=False, max_bytes=max_bytes)
+    _warn_size(model, N)
     yt = _targets(model, x, y)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(int(seed))
-    N = x.shape[0]
-    bs = N if batch_size is None else int(batch_size)
-    groups = _Groups(model, x[:bs], models_per_chunk)
     h, t0 = History(), time.perf_counter()
     for epoch in range(epochs):
         perm = torch.randperm(N, generator=gen).to(x.device) if bs < N else None
@@ -390,13 +529,13 @@ def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100,
             idx = None if perm is None else perm[i:i + bs]
             xb, yb = (x, yt) if idx is None else (x[idx], yt[idx])
             opt.zero_grad()
-            _grouped_mse(groups, xb, yb, backward=True)
+            _grouped_loss(groups, xb, yb, True, LOSSES[loss])
             opt.step()
         last = epoch == epochs - 1
         if last or (log_every and (epoch + 1) % log_every == 0):
             with torch.no_grad():
                 no_rule = int(model.fire(x).no_rule.sum())
-            _record(h, model, x, y, x_val, y_val, t0, no_rule, groups.c)
+            _record(h, model, x, y, x_val, y_val, t0, no_rule, groups.c, loss=loss)
             if callback is not None and callback(epoch, h):
                 break
     if h.no_rule_samples:
