@@ -76,9 +76,6 @@ sphinx_gallery_conf = {
     "examples_dirs": str(ROOT / "examples"),
     "gallery_dirs": "auto_examples",
     "filename_pattern": r".*\.py$",       # execute every example, not only plot_*.py
-    # tsk_quickstart.py is left out: its docstring has no reST title, which a gallery page needs
-    # (a title line underlined with "=" makes it a page); the TSK pages link to it instead.
-    "ignore_pattern": r"tsk_quickstart\.py$",
     "reset_argv": "gallery_argv.reset_argv",   # docs/gallery_argv.py: the quick settings
     "download_all_examples": False,
     "remove_config_comments": True,

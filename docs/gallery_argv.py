@@ -15,6 +15,7 @@ ROOT = HERE.parent
 ARGV = {
     "controller_rules.py": ["--periods", "1", "--top", "5"],
     "mujoco_plant.py": ["--states", "100", "--sampled", "2"],
+    "tsk_quickstart.py": ["--out", str(HERE / "_build" / "tsk_quickstart")],
     "compare_plants.py": [f"analytic RK4={ROOT}/results/metrics.json:physical",
                           f"MuJoCo RK4={ROOT}/results/metrics.json:mujoco"],
 }

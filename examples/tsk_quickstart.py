@@ -1,4 +1,8 @@
-"""A first-order TSK (ANFIS) model in a few lines: fit, score, rules as text, plots, save/load.
+"""
+A first-order TSK (ANFIS) model in a few lines
+==============================================
+
+Fit, score, rules as text, plots, save/load.
 
 Friedman #1 (d = 10) with 20 one-rule-per-cluster rules, the geometric-mean
 t-norm (HTSK) and Jang's hybrid learning, through the scikit-learn estimator;
