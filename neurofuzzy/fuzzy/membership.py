@@ -130,6 +130,14 @@ class Sigmoid(_Family):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+
+    Examples:
+        >>> labels = neurofuzzy.Sigmoid(1, centres=[-1.0, 1.0], slopes=[-5.0, 5.0])  # NB and PB
+        >>> mu = labels(torch.tensor([[-1.0], [0.0], [1.0]]))
+        >>> mu.shape
+        torch.Size([3, 1, 2])
+        >>> [round(v, 3) for v in mu[:, 0, 1].tolist()]  # PB is 1/2 at its centre
+        [0.0, 0.007, 0.5]
     """
 
     def __init__(self, d: int, centres, slopes, batch_shape: Sequence[int] = (), *,
@@ -173,6 +181,14 @@ class Gaussian(_Family):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+
+    Examples:
+        >>> labels = neurofuzzy.Gaussian(2, centres=[-0.6, 0.6], widths=1.0)
+        >>> mu = labels(torch.zeros(4, 2))
+        >>> mu.shape
+        torch.Size([4, 2, 2])
+        >>> round(mu[0, 0, 0].item(), 4)  # exp(-0.36)
+        0.6977
     """
 
     def __init__(self, d: int, centres, widths=1.0, batch_shape: Sequence[int] = (), *,
@@ -213,6 +229,12 @@ class GeneralizedBell(_Family):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+
+    Examples:
+        >>> labels = neurofuzzy.GeneralizedBell(1, centres=[0.0], widths=1.0, shapes=2.0)
+        >>> mu = labels(torch.tensor([[0.0], [1.0], [2.0]]))
+        >>> [round(v, 4) for v in mu.flatten().tolist()]  # 1 / (1 + |x|^4)
+        [1.0, 0.5, 0.0588]
     """
 
     def __init__(self, d: int, centres, widths=1.0, shapes=1.0, batch_shape: Sequence[int] = (), *,
@@ -258,6 +280,16 @@ class PartitionBell(Gaussian):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+
+    Examples:
+        The labels sum to one at every input:
+
+        >>> labels = neurofuzzy.PartitionBell(1, centres=[-1.0, 0.0, 1.0], widths=0.5)
+        >>> mu = labels(torch.linspace(-2, 2, 5).unsqueeze(-1))
+        >>> mu.shape
+        torch.Size([5, 1, 3])
+        >>> torch.allclose(mu.sum(-1), torch.ones(5, 1))
+        True
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -308,6 +340,12 @@ class Triangular(_SpreadFamily):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+
+    Examples:
+        >>> labels = neurofuzzy.Triangular(1, centres=[0.0], left=1.0, right=2.0)
+        >>> mu = labels(torch.tensor([[-0.5], [0.0], [1.0], [3.0]]))
+        >>> [round(v, 3) for v in mu.flatten().tolist()]
+        [0.5, 1.0, 0.5, 0.0]
     """
 
     _spreads = ("left", "right")
@@ -329,6 +367,12 @@ class Trapezoidal(_SpreadFamily):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+
+    Examples:
+        >>> labels = neurofuzzy.Trapezoidal(1, centres=[0.0], core=0.5, left=1.0)
+        >>> mu = labels(torch.tensor([[0.0], [0.5], [1.0], [2.0]]))
+        >>> [round(v, 3) for v in mu.flatten().tolist()]  # flat top on [-0.5, 0.5], foot of width 1
+        [1.0, 1.0, 0.5, 0.0]
     """
 
     _spreads = ("core", "left", "right")
@@ -351,6 +395,12 @@ class PiShaped(Trapezoidal):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+
+    Examples:
+        >>> labels = neurofuzzy.PiShaped(1, centres=[0.0], core=0.5, left=1.0)
+        >>> mu = labels(torch.tensor([[0.0], [1.0], [2.0]]))
+        >>> [round(v, 3) for v in mu.flatten().tolist()]  # 1 on the core, 1/2 halfway down the foot
+        [1.0, 0.5, 0.0]
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -365,6 +415,12 @@ class SShaped(_SpreadFamily):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+
+    Examples:
+        >>> labels = neurofuzzy.SShaped(1, centres=[0.0], widths=1.0)
+        >>> mu = labels(torch.tensor([[-2.0], [0.0], [2.0]]))
+        >>> [round(v, 3) for v in mu.flatten().tolist()]
+        [0.0, 0.5, 1.0]
     """
 
     _spreads = ("width",)
@@ -387,6 +443,12 @@ class ZShaped(SShaped):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``; parameters ``(*batch_shape, d, L)``.
+
+    Examples:
+        >>> labels = neurofuzzy.ZShaped(1, centres=[0.0], widths=1.0)
+        >>> mu = labels(torch.tensor([[-2.0], [0.0], [2.0]]))
+        >>> [round(v, 3) for v in mu.flatten().tolist()]
+        [1.0, 0.5, 0.0]
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -404,6 +466,15 @@ class LabelSet(nn.Module):
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, L)``.
+
+    Examples:
+        A sigmoid at each end and two Gaussians between, reordered left to right:
+
+        >>> ends = neurofuzzy.Sigmoid(1, centres=[-1.0, 1.0], slopes=[-5.0, 5.0])
+        >>> middle = neurofuzzy.Gaussian(1, centres=[-0.3, 0.3])
+        >>> labels = neurofuzzy.LabelSet([ends, middle], order=[0, 2, 3, 1])
+        >>> labels.num_labels, labels(torch.zeros(7, 1)).shape
+        (4, torch.Size([7, 1, 4]))
     """
 
     def __init__(self, families: Sequence[nn.Module], order: Optional[Sequence[int]] = None) -> None:
@@ -458,6 +529,14 @@ def paper_labels(d: int, device=None, dtype=None, *, batch_shape: Sequence[int] 
 
     Shape:
         x: ``(*, d)`` -> mu: ``(*, d, 4)``.
+
+    Examples:
+        >>> labels = neurofuzzy.paper_labels(4, batch_shape=(3,))  # 3 controllers, d = 2n = 4 inputs
+        >>> mu = labels(torch.zeros(3, 4))
+        >>> mu.shape
+        torch.Size([3, 4, 4])
+        >>> [round(v, 3) for v in mu[0, 0].tolist()]  # NB, NS, PS, PB at r = 0
+        [0.007, 0.698, 0.698, 0.007]
     """
     kw = {"batch_shape": batch_shape, "validate": validate, "device": device, "dtype": dtype}
     sig = Sigmoid(d, centres=[-1.0, 1.0], slopes=[-5.0, 5.0], **kw)  # NB, PB

@@ -45,6 +45,17 @@ class DefuzzificationLayer(nn.Module):
 
     Shape:
         g: ``(*, R)``; F, h: ``(*, o)``; returns u: ``(*, o)``.
+
+    Examples:
+        At its initial state ``D = I + C`` with ``C`` all ones, so for two joints ``u = D⁻¹ (F + h)``:
+
+        >>> layer = neurofuzzy.DefuzzificationLayer(2, 16, dtype=torch.float64)
+        >>> g = torch.full((16,), 1 / 16, dtype=torch.float64)
+        >>> layer.gain_matrix(g).tolist()
+        [[2.0, 1.0], [1.0, 2.0]]
+        >>> u = layer(g, torch.tensor([3.0, 0.0], dtype=torch.float64), torch.zeros(2, dtype=torch.float64))
+        >>> [round(v, 6) for v in u.tolist()]
+        [2.0, -1.0]
     """
 
     def __init__(self, n: int, m: int, *, batch_shape: Sequence[int] = (), bias=1.0, device=None,

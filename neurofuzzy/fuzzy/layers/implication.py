@@ -17,6 +17,12 @@ class Implication(NamedTuple):
 
     Shape:
         F: ``(*, n)``; h: ``(*, n)``.
+
+    Examples:
+        >>> layer = neurofuzzy.ImplicationLayer(2, 16)
+        >>> out = layer(torch.full((16,), 1 / 16), torch.zeros(2, 2), torch.ones(2))
+        >>> isinstance(out, neurofuzzy.Implication), out.F.shape, out.h.shape
+        (True, torch.Size([2]), torch.Size([2]))
     """
 
     F: torch.Tensor
@@ -51,6 +57,16 @@ class ImplicationLayer(nn.Module):
     Shape:
         g: ``(*, m)``; e: ``(*, n, 2)``; qdd_ref: ``(*, n)``; g_e: ``(*, n, m_e)``
         or None; returns ``Implication(F: (*, n), h: (*, n))``.
+
+    Examples:
+        At its initial state (``θ_c = α = 0``, gains 100 and 65) ``F = 0`` and ``h = q̈_d − 100 e − 65 ė``:
+
+        >>> layer = neurofuzzy.ImplicationLayer(1, 4)
+        >>> g = torch.full((4,), 0.25)
+        >>> e = torch.tensor([[0.01, -0.02]])  # (n, 2): position and velocity error of the joint
+        >>> out = layer(g, e, torch.tensor([1.0]))
+        >>> out.F.tolist(), round(out.h.item(), 4)
+        ([0.0], 1.3)
     """
 
     def __init__(self, n: int, m: int, *, batch_shape: Sequence[int] = (), num_error_rules: int = 1,

@@ -26,6 +26,11 @@ class LayerInput(NamedTuple):
 
     Shape:
         x: ``(*, d)`` with ``d = 2o``; e: ``(*, o, 2)``; qdd_ref: ``(*, o)``.
+
+    Examples:
+        >>> out = neurofuzzy.InputLayer(2)(*(torch.zeros(2) for _ in range(5)))
+        >>> isinstance(out, neurofuzzy.LayerInput), out._fields
+        (True, ('x', 'e', 'qdd_ref'))
     """
 
     x: torch.Tensor
@@ -49,6 +54,15 @@ class InputLayer(nn.Module):
     Shape:
         q, qd (``p``, ``v``), q_ref, qd_ref (``p*``, ``v*``), qdd_ref: ``(*, o)``
         (broadcastable); returns ``LayerInput(x: (*, d), e: (*, o, 2), qdd_ref: (*, o))``.
+
+    Examples:
+        >>> layer = neurofuzzy.InputLayer(2)  # two joints: d = 4 rule inputs
+        >>> q, qd = torch.tensor([0.1, 0.2]), torch.tensor([0.0, -1.0])
+        >>> out = layer(q, qd, torch.zeros(2), torch.zeros(2), torch.ones(2))
+        >>> [round(v, 3) for v in out.x.tolist()]  # [q, q̇]
+        [0.1, 0.2, 0.0, -1.0]
+        >>> out.e.shape, out.qdd_ref.tolist()
+        (torch.Size([2, 2]), [1.0, 1.0])
     """
 
     def __init__(self, n: int, x_scale: Optional[torch.Tensor] = None, *, device=None, dtype=None,

@@ -39,6 +39,16 @@ class RuleMatchingLayer(Antecedent):
 
     Shape:
         x: ``(*, d)`` -> ĝ: ``(*, m)``.
+
+    Examples:
+        The normalised firing strengths of the paper's 4 labels on 2 inputs (16 rules) sum to 1:
+
+        >>> layer = neurofuzzy.RuleMatchingLayer(neurofuzzy.paper_labels(2))
+        >>> g = layer(torch.randn(5, 2, generator=torch.Generator().manual_seed(0)))
+        >>> g.shape, layer.num_rules
+        (torch.Size([5, 16]), 16)
+        >>> torch.allclose(g.sum(-1), torch.ones(5))
+        True
     """
 
     def __init__(self, membership: nn.Module, tnorm: str = "product", normalize: bool = True,

@@ -68,6 +68,17 @@ class Antecedent(nn.Module):
 
     Shape:
         x: ``(*, d)`` -> ĝ: ``(*, R)``.
+
+    Examples:
+        Three rules from an explicit table over three Gaussian labels per input; the normalised firing sums to 1:
+
+        >>> labels = neurofuzzy.Gaussian(2, centres=[-1.0, 0.0, 1.0])
+        >>> antecedent = neurofuzzy.Antecedent(labels, neurofuzzy.RuleList([[0, -1], [1, 2], [-1, 0]]))
+        >>> g = antecedent(torch.zeros(5, 2))
+        >>> g.shape, antecedent.num_rules
+        (torch.Size([5, 3]), 3)
+        >>> torch.allclose(g.sum(-1), torch.ones(5))
+        True
     """
 
     def __init__(self, membership: nn.Module, rules: Optional[nn.Module] = None, tnorm: str = "product",

@@ -53,6 +53,16 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
         classes_: the class labels, sorted; model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`
         (``o = K`` logits); history_: its :class:`~neurofuzzy.fuzzy.tsk.History` (``train_loss``);
         n_iter_: epochs run; n_features_in_: ``d``.
+
+    Examples:
+        >>> rng = np.random.default_rng(0)
+        >>> X = rng.uniform(-1, 1, (200, 2))
+        >>> labels = (X[:, 0] * X[:, 1] > 0).astype(int)  # XOR of the signs
+        >>> clf = neurofuzzy.TSKClassifier(n_rules=4, epochs=50).fit(X, labels)
+        >>> clf.classes_.tolist(), clf.score(X, labels) > 0.9
+        ([0, 1], True)
+        >>> np.allclose(clf.predict_proba(X[:3]).sum(axis=1), 1.0)
+        True
     """
 
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, tnorm="product",

@@ -39,6 +39,16 @@ class Consequent(nn.Module):
 
     Shape:
         g: ``(*, R)``; x: ``(*, d)``; returns y: ``(*, o)``.
+
+    Examples:
+        First-order consequents start at 0; ``theta`` holds ``d + 1`` coefficients per output and rule:
+
+        >>> consequent = neurofuzzy.Consequent(2, 1, 3)
+        >>> consequent.theta.shape
+        torch.Size([1, 3, 3])
+        >>> y = consequent(torch.full((5, 3), 1 / 3), torch.zeros(5, 2))  # g: (*, R), x: (*, d)
+        >>> y.shape, bool((y == 0).all())
+        (torch.Size([5, 1]), True)
     """
 
     def __init__(self, d: int, o: int, num_rules: int, order: int = 1, spread: bool = False,

@@ -165,6 +165,14 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
     Attributes:
         model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`; history_: its :class:`~neurofuzzy.fuzzy.tsk.History`;
         n_iter_: epochs run; n_features_in_: ``d``.
+
+    Examples:
+        >>> rng = np.random.default_rng(0)
+        >>> X = rng.uniform(-1, 1, (200, 2))
+        >>> y = np.sin(2 * X[:, 0]) * X[:, 1]
+        >>> reg = neurofuzzy.TSKRegressor(n_rules=5, epochs=10, ridge=1e-8).fit(X, y)
+        >>> reg.predict(X[:3]).shape, reg.score(X, y) > 0.9
+        ((3,), True)
     """
 
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, spread=False,

@@ -110,7 +110,18 @@ def _range(off: float, scale: float, centres) -> str:
 
 
 def save_fis(model: TSK, path, *, name: str = "neurofuzzy", input_names=None, output_names=None) -> Path:
-    """Write ``model`` as a Sugeno system in MATLAB's ``.fis`` text format (module docstring), atomically."""
+    """Write ``model`` as a Sugeno system in MATLAB's ``.fis`` text format (module docstring), atomically.
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> x = torch.linspace(-1, 1, 20, dtype=torch.float64).unsqueeze(-1)
+        >>> model = neurofuzzy.tsk_from_data(x, x.squeeze(-1) ** 2, num_labels=3)
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     path = neurofuzzy.save_fis(model, pathlib.Path(tmp) / "model.fis", input_names=["x"])
+        ...     first = path.read_text().splitlines()[0]
+        >>> first
+        '[System]'
+    """
     mf_type = _exportable(model)
     d, o, fam = model.d, model.o, model.antecedent.membership
     with torch.no_grad():
@@ -252,6 +263,18 @@ def load_fis(path) -> TSK:
     """Read a Sugeno system from a MATLAB ``.fis`` text file into a trainable float64 :class:`TSK`.
 
     What is supported, and the decisions: the module docstring.
+
+    Examples:
+        A model written as a ``.fis`` file reads back with the same outputs:
+
+        >>> import pathlib, tempfile
+        >>> x = torch.linspace(-1, 1, 20, dtype=torch.float64).unsqueeze(-1)
+        >>> model = neurofuzzy.tsk_from_data(x, x.squeeze(-1) ** 2, num_labels=3)
+        >>> _ = neurofuzzy.fit_hybrid(model, x, x.squeeze(-1) ** 2, epochs=0)
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     again = neurofuzzy.load_fis(neurofuzzy.save_fis(model, pathlib.Path(tmp) / "model.fis"))
+        >>> torch.allclose(again(x), model(x), atol=1e-12)
+        True
     """
     try:
         text = Path(path).read_text()

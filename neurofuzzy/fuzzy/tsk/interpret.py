@@ -53,6 +53,14 @@ def rules_as_text(model: TSK, input_names: Optional[Sequence[str]] = None,
     Inputs are the standardised ``z = (x - x_offset) / x_scale`` on which the
     labels live; outputs are before ``y_scale``, ``y_offset``. ``index`` picks
     one model of a batch.
+
+    Examples:
+        >>> x = torch.linspace(-1, 1, 50, dtype=torch.float64).unsqueeze(-1)
+        >>> model = neurofuzzy.tsk_from_data(x, 2 * x.squeeze(-1), num_labels=2)
+        >>> _ = neurofuzzy.fit_hybrid(model, x, 2 * x.squeeze(-1), epochs=0)
+        >>> lines = neurofuzzy.rules_as_text(model, input_names=["x"], output_names=["y"], digits=2)
+        >>> len(lines), lines[0].split(" THEN ")[0]
+        (2, 'R1: IF x is A1')
     """
     ante, cons = model.antecedent, model.consequent
     d, o = model.d, model.o

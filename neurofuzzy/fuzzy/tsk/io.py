@@ -45,7 +45,18 @@ def _config_digest(config: dict) -> str:
 
 
 def save_model(model: TSK, path) -> Path:
-    """Write ``model`` (built by :func:`~neurofuzzy.fuzzy.tsk.build_tsk` or ``tsk_from_data``) to ``path``."""
+    """Write ``model`` (built by :func:`~neurofuzzy.fuzzy.tsk.build_tsk` or ``tsk_from_data``) to ``path``.
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> x = torch.linspace(-1, 1, 20, dtype=torch.float64).unsqueeze(-1)
+        >>> model = neurofuzzy.tsk_from_data(x, x.squeeze(-1) ** 2, num_labels=3)
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     path = neurofuzzy.save_model(model, pathlib.Path(tmp) / "model.pt")
+        ...     again = neurofuzzy.load_model(path)
+        >>> path.name, torch.equal(again(x), model(x))
+        ('model.pt', True)
+    """
     if model.config is None:
         raise ConfigError("save_model needs a TSK built from a TSKConfig (build_tsk or tsk_from_data)")
     config = model.config.to_dict()
@@ -85,6 +96,15 @@ def load_model(path, map_location="cpu") -> TSK:
 
     Raises :class:`~neurofuzzy.errors.CheckpointError` (a ``ConfigError``) for a missing,
     unreadable, foreign or changed file.
+
+    Examples:
+        >>> import pathlib, tempfile
+        >>> x = torch.linspace(-1, 1, 20, dtype=torch.float64).unsqueeze(-1)
+        >>> model = neurofuzzy.tsk_from_data(x, x.squeeze(-1) ** 2, num_labels=3)
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     again = neurofuzzy.load_model(neurofuzzy.save_model(model, pathlib.Path(tmp) / "model.pt"))
+        >>> again.config == model.config, torch.equal(again(x), model(x))
+        (True, True)
     """
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)

@@ -40,7 +40,15 @@ _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 @dataclasses.dataclass
 class TSKConfig:
-    """Everything that fixes a TSK model's structure (its parameters are in ``state_dict``)."""
+    """Everything that fixes a TSK model's structure (its parameters are in ``state_dict``).
+
+    Examples:
+        >>> config = neurofuzzy.TSKConfig(d=2, num_labels=3)
+        >>> config.rules, config.torch_dtype
+        ('grid', torch.float64)
+        >>> neurofuzzy.TSKConfig.from_dict(config.to_dict()) == config
+        True
+    """
 
     d: int
     """Inputs."""
@@ -108,6 +116,20 @@ class TSK(nn.Module):
 
     Shape:
         x: ``(N, d)`` or ``(N, *batch_shape, d)`` -> y: ``(N, *batch_shape, o)``.
+
+    Examples:
+        Two Gaussian labels with constant consequents -1 and +1 give ``y = tanh(2x)``:
+
+        >>> labels = neurofuzzy.Gaussian(1, centres=[-1.0, 1.0], dtype=torch.float64)
+        >>> antecedent = neurofuzzy.Antecedent(labels)
+        >>> consequent = neurofuzzy.Consequent(1, 1, antecedent.num_rules, order=0, dtype=torch.float64)
+        >>> with torch.no_grad():
+        ...     _ = consequent.theta.copy_(torch.tensor([[-1.0, 1.0]]))
+        >>> model = neurofuzzy.TSK(antecedent, consequent)
+        >>> x = torch.tensor([[-0.5], [0.0], [0.25]], dtype=torch.float64)
+        >>> y = model(x)
+        >>> y.shape, torch.allclose(y, torch.tanh(2 * x))
+        (torch.Size([3, 1]), True)
     """
 
     def __init__(self, antecedent: Antecedent, consequent: Consequent, *, x_offset=None, x_scale=None,
@@ -226,6 +248,14 @@ def tsk_from_data(x: torch.Tensor, y: torch.Tensor, *, rules: str = "grid", num_
 
     Shape:
         x: ``(N, d)``; y: ``(N,)`` or ``(N, o)``.
+
+    Examples:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> x = torch.rand(200, 2, generator=g, dtype=torch.float64) * 2 - 1
+        >>> y = torch.sin(2 * x[:, 0]) * x[:, 1]
+        >>> model = neurofuzzy.tsk_from_data(x, y, num_labels=3)  # a grid of 3 x 3 rules
+        >>> model.num_rules, model(x).shape
+        (9, torch.Size([200, 1]))
     """
     if not isinstance(x, torch.Tensor):
         x = torch.as_tensor(x)

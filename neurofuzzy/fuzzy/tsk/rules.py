@@ -27,6 +27,14 @@ class GridRules(nn.Module):
 
     Shape:
         mu: ``(*, d, L)`` -> ``(*, L**d)``.
+
+    Examples:
+        >>> rules = neurofuzzy.GridRules()
+        >>> rules.num_rules(2, 3), rules.antecedents(2, 3)[:4].tolist()
+        (9, [[0, 0], [0, 1], [0, 2], [1, 0]])
+        >>> mu = torch.rand(4, 2, 3, generator=torch.Generator().manual_seed(0))  # (*, d, L)
+        >>> rules.fire(mu, "product").shape
+        torch.Size([4, 9])
     """
 
     kind = "grid"
@@ -50,6 +58,14 @@ class ClusterRules(nn.Module):
 
     Shape:
         mu: ``(*, d, R)`` -> ``(*, R)``.
+
+    Examples:
+        >>> rules = neurofuzzy.ClusterRules()
+        >>> rules.num_rules(2, 3), rules.antecedents(2, 3).tolist()
+        (3, [[0, 0], [1, 1], [2, 2]])
+        >>> mu = torch.rand(4, 2, 3, generator=torch.Generator().manual_seed(0))
+        >>> torch.equal(rules.fire(mu, "min"), mu.amin(-2))
+        True
     """
 
     kind = "cluster"
@@ -75,6 +91,15 @@ class RuleList(nn.Module):
 
     Shape:
         mu: ``(*, d, L)`` -> ``(*, R)``.
+
+    Examples:
+        Rule 0 uses input 1's label 0 only, rule 2 input 2's label 0 only:
+
+        >>> rules = neurofuzzy.RuleList([[0, -1], [1, 2], [-1, 0]])
+        >>> mu = torch.rand(4, 2, 3, generator=torch.Generator().manual_seed(0))
+        >>> g = rules.fire(mu, "product")
+        >>> g.shape, torch.equal(g[:, 0], mu[:, 0, 0]), torch.equal(g[:, 2], mu[:, 1, 0])
+        (torch.Size([4, 3]), True, True)
     """
 
     kind = "list"

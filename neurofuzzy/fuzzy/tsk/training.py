@@ -452,6 +452,15 @@ def fit_hybrid(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 10
     has more parameters than samples.
 
     Shape: x ``(N, d)``; y ``(N,)``, ``(N, o)`` or ``(N, *batch, o)``.
+
+    Examples:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> x = torch.rand(200, 2, generator=g, dtype=torch.float64) * 2 - 1
+        >>> y = torch.sin(2 * x[:, 0]) * x[:, 1]
+        >>> model = neurofuzzy.tsk_from_data(x, y, num_labels=3)
+        >>> history = neurofuzzy.fit_hybrid(model, x, y, epochs=5)
+        >>> len(history.train_rmse), bool(history.train_rmse[-1] < 0.01)
+        (6, True)
     """
     if epochs < 0:
         raise ConfigError(f"epochs must be >= 0, got {epochs}")
@@ -507,6 +516,15 @@ def fit_adam(model: TSK, x: torch.Tensor, y: torch.Tensor, *, epochs: int = 100,
 
     Mini-batches are drawn by a generator seeded with ``seed`` (the same
     permutation for every model of the batch).
+
+    Examples:
+        >>> g = torch.Generator().manual_seed(0)
+        >>> x = torch.rand(200, 2, generator=g, dtype=torch.float64) * 2 - 1
+        >>> y = torch.sin(2 * x[:, 0]) * x[:, 1]
+        >>> model = neurofuzzy.tsk_from_data(x, y, num_labels=3)
+        >>> history = neurofuzzy.fit_adam(model, x, y, epochs=30, lr=0.05)
+        >>> len(history.train_rmse), bool(history.train_rmse[-1] < history.train_rmse[0])
+        (30, True)
     """
     if epochs < 0:
         raise ConfigError(f"epochs must be >= 0, got {epochs}")
