@@ -82,7 +82,15 @@ class PDController(nn.Module):
     """``u = −K_p (q − q_d) − K_v (q̇ − q̇_d)`` with per-joint torque gains (no model).
 
     ``kp``, ``kv`` broadcast to ``(*batch_shape, n)``: one gain per joint, or per element
-    and joint (a batch of differently tuned controllers)."""
+    and joint (a batch of differently tuned controllers).
+
+    Examples:
+        >>> pd = neurofuzzy.PDController(2, kp=100.0, kv=20.0, dtype=torch.float64)
+        >>> ref = neurofuzzy.Reference(*(torch.zeros(2, dtype=torch.float64) for _ in range(3)))
+        >>> q, qd = torch.tensor([0.1, -0.2], dtype=torch.float64), torch.tensor([0.0, 1.0], dtype=torch.float64)
+        >>> [round(v, 6) for v in pd(torch.tensor(0.0), q, qd, ref).tolist()]  # -100 e - 20 ė
+        [-10.0, 0.0]
+    """
 
     def __init__(self, n: int, kp=2000.0, kv=500.0, *, batch_shape: Sequence[int] = (), device=None, dtype=None):
         super().__init__()
@@ -101,7 +109,19 @@ class PDController(nn.Module):
 
 
 class PIDController(_IntegralAction):
-    """``u = −K_p e − K_v ė − K_i z``, ``z = ∫ e dt`` (no model); gains as :class:`PDController`."""
+    """``u = −K_p e − K_v ė − K_i z``, ``z = ∫ e dt`` (no model); gains as :class:`PDController`.
+
+    Examples:
+        The integral ``z`` starts at 0 and grows by ``e dt`` at every adaptation step:
+
+        >>> pid = neurofuzzy.PIDController(1, kp=100.0, kv=20.0, ki=50.0, dtype=torch.float64)
+        >>> ref = neurofuzzy.Reference(*(torch.zeros(1, dtype=torch.float64) for _ in range(3)))
+        >>> q, qd, t = torch.tensor([0.1], dtype=torch.float64), torch.zeros(1, dtype=torch.float64), torch.tensor(0.0)
+        >>> u = pid(t, q, qd, ref)
+        >>> _ = pid.adapt_(t, q, qd, ref, u, 0.01)
+        >>> round(u.item(), 6), round(pid.integral.item(), 6), round(pid(t, q, qd, ref).item(), 6)
+        (-10.0, 0.001, -10.05)
+    """
 
     def __init__(self, n: int, kp=2000.0, kv=500.0, ki=0.0, *, batch_shape: Sequence[int] = (), device=None,
                  dtype=None):
@@ -124,7 +144,19 @@ class PIDController(_IntegralAction):
 class ComputedTorqueController(_IntegralAction):
     """``u = M̂(q)(q̈_d − k_p e − k_v ė − k_i z) + ĉ(q, q̇) + ĝ(q)`` with the ``model`` robot's
     ``M̂, ĉ, ĝ``; ``k_i = 0`` (default) is plain computed torque. The gains broadcast to
-    ``(*batch_shape, n)``."""
+    ``(*batch_shape, n)``.
+
+    Examples:
+        With the true model (and no disturbance) the closed loop is ``ë = −k_p e − k_v ė``:
+
+        >>> robot = neurofuzzy.TwoLinkArm("paper", disturbance=None, dtype=torch.float64)
+        >>> ct = neurofuzzy.ComputedTorqueController(robot, kp=100.0, kv=65.0)
+        >>> ref = neurofuzzy.Reference(*(torch.zeros(2, dtype=torch.float64) for _ in range(3)))
+        >>> q, qd, t = torch.tensor([0.1, -0.2], dtype=torch.float64), torch.zeros(2, dtype=torch.float64), torch.tensor(0.0)
+        >>> qdd = robot.forward_dynamics(q, qd, ct(t, q, qd, ref), t)
+        >>> torch.allclose(qdd, -100 * q)
+        True
+    """
 
     def __init__(self, model: nn.Module, kp=100.0, kv=65.0, ki=0.0, *, batch_shape: Sequence[int] = ()):
         super().__init__()
@@ -196,6 +228,16 @@ class SlotineLiController(nn.Module):
     they are buffers of shape ``(*batch_shape, 1)``. Every buffer is per element, so the
     controller (alone or in a :class:`ControllerBank`) can be cut at any element
     (:mod:`neurofuzzy.sim.sweep` splits it along ``batch_shape``).
+
+    Examples:
+        The estimates ``â`` start from the nominal model, one row per element:
+
+        >>> nominal = neurofuzzy.TwoLinkArm.paper_nominal("paper", dtype=torch.float64)
+        >>> ctrl = neurofuzzy.SlotineLiController(nominal, batch_shape=(4,))
+        >>> ref = neurofuzzy.PaperTrajectory(dtype=torch.float64)(torch.tensor(0.0, dtype=torch.float64))
+        >>> q, qd = torch.zeros(4, 2, dtype=torch.float64), torch.zeros(4, 2, dtype=torch.float64)
+        >>> ctrl.a_hat.shape, ctrl(torch.tensor(0.0), q, qd, ref).shape
+        (torch.Size([4, 6]), torch.Size([4, 2]))
     """
 
     def __init__(self, nominal, *, batch_shape: Sequence[int] = (), lam=10.0, kd=200.0, gamma=5.0):
@@ -258,6 +300,19 @@ class ControllerBank(nn.Module):
     other. Each controller sees only its rows; ``adapt_`` is forwarded to those that have it.
 
     Shape: ``q, qd: (Σ sizes, n)`` → ``u: (Σ sizes, n)``.
+
+    Examples:
+        A PD controller on row 0 and two computed-torque controllers on rows 1 and 2, in one batch:
+
+        >>> robot = neurofuzzy.TwoLinkArm("paper", dtype=torch.float64)
+        >>> bank = neurofuzzy.ControllerBank(
+        ...     {"pd": neurofuzzy.PDController(2, dtype=torch.float64),
+        ...      "ct": neurofuzzy.ComputedTorqueController(robot, batch_shape=(2,))}, sizes=[1, 2])
+        >>> ref = neurofuzzy.Reference(*(torch.zeros(2, dtype=torch.float64) for _ in range(3)))
+        >>> q, qd = torch.full((3, 2), 0.1, dtype=torch.float64), torch.zeros(3, 2, dtype=torch.float64)
+        >>> u = bank(torch.tensor(0.0), q, qd, ref)
+        >>> u.shape, [round(v, 6) for v in u[0].tolist()]  # row 0: -2000 e of the PD defaults
+        (torch.Size([3, 2]), [-200.0, -200.0])
     """
 
     def __init__(self, controllers: dict[str, nn.Module], sizes: Sequence[int]):

@@ -58,6 +58,10 @@ def paper_adaptation_weights(n: int = 2) -> list[list[float]]:
     ``R_1 = blkdiag(0.005 I, 3000 I, 2000 I)``, ``R_2 = blkdiag(0.0025 I, 2000 I, 3000 I)``
     with α held fixed (``R^{(a)} = ∞``), read as ``(R^{(c)}, R^{(a)}, R^{(1)}, R^{(2)})``
     (paper notes §4). Only defined for n = 2.
+
+    Examples:
+        >>> neurofuzzy.paper_adaptation_weights()  # blocks (θ_c, α, ω_i1, ω_i2) per joint; α held fixed
+        [[0.005, inf, 3000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0]]
     """
     if n != 2:
         raise ConfigError(f"the paper gives R_i only for n = 2 joints, got n = {n}; pass adaptation_weights")
@@ -71,6 +75,12 @@ def resolve_rho(rho: float, kp, kv, q_weight: float, *, infeasible: str = "raise
     ``infeasible="raise"`` (literal) raises :class:`InfeasibleAttenuationError`
     for ``ρ ≤ γ*``; ``"nearest"`` replaces such a ρ by ``margin·γ*`` (the paper's
     ρ = 0.01 then runs at ≈ 0.0514 with ``Q = 10 I``, ``k_p = 100``, ``k_v = 65``).
+
+    Examples:
+        >>> neurofuzzy.resolve_rho(0.5, 100.0, 65.0, 10.0)  # feasible: used as given
+        0.5
+        >>> round(neurofuzzy.resolve_rho(0.01, 100.0, 65.0, 10.0, infeasible="nearest"), 4)  # 1.05 γ*
+        0.0514
     """
     A, b = tracking_error_matrices(kp, kv)
     Q = q_weight * torch.eye(2, dtype=torch.float64)
@@ -151,6 +161,18 @@ class AdaptiveFuzzyController(nn.Module):
         forward: ``t`` 0-dim, ``q, qd: (*batch_shape, n)``, ``ref`` a
         :class:`~neurofuzzy.sim.trajectories.Reference` of ``(*batch_shape, n)`` (or
         broadcastable) tensors → ``u: (*batch_shape, n)``.
+
+    Examples:
+        Three independent controllers of the paper's two-link arm (``m = 4**4`` rules), one torque each:
+
+        >>> ctrl = neurofuzzy.AdaptiveFuzzyController(2, batch_shape=(3,), dtype=torch.float64)
+        >>> ctrl.m, ctrl.batch_shape
+        (256, torch.Size([3]))
+        >>> ref = neurofuzzy.PaperTrajectory(dtype=torch.float64)(torch.tensor(0.0, dtype=torch.float64))
+        >>> q, qd = torch.zeros(3, 2, dtype=torch.float64), torch.zeros(3, 2, dtype=torch.float64)
+        >>> u = ctrl(torch.tensor(0.0), q, qd, ref)
+        >>> u.shape, bool(torch.isfinite(u).all())
+        (torch.Size([3, 2]), True)
     """
 
     def __init__(

@@ -101,6 +101,12 @@ def attenuation_bound(A, b, Q, *, rtol: float = 1e-10) -> torch.Tensor:
 
     Shape:
         A: ``(*, k, k)``, b: ``(k, 1)``, Q: ``(*, k, k)`` → ``γ*: (*)`` (float64, CPU).
+
+    Examples:
+        >>> from neurofuzzy.control.riccati import tracking_error_matrices
+        >>> A, b = tracking_error_matrices(100.0, 65.0)  # the paper's gains
+        >>> round(float(neurofuzzy.attenuation_bound(A, b, 10 * torch.eye(2, dtype=torch.float64))), 4)
+        0.0489
     """
     A, b, Q = _as64(A, b, Q)
     _check_hurwitz(A)
@@ -146,6 +152,16 @@ def solve_attenuation_riccati(A, b, Q, rho, *, atol: float = 1e-8) -> torch.Tens
     Shape:
         A: ``(*, k, k)``, b: ``(k, 1)``, Q: ``(k, k)`` or ``(*, k, k)``, rho: float
         → ``P: (*, k, k)`` in A's dtype and device.
+
+    Examples:
+        >>> from neurofuzzy.control.riccati import riccati_residual, tracking_error_matrices
+        >>> A, b = tracking_error_matrices(100.0, 65.0)
+        >>> Q = 10 * torch.eye(2, dtype=torch.float64)
+        >>> P = neurofuzzy.solve_attenuation_riccati(A, b, Q, 0.5)
+        >>> P.shape, bool((torch.linalg.eigvalsh(P) > 0).all()), torch.allclose(P, P.T)
+        (torch.Size([2, 2]), True, True)
+        >>> float(riccati_residual(P, A, b, Q, 0.5).abs().max()) < 1e-8
+        True
     """
     rho = float(rho)
     out_dtype = A.dtype if isinstance(A, torch.Tensor) and A.is_floating_point() else torch.float64
