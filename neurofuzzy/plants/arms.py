@@ -203,6 +203,13 @@ class PlanarArm(nn.Module):
         batch_shape: leading dims of the parameter buffers (``(B,)`` for B robots).
 
     Shape: ``q, qd, u: (*, n)`` broadcasting against ``batch_shape``; ``M, C: (*, n, n)``.
+
+    Examples:
+        >>> arm = neurofuzzy.PlanarArm(3, masses=1.0, lengths=0.5, armature=0.1, dtype=torch.float64)
+        >>> q = torch.tensor([0.3, -0.2, 0.1], dtype=torch.float64)
+        >>> M = arm.inertia(q)
+        >>> M.shape, torch.allclose(M, M.T), bool((torch.linalg.eigvalsh(M) > 0).all())
+        (torch.Size([3, 3]), True, True)
     """
 
     PARAMETERS = ("masses", "lengths", "armature", "gravity")
@@ -361,6 +368,16 @@ class TwoLinkArm(PlanarArm):
         disturbance: default ``"paper"`` (Sec. 6's friction + torque); ``None`` for none.
 
     Shape: as ``PlanarArm`` with ``n = 2``.
+
+    Examples:
+        >>> robot = neurofuzzy.TwoLinkArm("paper", dtype=torch.float64)
+        >>> q, qd = torch.tensor([0.1, -0.2], dtype=torch.float64), torch.zeros(2, dtype=torch.float64)
+        >>> M = robot.inertia(q)
+        >>> torch.allclose(M, M.T), bool((torch.linalg.eigvalsh(M) > 0).all())
+        (True, True)
+        >>> qdd = robot.forward_dynamics(q, qd, torch.zeros(2, dtype=torch.float64), torch.tensor(0.0))
+        >>> qdd.shape
+        torch.Size([2])
     """
 
     PRESETS = ("paper", "physical")
@@ -503,7 +520,18 @@ ROBOTS = {
 
 
 def make_robot(name: str, **kw) -> PlanarArm:
-    """Build a preset from ``ROBOTS``; unknown names raise ``ConfigError`` listing them."""
+    """Build a preset from ``ROBOTS``; unknown names raise ``ConfigError`` listing them.
+
+    Examples:
+        >>> robot = neurofuzzy.make_robot("planar3", dtype=torch.float64)
+        >>> type(robot).__name__, robot.n
+        ('PlanarArm', 3)
+        >>> try:
+        ...     neurofuzzy.make_robot("scara")
+        ... except neurofuzzy.ConfigError as err:
+        ...     print(err)
+        unknown robot preset 'scara'; choose one of ['paper', 'physical', 'planar3']
+    """
     if name not in ROBOTS:
         raise ConfigError(f"unknown robot preset {name!r}; choose one of {sorted(ROBOTS)}")
     return ROBOTS[name](**kw)

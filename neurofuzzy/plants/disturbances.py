@@ -29,6 +29,11 @@ class NoDisturbance(nn.Module):
     """``d = 0``.
 
     Shape: ``q, qd: (*, n)`` -> ``(*, n)``.
+
+    Examples:
+        >>> d = neurofuzzy.NoDisturbance()
+        >>> d(torch.zeros(4, 2), torch.ones(4, 2), 0.5).abs().max().item()
+        0.0
     """
 
     def forward(self, q: torch.Tensor, qd: torch.Tensor, t) -> torch.Tensor:
@@ -44,6 +49,12 @@ class FrictionDisturbance(nn.Module):
         time_gain: ``k_t``, ``(n,)``.
 
     Shape: ``q, qd: (*, n)``, ``t`` broadcasting against ``*`` -> ``(*, n)``.
+
+    Examples:
+        >>> d = neurofuzzy.FrictionDisturbance([[2.0, 0.0], [0.0, 1.0]], [0.5, 0.0], dtype=torch.float64)
+        >>> qd = torch.tensor([torch.pi / 2, 0.0], dtype=torch.float64)
+        >>> [round(v, 6) for v in d(torch.zeros(2, dtype=torch.float64), qd, torch.pi / 2).tolist()]  # K sin(q̇) + k_t sin t
+        [2.5, 0.0]
     """
 
     def __init__(self, velocity_gain, time_gain, *, device=None, dtype=None):
@@ -79,6 +90,12 @@ class PaperDisturbance(FrictionDisturbance):
     ``n`` raise ``ShapeError``.
 
     Shape: ``q, qd: (*, 2)``, ``t`` broadcasting against ``*`` -> ``(*, 2)``.
+
+    Examples:
+        >>> d = neurofuzzy.PaperDisturbance(dtype=torch.float64)
+        >>> qd = torch.tensor([torch.pi / 2, 0.0], dtype=torch.float64)
+        >>> [round(v, 6) for v in d(torch.zeros(2, dtype=torch.float64), qd, 0.0).tolist()]  # 2.0 sin q̇1, 5.0 sin q̇1
+        [2.0, 5.0]
     """
 
     def __init__(self, *, device=None, dtype=None):
@@ -91,6 +108,11 @@ class FunctionDisturbance(nn.Module):
     The result is checked for shape ``(*, n)`` matching ``qd`` (broadcast).
 
     Shape: ``q, qd: (*, n)`` -> ``(*, n)``.
+
+    Examples:
+        >>> d = neurofuzzy.FunctionDisturbance(lambda q, qd, t: -0.5 * qd)  # viscous friction
+        >>> d(torch.zeros(2), torch.tensor([1.0, -2.0]), 0.0).tolist()
+        [-0.5, 1.0]
     """
 
     def __init__(self, fn: Callable):
