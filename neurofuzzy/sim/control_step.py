@@ -55,6 +55,17 @@ class ControlStep:
     way nothing was changed. ``step.diagnostics`` holds
     the adaptive controller's last ``in_dead_zone``, ``projecting``, ``s_norm`` and
     ``theta_norm`` (``(B,)`` each).
+
+    Examples:
+        One PD step on the numba kernel (compiled on first use): ``u = −K_p e − K_v ė`` with the defaults 2000, 500:
+
+        >>> pd = neurofuzzy.PDController(2, dtype=torch.float64)
+        >>> step = neurofuzzy.ControlStep(pd, control_period=1e-3)
+        >>> q, qd = torch.tensor([[0.1, -0.2]], dtype=torch.float64), torch.zeros(1, 2, dtype=torch.float64)
+        >>> zero = torch.zeros(2, dtype=torch.float64)
+        >>> u = step(q, qd, zero, zero, zero)
+        >>> u.shape, [round(v, 6) for v in u[0].tolist()]
+        (torch.Size([1, 2]), [-200.0, 400.0])
     """
 
     def __init__(self, controller, *, control_period: float = 1e-3, adapt: bool = True):

@@ -62,6 +62,15 @@ class Measurement:
 
     Shape: ``keys: (B,)`` int64, one noise key per element; ``q_sigma, qd_sigma, q_step: (n,)``
     float64 (rad, rad/s, rad).
+
+    Examples:
+        >>> import math
+        >>> m = neurofuzzy.Measurement.from_seed(0, 3, q_sigma=1e-4, q_step=2 * math.pi / 4096, delay=1)
+        >>> m.keys.shape, m.delay
+        (torch.Size([3]), 1)
+        >>> table = m.resolved(3, 2).sigma_table()  # rows σ_q, σ_q̇, Δ per joint
+        >>> table.shape, table[0].tolist(), table[1].tolist()
+        ((3, 2), [0.0001, 0.0001], [0.0, 0.0])
     """
 
     keys: torch.Tensor

@@ -79,6 +79,19 @@ class PeriodStats:
 
     ``period`` is the period length (s); ``first`` the absolute index of period 0 of the
     arrays, so column ``j`` is the period ``[(first + j) P, (first + j + 1) P)``.
+
+    Examples:
+        Two periods of 20 control steps each, for 2 robots of 2 joints:
+
+        >>> robot = neurofuzzy.TwoLinkArm("paper", dtype=torch.float64)
+        >>> pd = neurofuzzy.PDController(2, dtype=torch.float64)
+        >>> q0 = torch.zeros(2, 2, dtype=torch.float64)
+        >>> res = neurofuzzy.simulate(robot, pd, neurofuzzy.PaperTrajectory(dtype=torch.float64), q0,
+        ...                           torch.zeros_like(q0), t_end=0.04, stats_period=0.02, engine="eager")
+        >>> res.stats.steps.tolist(), res.stats.rms_e().shape
+        ([[20, 20], [20, 20]], torch.Size([2, 2, 2]))
+        >>> bool((res.stats.max_e() >= res.stats.whole_rms_e()).all())
+        True
     """
 
     period: float

@@ -176,6 +176,19 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
             passes it); ``None``: a fresh one (the robot at rest at ``q0``, ``qd0`` before ``t0``).
 
     Shape: ``q0, qd0: (B, n)`` -> ``SimulationResult`` with ``T = ceil(n_steps / record_every)``.
+
+    Examples:
+        Two robots under PD control track the paper's trajectory for 50 control steps (the generic eager loop):
+
+        >>> robot = neurofuzzy.TwoLinkArm("paper", dtype=torch.float64)
+        >>> pd = neurofuzzy.PDController(2, dtype=torch.float64)
+        >>> traj = neurofuzzy.PaperTrajectory(dtype=torch.float64)
+        >>> q0 = torch.zeros(2, 2, dtype=torch.float64)
+        >>> res = neurofuzzy.simulate(robot, pd, traj, q0, torch.zeros_like(q0), t_end=0.05, engine="eager")
+        >>> res.q.shape, res.t.shape, res.diverged.tolist()
+        (torch.Size([50, 2, 2]), torch.Size([50]), [False, False])
+        >>> bool(res.e[-1].abs().max() < res.e[0].abs().max())  # the error shrinks from the start
+        True
     """
     problem = make_problem(robot, controller, trajectory, q0, qd0, t_end=t_end, dt=dt, control_period=control_period,
                            t0=t0, integrator=integrator, adapt=adapt, record_every=record_every, q_limit=q_limit,

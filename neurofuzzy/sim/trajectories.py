@@ -25,7 +25,13 @@ from ..errors import ConfigError, ShapeError
 
 
 class Reference(NamedTuple):
-    """Desired joint position, velocity and acceleration, each ``(*, n)``."""
+    """Desired joint position, velocity and acceleration, each ``(*, n)``.
+
+    Examples:
+        >>> ref = neurofuzzy.Reference(q=torch.zeros(2), qd=torch.ones(2), qdd=torch.zeros(2))
+        >>> ref._fields, ref.qd.tolist()
+        (('q', 'qd', 'qdd'), [1.0, 1.0])
+    """
 
     q: torch.Tensor
     qd: torch.Tensor
@@ -55,6 +61,14 @@ class SinusoidTrajectory(nn.Module):
         offset: broadcastable to ``(*, n)``, default 0.
 
     Shape: ``t: ()`` or ``(*,)`` -> ``Reference`` of ``(*, n)``.
+
+    Examples:
+        One joint, ``q_d = sin(π t)``:
+
+        >>> traj = neurofuzzy.SinusoidTrajectory(torch.ones(1, 1), torch.full((1, 1), torch.pi), dtype=torch.float64)
+        >>> ref = traj(torch.tensor(0.5, dtype=torch.float64))
+        >>> round(ref.q.item(), 6), abs(ref.qd.item()) < 1e-6, round(ref.qdd.item(), 4)  # q̈_d = -π²
+        (1.0, True, -9.8696)
     """
 
     def __init__(self, amplitude, omega, phase=0.0, offset=0.0, *, device=None, dtype=None):
@@ -99,6 +113,14 @@ class PaperTrajectory(SinusoidTrajectory):
     with phase ``π/2`` for the cosines.
 
     Shape: ``t: ()`` or ``(*,)`` -> ``Reference`` of ``(*, 2)``.
+
+    Examples:
+        >>> traj = neurofuzzy.PaperTrajectory(dtype=torch.float64)
+        >>> ref = traj(torch.tensor([0.0, traj.period], dtype=torch.float64))  # two times: (2, n)
+        >>> ref.q.shape, traj.period, torch.allclose(ref.q[0], ref.q[1])
+        (torch.Size([2, 2]), 8.0, True)
+        >>> round(ref.q[0, 1].item(), 4)  # 2.5π/12 + 2.5π/24
+        0.9817
     """
 
     period = 8.0
@@ -125,6 +147,14 @@ class QuinticTrajectory(nn.Module):
             ``duration > 0``.
 
     Shape: ``t: ()`` or ``(*,)`` -> ``Reference`` of ``(*, n)``.
+
+    Examples:
+        >>> traj = neurofuzzy.QuinticTrajectory(torch.zeros(2), torch.ones(2), duration=2.0, dtype=torch.float64)
+        >>> mid, after = traj(torch.tensor(1.0)), traj(torch.tensor(3.0))
+        >>> mid.q.tolist(), mid.qd.tolist()  # half way, at the peak velocity 15/8 Δ/T
+        ([0.5, 0.5], [0.9375, 0.9375])
+        >>> after.q.tolist(), after.qd.tolist()
+        ([1.0, 1.0], [0.0, 0.0])
     """
 
     def __init__(self, q_start, q_end, t_start=0.0, duration=1.0, *, device=None, dtype=None):

@@ -33,7 +33,19 @@ RECORD = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")
 
 
 class Divergence(IntEnum):
-    """Codes of ``SimulationResult.diverged_reason``."""
+    """Codes of ``SimulationResult.diverged_reason``.
+
+    Examples:
+        A state limit of 0.01 rad is crossed while the arm moves towards the reference (``q_2* ≈ 0.98``):
+
+        >>> robot = neurofuzzy.TwoLinkArm("paper", dtype=torch.float64)
+        >>> pd = neurofuzzy.PDController(2, dtype=torch.float64)
+        >>> q0 = torch.zeros(1, 2, dtype=torch.float64)
+        >>> res = neurofuzzy.simulate(robot, pd, neurofuzzy.PaperTrajectory(dtype=torch.float64), q0,
+        ...                           torch.zeros_like(q0), t_end=0.05, q_limit=0.01, engine="eager")
+        >>> res.diverged.tolist(), neurofuzzy.Divergence(int(res.diverged_reason[0])).name
+        ([True], 'STATE_LIMIT')
+    """
 
     NONE = 0
     NONFINITE_STATE = 1
@@ -64,6 +76,19 @@ class SimulationResult:
 
     The numba engine stores its records robot-major and returns ``(T, B, ...)`` views of
     them (not contiguous); ``.contiguous()`` gives a time-major copy.
+
+    Examples:
+        >>> robot = neurofuzzy.TwoLinkArm("paper", dtype=torch.float64)
+        >>> pd = neurofuzzy.PDController(2, dtype=torch.float64)
+        >>> traj = neurofuzzy.PaperTrajectory(dtype=torch.float64)
+        >>> q0 = torch.zeros(1, 2, dtype=torch.float64)
+        >>> res = neurofuzzy.simulate(robot, pd, traj, q0, torch.zeros_like(q0), t_end=0.02, record_every=5,
+        ...                           engine="eager")
+        >>> res.n_steps, res.q.shape, torch.equal(res.e, res.q - res.q_ref)
+        (20, torch.Size([4, 1, 2]), True)
+        >>> more = neurofuzzy.simulate(robot, pd, traj, t_end=0.04, engine="eager", **res.resume_kwargs())
+        >>> round(more.t[0].item(), 6), more.n_steps
+        (0.02, 20)
     """
 
     t: torch.Tensor
