@@ -1,7 +1,17 @@
-"""The README's code runs as written, every exported name is documented, and the results writer
-fills the README's headline table and the documentation's results page from one run."""
+"""The README's code runs as written, every exported name is documented (with examples that run),
+and the results writer fills the README's headline table and the documentation's results page from
+one run.
+
+The examples of the exported classes and functions (their docstrings' ``Examples:`` sections) run
+here, one test per exported name, through the standard ``doctest`` module
+(``DocTestFinder().find(obj)`` with ``neurofuzzy``, ``torch`` and ``np`` as the examples'
+globals, ``ELLIPSIS | NORMALIZE_WHITESPACE``), and not by pytest's ``--doctest-modules``: that
+would import every module of the package, the numba kernels outside the engine that loads them and
+the modules of optional extras included. They therefore run in the ordinary test command. The
+examples of ``TSKRegressor`` and ``TSKClassifier`` need scikit-learn and are skipped without it."""
 from __future__ import annotations
 
+import doctest
 import inspect
 import json
 import re
@@ -54,6 +64,39 @@ def test_every_exported_class_and_function_has_a_docstring():
     (The registries, e.g. MEMBERSHIPS, are dicts: their API entry lists their keys.)"""
     missing = [name for name, value in _documentable() if not (value.__doc__ or "").strip()]
     assert not missing, f"exported names without a docstring: {missing}"
+
+
+def test_every_exported_class_and_function_has_an_examples_section():
+    """Each exported class or function shows its use in an ``Examples:`` section (napoleon style),
+    which the next test runs."""
+    missing = [name for name, value in _documentable()
+               if not re.search(r"^\s*Examples:\s*$", value.__doc__ or "", flags=re.M)]
+    assert not missing, f"exported names without an Examples section: {missing}"
+
+
+#: The modules of ``neurofuzzy._EXPORTS`` whose examples need an optional extra.
+_EXTRA = {".fuzzy.tsk.estimator": "sklearn", ".fuzzy.tsk.classifier": "sklearn"}
+
+
+@pytest.mark.parametrize("name", [n for n in sorted(neurofuzzy._WHERE) if not n.isupper()])
+def test_exported_examples_run_and_pass(name, one_torch_thread):
+    """The examples of every exported class and function (all but the upper-case registries) run
+    under ``doctest`` and print what they say; each object has at least one."""
+    if neurofuzzy._WHERE[name] in _EXTRA:
+        pytest.importorskip(_EXTRA[neurofuzzy._WHERE[name]])
+    import numpy
+    import torch
+
+    obj = getattr(neurofuzzy, name)
+    assert inspect.isclass(obj) or inspect.isroutine(obj), f"{name} is neither a class nor a function"
+    tests = doctest.DocTestFinder().find(obj, name, globs={"neurofuzzy": neurofuzzy, "torch": torch, "np": numpy})
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    report: list[str] = []
+    for test in tests:
+        runner.run(test, out=report.append)
+    result = runner.summarize(verbose=False)
+    assert result.failed == 0, "".join(report)
+    assert result.attempted >= 1, f"{name} has no examples"
 
 
 def test_api_pages_list_every_exported_name(tmp_path):
