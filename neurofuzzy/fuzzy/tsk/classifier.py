@@ -50,9 +50,9 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
             (:mod:`~neurofuzzy.fuzzy.tsk.estimator`; off by default).
 
     Attributes:
-        classes_: the class labels, sorted; model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`
+        classes_: the class labels, sorted; ``model_``: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`
         (``o = K`` logits); history_: its :class:`~neurofuzzy.fuzzy.tsk.History` (``train_loss``);
-        n_iter_: epochs run; n_features_in_: ``d``.
+        n_iter_: epochs run; ``n_features_in_``: ``d``.
 
     Examples:
         >>> rng = np.random.default_rng(0)

@@ -164,7 +164,7 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
 
     Attributes:
         model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`; history_: its :class:`~neurofuzzy.fuzzy.tsk.History`;
-        n_iter_: epochs run; n_features_in_: ``d``.
+        n_iter_: epochs run; ``n_features_in_``: ``d``.
 
     Examples:
         >>> rng = np.random.default_rng(0)
