@@ -70,10 +70,14 @@ def _export_page(key: str, title: str, about: str, exports: dict, modules: dict)
         for n in names:
             if _is_data(full, n):
                 out += _data_block(module, n)
+    exported = {n for names in exports.values() for n in names}
     for alias, module in modules.items():
         if _layer_of(module) == key:
+            # the names exported from neurofuzzy itself have their entries above: one description each
+            again = sorted(exported & set(getattr(importlib.import_module("neurofuzzy" + module), "__all__", ())))
             out += [_underline(f"``neurofuzzy.{alias}`` (module ``neurofuzzy{module}``)", "-"),
-                    f".. automodule:: neurofuzzy{module}", "   :members:", ""]
+                    f".. automodule:: neurofuzzy{module}", "   :members:"]
+            out += [f"   :exclude-members: {', '.join(again)}", ""] if again else [""]
     return "\n".join(out) + "\n"
 
 
