@@ -440,7 +440,8 @@ def _load_for_resume(resume, run_dir, overrides):
     """``(checkpoint, run directory, config, lock)``: the run directory's lock is taken before anything
     in it is read, so a second ``--resume`` of a live run is refused before it touches a file."""
     path = Path(resume)
-    if path.is_dir() and not (path / CHECKPOINT_NAME).is_file() and (path / LOCK_NAME).is_file():
+    if path.is_dir() and not (path / CHECKPOINT_NAME).is_file() and (path / LOCK_NAME).is_file() \
+            and _early_leftovers(path) is not None:  # only what a run killed before its first checkpoint writes
         with hold_lock(path / LOCK_NAME, f"run directory {path}", sign=False):
             pass  # in use: that error; free: the run was killed before its first checkpoint
         raise CheckpointError(f"no checkpoint in {path}: that run was stopped before its first checkpoint, so "
