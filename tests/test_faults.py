@@ -5,13 +5,21 @@ After every fault: what was committed before it is still there and verifies (che
 history parts), the CLI said one ``error:`` line (no traceback) where it could still speak, and
 ``--resume`` finishes the run bit for bit as a run that never saw the fault.
 
+The corruption sweep damages every file a finished run directory holds, whatever files that is (a new
+file is covered without a change here). The checkpoint and the history parts are verified data: a
+damaged one is refused by name. The others are informational and rewritten, never read by
+``--resume`` or ``eval --checkpoint``: ``config.json`` (written again from the checkpoint's config at
+every start of the run), ``fig4.png`` and ``learning.png`` (drawn again from the history at the end
+of every run), TensorBoard's event files (each process adds its own; a resume hides the events after
+its checkpoint) and ``run.lock`` (the lock file: only its OS lock counts; it names the last holder).
+
 Every wait is on a condition (a checkpoint at some step, a process exit), never on a delay
 or the first line of output. The full-disk and read-only cases mount a small tmpfs (root only;
 they are skipped where mounting is not allowed).
 """
+import io
 import os
 import random
-import re
 import shutil
 import signal
 import subprocess
@@ -22,12 +30,13 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.launching import count_run, run_plan
 from tests.waiting import HANG_GUARD_S, wait_until
 
 from neurofuzzy.app.checkpoint import CHECKPOINT_NAME, MAGIC, CheckpointError, load_checkpoint
 from neurofuzzy.experiments.config import apply_overrides, load_config
 from neurofuzzy.app.history import HISTORY_DIR, part_path, read_history, verify_parts
-from neurofuzzy.app.train import train
+from neurofuzzy.app.train import LOCK_NAME, train
 
 pytestmark = pytest.mark.slow  # subprocesses of python -m train, killed, starved of disk, resumed
 
@@ -38,6 +47,7 @@ OVERRIDES = ["periods=0.05", "engine=eager", "checkpoint_every=0.005"]
 TRAIN = ["-m", "train", "--config", "quick", "--no-progress", "--chunk-steps", "40",
          *[a for o in OVERRIDES for a in ("--set", o)]]
 TOTAL = 400
+EVAL = ["-m", "eval", "--quick", "--scenarios", "unseen", "--set", "engine=eager", "--set", "periods=0.005"]
 
 
 @pytest.fixture(scope="module")
@@ -161,44 +171,77 @@ def test_sigkill_while_writing_keeps_the_previous_checkpoint(tmp_path, reference
 
 
 @pytest.fixture(scope="module")
-def stopped_run(tmp_path_factory):
-    """A run stopped after 5 chunks (by the CLI's test hook, as if interrupted)."""
-    run_dir = tmp_path_factory.mktemp("stopped") / "run"
-    proc = python(*TRAIN, "--max-chunks", "5", "--out", str(run_dir))
-    assert proc.returncode == 130, proc.stderr
-    return run_dir
+def finished_run(tmp_path_factory):
+    """A finished small run with everything a run directory holds (figures and TensorBoard events too)."""
+    folder = tmp_path_factory.mktemp("finished")
+    count_run(folder, [*TRAIN, "--set", "periods=0.01", "--out", str(folder / "run")])
+    return folder / "run"
 
 
-@pytest.mark.parametrize("damage, match", [
-    ("flip-checkpoint", "checkpoint .* is corrupt: the SHA-256 digest"),
-    ("truncate-checkpoint", "truncated"),
-    ("flip-part", "history part .* is corrupt"),
-    ("delete-part", "history part .* is missing"),
-    ("old-format", "format 1"),
-])
-def test_corrupted_files_are_refused_before_anything_is_used(tmp_path, stopped_run, damage, match):
-    """A flipped, truncated, missing or old-format checkpoint or history part is refused by --resume in one
-    error line (exit 2) that names the damage, before anything is written or trained on."""
-    run_dir = tmp_path / "run"
-    shutil.copytree(stopped_run, run_dir)
-    target = run_dir / CHECKPOINT_NAME if "checkpoint" in damage or damage == "old-format" else part_path(run_dir, 2)
-    raw = bytearray(target.read_bytes())
-    if damage.startswith("flip"):
-        mid = len(raw) // 2
-        raw[mid:mid + 64] = bytes(b ^ 0xFF for b in raw[mid:mid + 64])
-        target.write_bytes(bytes(raw))
-    elif damage.startswith("truncate"):
-        target.write_bytes(bytes(raw[: len(raw) - 100]))
-    elif damage == "delete-part":
-        target.unlink()
-    else:  # a format-1 file: format 1, a plain torch.save without the data-file header
-        torch.save({"format": 1}, target)
-    before = snapshot(run_dir)
-    proc = python("-m", "train", "--resume", str(run_dir), "--no-progress")
-    assert proc.returncode == 2 and proc.stdout == ""
-    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("error:"), proc.stderr
-    assert re.search(match, proc.stderr), proc.stderr
-    assert snapshot(run_dir) == before  # nothing was written, nothing was trained on
+def damaged(data: bytes, damage: str) -> bytes | None:
+    """``data`` after ``damage`` (None: the file is deleted)."""
+    if damage == "flip":  # one byte in the middle: for a data file, inside its payload
+        mid = len(data) // 2
+        return data[:mid] + bytes([data[mid] ^ 0xFF]) + data[mid + 1:]
+    if damage == "truncate":
+        return data[: len(data) // 2]
+    if damage == "empty":
+        return b""
+    if damage == "old-format":  # format 1: a plain torch.save without the data-file header
+        buf = io.BytesIO()
+        torch.save({"format": 1}, buf)
+        return buf.getvalue()
+    return None
+
+
+def damage_cases(run_dir: Path) -> list[tuple[str, str]]:
+    """Every file of the run directory, each damage; format 1 only for the verified data files."""
+    cases = []
+    for p in sorted(run_dir.rglob("*")):
+        if p.is_file():
+            kinds = ["flip", "truncate", "empty", "delete"] + (["old-format"] if p.read_bytes().startswith(MAGIC) else [])
+            cases += [(str(p.relative_to(run_dir)), kind) for kind in kinds]
+    return cases
+
+
+def test_corrupted_files_are_refused_before_anything_is_used(tmp_path, finished_run):
+    """Every file of a finished run directory, flipped, truncated, emptied, deleted (and the verified data
+    files replaced by a format-1 file): ``--resume`` and ``eval --checkpoint`` refuse the checkpoint and the
+    history parts by name, in one error line, exit 2, before anything is written; the informational files
+    (config.json, the figures, TensorBoard events, run.lock) are not read, the run resumes and is evaluated
+    as if they were intact, and the resume writes config.json and the figures again as they were."""
+    cases = damage_cases(finished_run)
+    names = {name for name, _ in cases}
+    assert {CHECKPOINT_NAME, "config.json", "fig4.png", "learning.png", LOCK_NAME} <= names
+    assert any(n.startswith(HISTORY_DIR + "/part-") for n in names) and any("tfevents" in n for n in names)
+    runs, dirs = [], []
+    for i, (name, kind) in enumerate(cases):
+        run_dir = tmp_path / f"{i}" / "run"
+        shutil.copytree(finished_run, run_dir)
+        data = damaged((run_dir / name).read_bytes(), kind)
+        if data is None:
+            (run_dir / name).unlink()
+        else:
+            (run_dir / name).write_bytes(data)
+        dirs.append(run_dir)
+        runs += [{"spec": "count", "argv": [*EVAL, "--checkpoint", str(run_dir), "--out", str(run_dir.parent / "eval")]},
+                 {"spec": "count", "argv": ["-m", "train", "--resume", str(run_dir), "--no-progress"]}]
+    befores = [snapshot(d) for d in dirs]
+    done = run_plan(tmp_path / "plan", runs)
+    for (name, kind), run_dir, before, ev, resume in zip(cases, dirs, befores, done[::2], done[1::2]):
+        if name == CHECKPOINT_NAME or name.startswith(HISTORY_DIR + "/"):
+            for what, run in (("eval", ev), ("resume", resume)):
+                assert run["code"] == 2 and run["stdout"] == "", (name, kind, what, run["stderr"])
+                errors = run["stderr"].splitlines()
+                assert errors[-1:] == [e for e in errors if not e.startswith("note:")], (name, kind, what, errors)
+                assert errors[-1].startswith("error:") and Path(name).name in errors[-1], (name, kind, what, errors)
+            assert snapshot(run_dir) == before, (name, kind)  # nothing written, nothing trained on
+        else:
+            assert ev["code"] == 0, (name, kind, ev["stderr"])
+            assert resume["code"] == 0, (name, kind, resume["stderr"])
+            for rewritten in ("config.json", "fig4.png", "learning.png"):
+                assert (run_dir / rewritten).read_bytes() == (finished_run / rewritten).read_bytes(), (name, kind)
+            assert (run_dir / LOCK_NAME).is_file()
 
 
 # ------------------------------------------------------------------------------ a real small disk
