@@ -15,8 +15,11 @@ Then every data file is compared with the uninterrupted run's, float64 bit for b
 checkpoint (all but the run id, a fresh UUID per run), every history part (its payload, and its
 place in the digest chain), ``config.json``, the figures, ``metrics.json`` and ``results.md``, the
 study's finished trials and the preset file (all but its date and the trial number, which failed
-trials left by a kill shift); the set of files is the same, and no temporary file is left. The
-checkpoint run that ``eval --checkpoint`` reads is never written to.
+trials left by a kill shift); the set of files is the same. No temporary file is left in a run
+directory (``--resume`` removes them); ``eval`` and ``tune`` leave at most the one of an atomic write
+killed before its rename, hidden and harmless: they never delete temporary files in their output
+folders, where another process may be writing at the same time. The checkpoint run that
+``eval --checkpoint`` reads is never written to.
 
 Informational files, not compared: TensorBoard event files (one per process, named by time and
 pid; a resumed run adds its own and purges the events after its checkpoint) and the lock files'

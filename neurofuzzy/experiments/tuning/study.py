@@ -170,9 +170,9 @@ def open_study(settings: StudySettings, ranges, *, storage: str | None, name: st
             if json.dumps(stored.get(key), sort_keys=True) != json.dumps(value, sort_keys=True):
                 raise ConfigError(f"study {name!r} in {storage} was made with other {key} ({stored.get(key)}); "
                                   f"this run has {value}; choose another --study or the same settings")
-    else:
-        for key, value in attrs.items():
-            study.set_user_attr(key, value)
+    else:  # "settings" last: a study killed while its definition is written has none, and is defined again
+        for key in sorted(attrs, key=lambda k: k == "settings"):
+            study.set_user_attr(key, attrs[key])
     return study
 
 
