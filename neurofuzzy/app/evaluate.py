@@ -61,12 +61,17 @@ class EvalReport:
 
 
 def quick_overrides(name: str, overrides: dict | None = None) -> dict:
-    """A short run (:data:`QUICK`) for scenario ``name``; explicit ``overrides`` win."""
-    cfg = ex.scenario_config(name, overrides)
+    """A short run (:data:`QUICK`) for scenario ``name``; explicit ``overrides`` win. A scenario's own
+    ``payload_time`` moves to the same fraction of the shorter run (else it would lie after its end)."""
+    overrides = overrides or {}
+    full = ex.scenario_config(name, {k: v for k, v in overrides.items() if k != "periods"})
     quick = {"periods": QUICK["periods"]}
-    if cfg.batch > QUICK["batch"]:
+    if full.batch > QUICK["batch"]:
         quick["batch"] = QUICK["batch"]
-    return {**quick, **(overrides or {})}
+    out = {**quick, **overrides}
+    if full.payload_time is not None and "payload_time" not in overrides:
+        out["payload_time"] = full.payload_time * out["periods"] / full.periods
+    return out
 
 
 def trained_from_checkpoint(path) -> AdaptiveFuzzyController:
