@@ -43,7 +43,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import neurofuzzy._files as files  # noqa: E402  (first of the package: patched before the rest imports it)
+import neurofuzzy._files as files  # the first of the package: patched before the rest imports it
 
 #: This process's kill spec and its write log (set per run).
 STATE = {"spec": ("count", 0), "log": None, "n": 0}

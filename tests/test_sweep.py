@@ -405,3 +405,66 @@ def test_ray_train_is_the_same_run(ray_backend, tmp_path):
 def test_a_tuned_bank_on_ray_matches_at_every_shard_boundary(ray_backend):
     """The same on Ray: every shard count 1 … B + 3 over the tuned bank gives the unsharded run bit for bit."""
     _every_shard_count_matches(_tuned_bank_job(), lambda count: Sweep(ray_backend, shards=count))
+
+
+# ------------------------------------------------------------------------------ every scenario, every shard count
+SHARDING_PERIODS = 0.004  # 32 control steps: the property is about the split, not the horizon
+
+
+class _Recording(Sweep):
+    """The unsharded sweep, noting every job's batch size and whether it may be split."""
+
+    def __init__(self):
+        super().__init__()
+        self.jobs: list[tuple[int, bool]] = []
+
+    def plan(self, jobs):
+        from neurofuzzy.sim.sweep import element_exact
+
+        self.jobs += [(job.B, element_exact(job)) for job in jobs]
+        return super().plan(jobs)
+
+
+def _quick_metrics(name: str, out, sweep: Sweep, monkeypatch) -> str:
+    """``metrics.json`` of ``python -m eval --quick --scenarios NAME`` (figures left out), run through ``sweep``."""
+    from neurofuzzy.app import evaluate as app_eval
+
+    monkeypatch.setattr(app_eval, "_figures", lambda *args: [])  # PNGs are drawn from these metrics
+    report = app_eval.evaluate_to(out, [name], {"periods": SHARDING_PERIODS}, quick=True, sweep=sweep)
+    return report.metrics.read_text()
+
+
+def _quick_scenarios() -> list[str]:
+    """Every scenario but ``mujoco``: its plant is MuJoCo's, stepped one control step at a time, never
+    through a sweep."""
+    return [n for n in ex.SCENARIOS if n != "mujoco"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", _quick_scenarios())
+def test_every_shard_count_gives_the_same_quick_evaluation(name, tmp_path, monkeypatch):
+    """For every shard count 1 … (elements + 3), the quick evaluation of each scenario (the fuzzy variants,
+    the baseline bank and, where the scenario has them, the tuned presets' bank) writes the same
+    metrics.json as the unsharded run, byte for byte: one-element shards and shards that cut a bank
+    between or inside its members included."""
+    recording = _Recording()
+    ref = _quick_metrics(name, tmp_path / "ref", recording, monkeypatch)
+    split_jobs = [B for B, exact in recording.jobs if exact and B > 1]
+    assert split_jobs, f"no job of {name} can be split: {recording.jobs}"
+    for count in range(1, max(B for B, _ in recording.jobs) + 4):
+        assert _quick_metrics(name, tmp_path / f"{count}", Sweep(shards=count), monkeypatch) == ref, count
+
+
+@pytest.mark.slow
+def test_ray_eval_cli_at_two_workers_writes_the_same_quick_metrics(tmp_path):
+    """``python -m eval --quick --scenarios montecarlo --ray local:2`` end to end (its own Ray, started by the
+    command) writes the same metrics.json as the command without ``--ray``."""
+    pytest.importorskip("ray")
+    base = [sys.executable, "-m", "eval", "--quick", "--scenarios", "montecarlo", "--set",
+            f"periods={SHARDING_PERIODS}", "--out"]
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for out, extra in (("plain", []), ("ray", ["--ray", "local:2"])):
+        proc = subprocess.run([*base, str(tmp_path / out), *extra], cwd=root, capture_output=True, text=True,
+                              timeout=HANG_GUARD_S)  # the timeout guards a hang only
+        assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "ray" / "metrics.json").read_text() == (tmp_path / "plain" / "metrics.json").read_text()
