@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.sampling import spread
 from tests.waiting import HANG_GUARD_S
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,13 +26,14 @@ def count_run(folder: Path, argv: list[str], cwd: Path | None = None) -> list[di
 
 def kill_points(calls: list[dict]) -> list[str]:
     """Both sides of every write call, and the renaming of every atomic write. (The end of a history-part
-    write is the end of the atomic write it ends with: that moment is killed once.)"""
+    write is the end of the atomic write it ends with: that moment is killed once.) A spread-out subset
+    unless ``NEUROFUZZY_TEST_EXHAUSTIVE=1`` (:func:`tests.sampling.spread`)."""
     specs = []
     for c, nxt in zip(calls, [*calls[1:], None]):
         same_end = c["call"] == "write_part" and nxt is not None and nxt["path"] == c["path"]
         specs += [f"before:{c['n']}"] + ([f"inside:{c['n']}"] if c["call"] == "atomic_write" else []) + \
                  ([] if same_end else [f"after:{c['n']}"])
-    return specs
+    return spread(specs)
 
 
 def run_plan(folder: Path, runs: list[dict]) -> list[dict]:

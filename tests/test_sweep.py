@@ -23,6 +23,7 @@ from neurofuzzy.experiments import scenarios as ex
 from neurofuzzy.errors import ConfigError
 from neurofuzzy.sim.sweep import InProcess, Job, Sweep, SweepError, split, using
 from neurofuzzy.app.train import train
+from tests.sampling import spread
 from tests.waiting import HANG_GUARD_S
 
 T_END = 0.2  # s: 200 control steps
@@ -443,7 +444,8 @@ def _quick_scenarios() -> list[str]:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", _quick_scenarios())
 def test_every_shard_count_gives_the_same_quick_evaluation(name, tmp_path, monkeypatch):
-    """For every shard count 1 … (elements + 3), the quick evaluation of each scenario (the fuzzy variants,
+    """For every shard count 1 … (elements + 3) (a spread-out subset unless ``NEUROFUZZY_TEST_EXHAUSTIVE=1``:
+    ``tests/sampling.py``), the quick evaluation of each scenario (the fuzzy variants,
     the baseline bank and, where the scenario has them, the tuned presets' bank) writes the same
     metrics.json as the unsharded run, byte for byte: one-element shards and shards that cut a bank
     between or inside its members included."""
@@ -451,7 +453,7 @@ def test_every_shard_count_gives_the_same_quick_evaluation(name, tmp_path, monke
     ref = _quick_metrics(name, tmp_path / "ref", recording, monkeypatch)
     split_jobs = [B for B, exact in recording.jobs if exact and B > 1]
     assert split_jobs, f"no job of {name} can be split: {recording.jobs}"
-    for count in range(1, max(B for B, _ in recording.jobs) + 4):
+    for count in spread(list(range(1, max(B for B, _ in recording.jobs) + 4))):
         assert _quick_metrics(name, tmp_path / f"{count}", Sweep(shards=count), monkeypatch) == ref, count
 
 
