@@ -31,6 +31,7 @@ import pytest
 import torch
 
 from tests.launching import count_run, run_plan
+from tests.sampling import EXHAUSTIVE
 from tests.waiting import HANG_GUARD_S, wait_until
 
 from neurofuzzy.app.checkpoint import CHECKPOINT_NAME, MAGIC, CheckpointError, load_checkpoint
@@ -195,11 +196,17 @@ def damaged(data: bytes, damage: str) -> bytes | None:
 
 
 def damage_cases(run_dir: Path) -> list[tuple[str, str]]:
-    """Every file of the run directory, each damage; format 1 only for the verified data files."""
-    cases = []
+    """Every file of the run directory: the verified data files with each damage and format 1; the
+    informational files with one damage each, in turn (each of them with every damage where
+    ``NEUROFUZZY_TEST_EXHAUSTIVE=1``, ``tests/sampling.py``)."""
+    cases, turn = [], 0
     for p in sorted(run_dir.rglob("*")):
         if p.is_file():
-            kinds = ["flip", "truncate", "empty", "delete"] + (["old-format"] if p.read_bytes().startswith(MAGIC) else [])
+            kinds = ["flip", "truncate", "empty", "delete"]
+            if p.read_bytes().startswith(MAGIC):
+                kinds.append("old-format")
+            elif not EXHAUSTIVE:
+                kinds, turn = [kinds[turn % len(kinds)]], turn + 1
             cases += [(str(p.relative_to(run_dir)), kind) for kind in kinds]
     return cases
 
