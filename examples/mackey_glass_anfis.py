@@ -8,30 +8,25 @@ x(t)``, with 16 rules (2 generalised-bell labels on each of the 4 inputs), first
 consequents and hybrid learning (least squares for the consequents, a gradient step for the
 premises), 500 training and 500 checking pairs.
 
-The series comes from the generator of ``benchmarks/tsk_benchmark.py``, which integrates the
-equation by RK4 of step 0.1 the way Jang's own program does (``delay="held"``: the delayed
-value read from a ring of past values and held over the four stages of a step; its docstring
-has the details, and ``delay="interpolated"`` gives the other scheme).
+The series comes from :func:`neurofuzzy.datasets.mackey_glass`, which integrates the equation by
+RK4 of step 0.1 the way Jang's own program does (``delay="held"``: the delayed value read from a
+ring of past values and held over the four stages of a step; its docstring has the details, and
+``delay="interpolated"`` gives the other scheme); :func:`neurofuzzy.datasets.mackey_glass_benchmark`
+makes Jang's training and checking pairs from it.
 
 Quick settings here: **100 epochs** of Jang's premise step (the benchmark runs 500, where the
 checking RMSE reaches about 0.0011; Jang published 0.0015).
 """
-import sys
-from pathlib import Path
-
 import matplotlib.pyplot as plt
 import torch
 
-import neurofuzzy
+from neurofuzzy.datasets import mackey_glass, mackey_glass_benchmark
 from neurofuzzy.fuzzy.tsk import fit_hybrid, rmse, tsk_from_data
-
-# benchmarks/ of the checkout this package runs from (an editable install or PYTHONPATH)
-sys.path.insert(0, str(Path(neurofuzzy.__file__).resolve().parents[1] / "benchmarks"))
-from tsk_benchmark import mackey_glass, mg_data  # noqa: E402  (the benchmark's generator and its split)
 
 torch.set_num_threads(1)  # tensors this small: torch's thread pool costs more than it saves
 EPOCHS = 100
-x_train, y_train, x_check, y_check = mg_data(delay="held")   # (500, 4), (500,) each, float64
+x_train, y_train, x_check, y_check = (torch.from_numpy(a) for a in mackey_glass_benchmark(delay="held"))
+# (500, 4), (500,) each, float64
 model = tsk_from_data(x_train, y_train, rules="grid", num_labels=2, membership="generalized_bell", firing="linear")
 history = fit_hybrid(model, x_train, y_train, epochs=EPOCHS, lr=0.01, premise="jang", x_val=x_check, y_val=y_check)
 print(f"{model.num_rules} rules; after {EPOCHS} epochs: training RMSE {float(rmse(model, x_train, y_train)):.5f}, "
