@@ -205,23 +205,29 @@ def test_another_runs_checkpoint_is_refused(tmp_path, finished):
 
 
 # ------------------------------------------------------------------ claim and lock
+def _at_once(claim, n: int = 4) -> None:
+    """Run ``claim(barrier)`` in ``n`` threads that a barrier releases together, and wait for them all."""
+    barrier = threading.Barrier(n)
+    threads = [threading.Thread(target=claim, args=(barrier,)) for _ in range(n)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+
+
 def test_two_claims_of_one_lock_file_at_once_give_exactly_one_winner(tmp_path):
     """Of several threads that claim one new lock file at the same instant, exactly one gets it."""
     for trial in range(5):
-        path, barrier, wins, errors = tmp_path / f"lock{trial}", threading.Barrier(4), [], []
+        path, wins, errors = tmp_path / f"lock{trial}", [], []
 
-        def claim():
+        def claim(barrier):
             barrier.wait()
             try:
                 wins.append(hold_lock(path, "x", exclusive_create=True))
             except ConfigError as err:
                 errors.append(str(err))
 
-        threads = [threading.Thread(target=claim) for _ in range(4)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+        _at_once(claim)
         assert len(wins) == 1 and len(errors) == 3 and all("another process" in e for e in errors)
         wins[0].release()
 
@@ -235,11 +241,11 @@ def test_two_runs_claiming_one_out_at_once_give_exactly_one_winner(tmp_path, exi
     from neurofuzzy.app.train import _claim_run_dir
 
     for trial in range(5):
-        out, barrier, wins, errors = tmp_path / f"r{trial}", threading.Barrier(4), [], []
+        out, wins, errors = tmp_path / f"r{trial}", [], []
         if exists:
             out.mkdir()
 
-        def claim():
+        def claim(barrier):
             run = SimpleNamespace(cfg=tiny(), lock=None)
             barrier.wait()
             try:
@@ -248,11 +254,7 @@ def test_two_runs_claiming_one_out_at_once_give_exactly_one_winner(tmp_path, exi
             except ConfigError as err:
                 errors.append(str(err))
 
-        threads = [threading.Thread(target=claim) for _ in range(4)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+        _at_once(claim)
         assert len(wins) == 1 and len(errors) == 3, errors
         wins[0].release()
 
