@@ -170,7 +170,8 @@ def test_resume_removes_every_temporary_a_kill_left(tmp_path, finished):
 
 
 # ------------------------------------------------------------------ run identity
-def _refused_everywhere(run, needle):
+def assert_refused_everywhere(run, needle):
+    """``--resume`` and ``eval --checkpoint`` of ``run`` both raise a ``CheckpointError`` matching ``needle``."""
     with pytest.raises(CheckpointError, match=needle):
         train(resume=run, figures=False)
     with pytest.raises(CheckpointError, match=needle):
@@ -183,7 +184,7 @@ def test_swapped_history_parts_are_refused(tmp_path, finished):
     a, b = part_path(run, 1), part_path(run, 2)
     tmp = a.with_suffix(".swap")
     a.rename(tmp), b.rename(a), tmp.rename(b)
-    _refused_everywhere(run, "swapped or renamed")
+    assert_refused_everywhere(run, "swapped or renamed")
 
 
 def test_a_part_from_another_run_of_the_same_config_is_refused(tmp_path, finished):
@@ -192,7 +193,7 @@ def test_a_part_from_another_run_of_the_same_config_is_refused(tmp_path, finishe
     other = tmp_path / "other"
     train(tiny(), run_dir=other, figures=False)
     shutil.copy(part_path(other, 2), part_path(run, 2))
-    _refused_everywhere(run, "belongs to another run")
+    assert_refused_everywhere(run, "belongs to another run")
 
 
 def test_another_runs_checkpoint_is_refused(tmp_path, finished):
@@ -201,7 +202,7 @@ def test_another_runs_checkpoint_is_refused(tmp_path, finished):
     other = tmp_path / "other"
     train(tiny(), run_dir=other, figures=False)
     shutil.copy(other / CHECKPOINT_NAME, run / CHECKPOINT_NAME)
-    _refused_everywhere(run, "another run")
+    assert_refused_everywhere(run, "another run")
 
 
 # ------------------------------------------------------------------ claim and lock

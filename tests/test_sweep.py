@@ -267,7 +267,8 @@ def _tuned_bank_job(dtype="float64", k=2, engine="numba") -> Job:
     return job
 
 
-def _every_shard_count_matches(proto: Job, sweep_for) -> None:
+def assert_every_shard_count_matches(proto: Job, sweep_for) -> None:
+    """Every shard count 1 … B + 3 of ``proto`` through ``sweep_for(count)`` gives the unsharded run bit for bit."""
     ref, ref_job = _unsharded(proto)
     for count in range(1, proto.B + 4):  # one-element shards and shards that cut every member included
         job = copy.deepcopy(proto)
@@ -281,7 +282,7 @@ def test_a_tuned_bank_can_be_cut_at_every_shard_boundary():
     proto = _tuned_bank_job()
     assert "Slotine–Li adaptive (tuned)" in proto.controller.labels
     assert len(Sweep(shards=proto.B).plan([proto])) == proto.B  # numba: really split
-    _every_shard_count_matches(proto, lambda count: Sweep(shards=count))
+    assert_every_shard_count_matches(proto, lambda count: Sweep(shards=count))
 
 
 # ------------------------------------------------------------------------------ on Ray
@@ -405,7 +406,7 @@ def test_ray_train_is_the_same_run(ray_backend, tmp_path):
 @pytest.mark.slow
 def test_a_tuned_bank_on_ray_matches_at_every_shard_boundary(ray_backend):
     """The same on Ray: every shard count 1 … B + 3 over the tuned bank gives the unsharded run bit for bit."""
-    _every_shard_count_matches(_tuned_bank_job(), lambda count: Sweep(ray_backend, shards=count))
+    assert_every_shard_count_matches(_tuned_bank_job(), lambda count: Sweep(ray_backend, shards=count))
 
 
 # ------------------------------------------------------------------------------ every scenario, every shard count

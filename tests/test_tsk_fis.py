@@ -36,7 +36,8 @@ def _fitted(kw, seed):
     return m, x
 
 
-def _close_where_fired(a, b, model, x, tol):
+def assert_close_where_fired(a, b, model, x, tol):
+    """``a`` and ``b`` agree to ``tol`` on the samples of ``x`` where some rule of ``model`` fires (most of them)."""
     fired = ~model.fire(x).no_rule
     assert int(fired.sum()) > len(x) // 2
     np.testing.assert_allclose(np.asarray(a)[fired.numpy()], np.asarray(b)[fired.numpy()], rtol=tol, atol=tol)
@@ -51,7 +52,7 @@ def test_a_saved_model_reads_back_with_the_same_outputs(tmp_path, kw, seed):
     back = load_fis(save_fis(m, tmp_path / "m.fis"))
     assert back.num_rules == m.num_rules and back.config.rules == "list"
     with torch.no_grad():
-        _close_where_fired(back(x), m(x), m, x, 1e-12)
+        assert_close_where_fired(back(x), m(x), m, x, 1e-12)
 
 
 def _fuzzylite():
@@ -84,7 +85,7 @@ def test_fuzzylite_reads_our_files_to_the_same_outputs(tmp_path, kw):
     xr = (3.0 * torch.rand(300, 3, generator=torch.Generator().manual_seed(4), dtype=D64) + 1.0)
     theirs = _evaluate(fl.FllImporter().from_file(fll), xr.numpy())
     with torch.no_grad():
-        _close_where_fired(theirs, m(xr).numpy(), m, xr, 1e-9)
+        assert_close_where_fired(theirs, m(xr).numpy(), m, xr, 1e-9)
 
 
 # Not juggler: its nine output functions share one name, so its rules are ambiguous (fuzzylite's FIS
@@ -105,7 +106,7 @@ def test_fis_files_fuzzylite_writes_load_and_agree_with_it(tmp_path, name):
     x = lo + (hi - lo) * np.random.default_rng(0).random((200, len(lo)))
     theirs = _evaluate(engine, x)
     with torch.no_grad():
-        _close_where_fired(theirs, model.predict(x), model, torch.from_numpy(x), 1e-9)
+        assert_close_where_fired(theirs, model.predict(x), model, torch.from_numpy(x), 1e-9)
 
 
 def test_a_loaded_model_trains_saves_and_loads_like_any_other(tmp_path):
