@@ -27,7 +27,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ".fuzzy.tsk.estimator": ("TSKRegressor",),
     ".fuzzy.tsk.classifier": ("TSKClassifier",),
     ".control.baselines": ("BASELINES", "ComputedTorqueController", "ControllerBank", "PDController",
-                           "PIDController", "SlotineLiController"),
+                           "PIDController", "SlotineLiController", "nominal_scaled_gamma"),
     ".control.controller": ("AdaptiveFuzzyController", "paper_adaptation_weights", "resolve_rho"),
     ".control.riccati": ("attenuation_bound", "solve_attenuation_riccati"),
     ".plants.arms": ("ROBOTS", "PlanarArm", "TwoLinkArm", "make_robot"),

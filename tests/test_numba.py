@@ -12,7 +12,7 @@ import torch
 
 from neurofuzzy import (AdaptiveFuzzyController, ComputedTorqueController, ControllerBank, FrictionDisturbance,
                         PaperTrajectory, PDController, PIDController, PlanarArm, SinusoidTrajectory,
-                        SlotineLiController, TwoLinkArm, make_robot, simulate)
+                        SlotineLiController, TwoLinkArm, make_robot, nominal_scaled_gamma, simulate)
 from neurofuzzy.plants.disturbances import NoDisturbance
 from neurofuzzy.sim.engines import numba_engine
 from neurofuzzy.errors import ConfigError
@@ -260,7 +260,8 @@ def _baselines(B, nominal, robot, dtype=F64):
         "ct_true": ComputedTorqueController(robot_rows(robot, B), kp=100.0,
                                             kv=65.0, batch_shape=(B,)),
         "sl": SlotineLiController(nominal, batch_shape=(B,)),
-    }, [B] * 6)
+        "sl_diag": SlotineLiController(nominal, batch_shape=(B,), gamma=nominal_scaled_gamma(nominal, 0.05 * spread[:, 0])),
+    }, [B] * 7)
 
 
 def robot_rows(robot, B):
@@ -277,13 +278,14 @@ def robot_rows(robot, B):
                                                 ("physical", "euler")])
 def test_every_baseline_matches_eager_in_one_bank(preset, integrator):
     """PD, PID, computed torque with and without integral action and with the true model, and
-    Slotine–Li, side by side on sampled robots: the kernel's torques, integrals and estimates
-    are the eager ones (float64), and a robot started beyond the limits is frozen alone."""
+    Slotine–Li with a scalar and with a diagonal (nominal-scaled, per-element) Γ, side by side on
+    sampled robots: the kernel's torques, integrals and estimates are the eager ones (float64),
+    and a robot started beyond the limits is frozen alone."""
     B = 3
-    robot = TwoLinkArm.paper_true(preset, dtype=F64).sample_uncertain(6 * B, generator=torch.Generator().manual_seed(4))
+    robot = TwoLinkArm.paper_true(preset, dtype=F64).sample_uncertain(7 * B, generator=torch.Generator().manual_seed(4))
     nominal = TwoLinkArm.paper_nominal(preset, dtype=F64)
     bank = _baselines(B, nominal, robot)
-    q0, qd0 = initial_state(6 * B, spread=0.01)
+    q0, qd0 = initial_state(7 * B, spread=0.01)
     q0[4, 0] = 150.0  # beyond q_limit: frozen on its first step
     runs = []
     for eng in ("eager", "numba"):
@@ -298,11 +300,12 @@ def test_every_baseline_matches_eager_in_one_bank(preset, integrator):
                                    msg=f)
     for f in ("diverged", "diverged_step", "diverged_reason"):
         assert torch.equal(getattr(ra, f), getattr(rb, f)), f
-    assert rb.diverged.tolist() == [i == 4 for i in range(6 * B)]
+    assert rb.diverged.tolist() == [i == 4 for i in range(7 * B)]
     for name, buf in ba.state_dict().items():
         torch.testing.assert_close(bb.state_dict()[name], buf, rtol=1e-12, atol=1e-12, msg=name)
     assert not torch.equal(bb.members[1].integral, torch.zeros_like(bb.members[1].integral))  # integrated
     assert not torch.equal(bb.members[5].a_hat, bank.members[5].a_hat)  # adapted
+    assert not torch.equal(bb.members[6].a_hat, bank.members[6].a_hat)
 
 
 @pytest.mark.parametrize("n", [2, 3])  # n = 2 special-cased in the kernels, n = 3 the code of every larger n

@@ -37,7 +37,7 @@ from ..fuzzy.fast_path import FastPathSpec
 from .diagnostics import LAW_DIAGNOSTICS, LAW_ROWS
 
 __all__ = ["PDController", "PIDController", "ComputedTorqueController", "SlotineLiController", "ControllerBank",
-           "BASELINES"]
+           "BASELINES", "nominal_scaled_gamma"]
 
 
 def _gain(value, shape, factory) -> torch.Tensor:
@@ -201,6 +201,29 @@ def two_link_parameters(robot) -> torch.Tensor:
     return torch.stack(torch.broadcast_tensors(*a), -1)
 
 
+#: Floor of :func:`nominal_scaled_gamma`'s magnitudes, as a fraction of the largest ``|a_nom,j|``.
+GAMMA_FLOOR = 1e-2
+
+
+def nominal_scaled_gamma(nominal, gamma=1.0, *, floor: float = GAMMA_FLOOR) -> torch.Tensor:
+    """The diagonal Slotine–Li gain ``Γ_j = γ · max(|a_nom,j|, floor · max_k |a_nom,k|)²`` from the
+    nominal model's parameters ``a_nom`` (:func:`two_link_parameters`).
+
+    Why the square: in the normalised parameters ``z_j = a_j / |a_nom,j|`` the regressor is
+    ``Y_j |a_nom,j|``, and the gradient law ``ż = −γ (Y diag|a_nom|)ᵀ s`` is ``â̇ = −Γ Yᵀ s``
+    with this ``Γ``. So every parameter adapts at the same rate relative to its own size, and
+    the law does not change when a parameter is written in other units (one tuned ``γ``
+    serves parameters from about 4 to 67). The floor keeps a parameter whose nominal value
+    is 0 adapting.
+
+    Shape: ``gamma`` a number or ``(*batch,)`` → ``(*batch, 6)`` (``nominal`` unbatched).
+    """
+    a = two_link_parameters(nominal).detach().abs()
+    scale = torch.clamp(a, min=floor * float(a.max())).square()
+    g = torch.as_tensor(gamma, dtype=a.dtype, device=a.device)
+    return g[..., None] * scale
+
+
 def two_link_regressor(q, qd, qr_dot, qr_ddot, preset: str) -> torch.Tensor:
     """``Y(q, q̇, q̇_r, q̈_r)`` with ``Y a = M q̈_r + C q̇_r + g``. Shape: ``(*, 2) → (*, 2, 6)``."""
     c2, s2 = torch.cos(q[..., 1]), torch.sin(q[..., 1])
@@ -223,9 +246,13 @@ class SlotineLiController(nn.Module):
     ``â(0)`` comes from the ``nominal`` robot. Parameter estimates are a
     buffer ``a_hat: (*batch_shape, 6)``: element b is controller b.
 
-    ``lam`` (Λ), ``kd`` (K_D) and ``gamma`` (Γ) are scalars times the identity, one number
-    or one per element (shape ``batch_shape``: a batch of differently tuned controllers);
-    they are buffers of shape ``(*batch_shape, 1)``. Every buffer is per element, so the
+    ``lam`` (Λ) and ``kd`` (K_D) are scalars times the identity, one number or one per element
+    (shape ``batch_shape``: a batch of differently tuned controllers), buffers of shape
+    ``(*batch_shape, 1)``. ``gamma`` (Γ) is diagonal, ``Γ = diag(Γ_1..Γ_6)``: one number (the
+    scalar form ``Γ = γ I`` of the literal reading), one per element (shape ``batch_shape``),
+    or one entry per regressor parameter (shape ``(*batch_shape, 6)``); it is the buffer
+    ``gamma: (*batch_shape, 6)``. :func:`nominal_scaled_gamma` gives the diagonal the tuner
+    uses, ``Γ = γ diag(max(|a_nom|, floor))²``. Every buffer is per element, so the
     controller (alone or in a :class:`ControllerBank`) can be cut at any element
     (:mod:`neurofuzzy.sim.sweep` splits it along ``batch_shape``).
 
@@ -249,12 +276,19 @@ class SlotineLiController(nn.Module):
         a0 = two_link_parameters(nominal).detach()
         self.register_buffer("a_hat", a0.expand(*batch_shape, 6).clone())
         factory = {"device": a0.device, "dtype": a0.dtype}
-        for name, value in (("lam", lam), ("kd", kd), ("gamma", gamma)):
+        for name, value in (("lam", lam), ("kd", kd)):
             x = torch.as_tensor(value, **factory)
             if x.dim() and tuple(x.shape) != tuple(batch_shape):
                 raise ShapeError(f"{name} must be a number or have shape batch_shape = {tuple(batch_shape)}, "
                                  f"got shape {tuple(x.shape)}")
             self.register_buffer(name, _gain(x[..., None], (*batch_shape, 1), factory))
+        g = torch.as_tensor(gamma, **factory)
+        if g.dim() and tuple(g.shape) == tuple(batch_shape):
+            g = g[..., None]  # one Γ per element: γ I
+        elif g.dim() and tuple(g.shape) != (*batch_shape, 6):
+            raise ShapeError(f"gamma must be a number or have shape batch_shape = {tuple(batch_shape)} or "
+                             f"(*batch_shape, 6) = {(*batch_shape, 6)}, got shape {tuple(g.shape)}")
+        self.register_buffer("gamma", _gain(g, (*batch_shape, 6), factory))
 
     def _terms(self, q, qd, ref):
         e, ed = q - ref.q, qd - ref.qd
@@ -280,11 +314,12 @@ class SlotineLiController(nn.Module):
     def extra_repr(self) -> str:
         def show(x):
             return f"{float(x.flatten()[0]):g}" if bool((x == x.flatten()[0]).all()) else "per element"
-        return f"lam={show(self.lam)}, kd={show(self.kd)}, gamma={show(self.gamma)}"
+        gam = show(self.gamma) if bool((self.gamma == self.gamma[..., :1]).all()) else "diagonal"
+        return f"lam={show(self.lam)}, kd={show(self.kd)}, gamma={gam}"
 
     def numba_spec(self) -> FastPathSpec:
-        """Kind ``"slotine_li"``: the estimates ``a_hat`` it advances, ``lam``, ``kd``, ``gamma``
-        and option ``preset`` (the regressor's gravity)."""
+        """Kind ``"slotine_li"``: the estimates ``a_hat`` it advances, ``lam``, ``kd`` ``(*, 1)``,
+        the diagonal ``gamma`` ``(*, 6)`` and option ``preset`` (the regressor's gravity)."""
         return FastPathSpec("slotine_li", arrays={"a_hat": self.a_hat, "lam": self.lam, "kd": self.kd,
                                                   "gamma": self.gamma},
                             options={"preset": self.preset}, state=("a_hat",))

@@ -921,7 +921,8 @@ def _carve(w, n, m, L, kind, alpha_live):
 @njit(**_INLINE)
 def _row_scalars(kind, cb, dv, dvr, kgain):
     """``dv``, or this controller row's copy of it with its own scalars: d0² (adaptive) or
-    (Λ, K_D, Γ) (Slotine–Li), from ``kgain[cb, :, 0]``."""
+    (Λ, K_D) (Slotine–Li; its diagonal Γ is read from ``kgain[cb, 2, :]`` by ``_baseline_update``),
+    from ``kgain[cb, :, 0]``."""
     if kind != ADAPTIVE and kind != SLOTINE_LI:
         return dv
     for j in range(N_DBLS):
@@ -929,7 +930,7 @@ def _row_scalars(kind, cb, dv, dvr, kgain):
     if kind == ADAPTIVE:
         dvr[D_D0_SQ] = kgain[cb, 0, 0]
     else:
-        dvr[D_LAM], dvr[D_KD], dvr[D_GAMMA] = kgain[cb, 0, 0], kgain[cb, 1, 0], kgain[cb, 2, 0]
+        dvr[D_LAM], dvr[D_KD] = kgain[cb, 0, 0], kgain[cb, 1, 0]
     return dvr
 
 
@@ -1054,18 +1055,19 @@ def _record(rec, b, at, n, q, qd, rf, u):
 
 
 @njit(**_INLINE)
-def _baseline_update(kind, n, cp, dv, cb, active, qc, rf, integ, a_hat, Y, sl):
-    """The baselines' state over the control period: Slotine–Li ``â ← â − dt Γ Yᵀ s`` (kept only
-    when finite), PID / computed torque ``∫e ← ∫e + dt e`` (live robots)."""
+def _baseline_update(kind, n, cp, dv, cb, active, qc, rf, integ, a_hat, Y, sl, kgain):
+    """The baselines' state over the control period: Slotine–Li ``â ← â − dt Γ Yᵀ s`` with the
+    diagonal ``Γ_j = kgain[cb, 2, j]`` (kept only when finite), PID / computed torque
+    ``∫e ← ∫e + dt e`` (live robots)."""
     if kind == SLOTINE_LI:
         ok = active
         for j in range(6):
-            v = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
+            v = a_hat[cb, j] - cp * kgain[cb, 2, j] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
             vv_ok = np.isfinite(v)
             ok = ok and vv_ok
         if ok:
             for j in range(6):
-                a_hat[cb, j] = a_hat[cb, j] - cp * dv[D_GAMMA] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
+                a_hat[cb, j] = a_hat[cb, j] - cp * kgain[cb, 2, j] * (Y[0, j] * sl[0] + Y[1, j] * sl[1])
     elif active:
         for i in range(n):
             integ[cb, i] = integ[cb, i] + cp * (qc[i] - rf[0, i])
@@ -1179,7 +1181,7 @@ def robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work
                 for j in range(4):
                     diag_rec[b, j, at] = small[7][j]
         elif adapt:
-            _baseline_update(kind, n, cp, dv, cb, active, qc, rf, integ, a_hat, mats[10], small[3])
+            _baseline_update(kind, n, cp, dv, cb, active, qc, rf, integ, a_hat, mats[10], small[3], kgain)
         if stats_on and live:
             add_step_stats(sf, si, sc, b, pidx[s], n, q, rf, u, sat, adapt and kind == ADAPTIVE, small[7][0] != 0,
                            mats[0])

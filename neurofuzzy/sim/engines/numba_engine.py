@@ -46,7 +46,7 @@ kind                what the declaration holds (``arrays``; ``options``; ``state
 ``pid``             ``kp, kv`` and optionally ``ki, integral`` ``(n,)`` or ``(B, n)``; state
                     ``integral`` when there is one
 ``computed_torque`` as ``pid``; option ``model`` (a ``TwoLinkArm`` or ``PlanarArm``)
-``slotine_li``      ``a_hat (*, 6), lam, kd, gamma (*, 1)``; option ``preset``; state ``a_hat``
+``slotine_li``      ``a_hat (*, 6), lam, kd (*, 1), gamma (*, 6)``; option ``preset``; state ``a_hat``
 ``bank``            option ``members``: ``(rows, controller)`` pairs, each declaring its own
 ``sigmoid``         a family: ``centre``, signed ``slope`` ``(*batch, d, L)``
 ``gaussian``        a family: ``centre``, ``width`` ``(*batch, d, L)``
@@ -390,14 +390,14 @@ class KernelCall:
             i["model_paper"] = int(getattr(model, "preset", None) == "paper")
 
     def _slotine_arrays(self, spec) -> None:
-        """Kind ``"slotine_li"``: â is the controller's own buffer (updated in place); (Λ, K_D, Γ)
-        per row in kgain[·, :, 0]."""
+        """Kind ``"slotine_li"``: â is the controller's own buffer (updated in place); Λ and K_D
+        per row in kgain[·, 0:2, 0], the diagonal Γ in kgain[·, 2, 0:6]."""
         a, i, s = self.arrays, self.ints, spec.arrays
         a["a_hat"] = _np(s["a_hat"]).reshape(-1, 6)
         i.update(kind=K.SLOTINE_LI, ctrl_batched=int(s["a_hat"].dim() > 1),
                  model_paper=int(spec.options["preset"] == "paper"))
-        gains = torch.stack(torch.broadcast_tensors(s["lam"], s["kd"], s["gamma"]), -2)  # (*, 3, 1)
-        gains = gains.expand(*s["a_hat"].shape[:-1], 3, 2).to(self.dtype).reshape(-1, 3, 2)  # two-link only
+        gains = torch.stack(torch.broadcast_tensors(s["lam"], s["kd"], s["gamma"]), -2)  # (*, 3, 6)
+        gains = gains.expand(*s["a_hat"].shape[:-1], 3, 6).to(self.dtype).reshape(-1, 3, 6)
         a["kgain"] = np.ascontiguousarray(gains.numpy())
 
     def set_robot(self, robot) -> None:
