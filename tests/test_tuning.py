@@ -1,5 +1,6 @@
 """The tuner: per-element parameters are separate runs side by side, the objective by hand, SQLite
-studies resume, the same seed gives the same trials, presets round-trip, the CLI's errors."""
+studies resume, the same seed gives the same trials, the range check widens a binding bound, the
+preset is chosen on the validation robots, presets and trial records round-trip, the CLI's errors."""
 import json
 import math
 
@@ -19,15 +20,20 @@ from neurofuzzy.experiments.tuning import (PEAK_LIMIT, TORQUE_WEIGHT, build_batc
 from neurofuzzy.app import tune as tune_cli  # noqa: E402
 from neurofuzzy.experiments.tuning import study as tune_study  # noqa: E402
 from neurofuzzy.experiments.tuning.objective import CHUNK_STEPS, DIVERGED_PENALTY, _scores  # noqa: E402
-from neurofuzzy.experiments.tuning.presets import save_preset  # noqa: E402
-from neurofuzzy.experiments.tuning.study import StudySettings, preset_data, run_study  # noqa: E402
+from neurofuzzy.experiments.tuning import ranges as tune_ranges  # noqa: E402
+from neurofuzzy.experiments.tuning import tuner as tune_tuner  # noqa: E402
+from neurofuzzy.experiments.tuning.objective import TrialScores  # noqa: E402
+from neurofuzzy.experiments.tuning.presets import save_preset, save_trials  # noqa: E402
+from neurofuzzy.experiments.tuning.spaces import Param, gamma_star  # noqa: E402
+from neurofuzzy.experiments.tuning.study import StudySettings, run_study  # noqa: E402
+from neurofuzzy.experiments.tuning.tuner import TRIAL_KEYS, choose, preset_data, trial_records, tune_controller  # noqa: E402
 
 TINY = 0.01  # periods: 80 control steps
 
 
 def _params(name, setup, factors):
     """Parameter sets at the geometric centre of the space times each factor."""
-    return [{p.name: math.sqrt(p.low * p.high) * f for p in space_ranges(name, setup)} for f in factors]
+    return [{p.name: math.sqrt(p.low * p.high) * f for p in space_ranges(name)} for f in factors]
 
 
 @pytest.mark.parametrize("name", ["pid", "slotine_li", "fuzzy"])
@@ -46,6 +52,13 @@ def test_per_element_parameters_are_separate_runs_side_by_side(name):
     for t, ps in enumerate(sets):
         one = evaluate_batch(setup, build_batch(name, setup, [ps], 2), 1, 2, engine="numba")
         assert scores.value[t] == one.value[0]
+    if name == "fuzzy":  # each trial's error gains and ρ = rho_factor γ*(k_p, k_v) in its own elements
+        for t, ps in enumerate(sets):
+            assert batch.implication.gains[2 * t, 0, 0].tolist() == pytest.approx([ps["kp"], ps["kv"]])
+            rho = ps["rho_factor"] * gamma_star(ps["kp"], ps["kv"], setup.cfg.q_weight)
+            assert float(batch.rho[2 * t]) == pytest.approx(rho, rel=1e-12)
+    if name == "slotine_li":  # Γ = γ diag(|a_nom|)²: six different entries per element
+        assert batch.gamma.shape == (4, 6) and len(set(batch.gamma[0].tolist())) == 6
 
 
 def test_per_element_d0_runs_on_numba_and_matches_eager():
@@ -174,11 +187,19 @@ def test_cmaes_sampler_runs():
 
 
 def test_preset_round_trip_and_committed_presets(tmp_path):
+    """A tuned preset and its trial records round-trip; the committed presets (older files among
+    them: scalar Γ, absolute ρ) still build their controllers."""
     settings = _settings()
-    study = run_study(settings, 2)
-    path = save_preset(preset_data(study, settings, storage=None, command="python -m tune …"), tmp_path)
+    tuning = tune_controller(settings, [0, 1], 2, validation_seed=200_000, validation_robots=1)
+    path = save_preset(preset_data(tuning, storage=None, command="python -m tune …"), tmp_path)
     pr = load_preset("pd", tmp_path)
-    assert pr.params == study.best_params and json.loads(path.read_text())["study"]["trials"] == 2
+    data = json.loads(path.read_text())
+    assert pr.params == tuning.best.params and data["study"]["trials"] == 2 and pr.range_ok is not None
+    assert [r["tuner_seed"] for r in data["tuner_seeds"]] == [0, 1]
+    assert set(data["range_check"]["params"]) == {"kp", "kv"} and data["range_check"]["rounds"] >= 1
+    records = json.loads(save_trials("pd", trial_records(tuning), tmp_path).read_text())
+    assert (tmp_path / "pd.trials.json").is_file() and len(records) == 4
+    assert all(tuple(r) == TRIAL_KEYS for r in records) and {r["tuner_seed"] for r in records} == {0, 1}
     setup = training_setup(robots=1, periods=TINY)
     c = pr.controller_for(setup, 3)
     assert c.kp.shape == (3, 2) and float(c.kp[0, 0]) == pytest.approx(pr.params["kp"])
@@ -190,9 +211,104 @@ def test_preset_round_trip_and_committed_presets(tmp_path):
     for name in preset_names():  # the package's presets build their controllers
         pr = load_preset(name)
         c = pr.controller_for(setup, 2)
-        if name == "fuzzy":  # one d0 shared by every element (a scalar config override)
+        if name == "fuzzy" and "rho" in pr.params:  # an older file: absolute ρ, one d0 shared by every element
             assert set(pr.config_overrides()) == {"rhos", "adaptation_weights", "d0"}
             assert c.d0 == pytest.approx(pr.params["d0"]) and float(c.rho[0]) == pytest.approx(pr.params["rho"])
+
+
+def _fake_scores(value_of):
+    """An ``evaluate_batch`` stand-in for PD trials: J = value_of(k_p) per trial, no simulation."""
+    def fake(setup, controller, trials, robots, **kw):
+        kp = controller.kp[::robots, 0].to(torch.float64)
+        v = torch.tensor([value_of(float(x)) for x in kp], dtype=torch.float64)
+        return TrialScores(v, v, torch.zeros_like(v), torch.zeros_like(v), torch.zeros(trials, dtype=torch.long))
+    return fake
+
+
+def test_range_check_positions_sides_and_floors():
+    """Outer 5 % of the log range on either side binds and widens by 30 on that side only; inside
+    passes; a bound at its hard floor cannot widen and does not bind."""
+    ranges = (Param("a", 1.0, 100.0, ""), Param("b", 1.0, 100.0, ""), Param("c", 1.05, 945.0, "", floor=1.05))
+    check = tune_ranges.check_ranges({"a": 1.1, "b": 95.0, "c": 1.06}, ranges)
+    assert check["a"]["side"] == "low" and check["b"]["side"] == "high" and check["c"]["at_floor"]
+    assert tune_ranges.binding(check) == ["a", "b"]
+    wide = tune_ranges.widen(ranges, check)
+    assert [(p.low, p.high) for p in wide] == [(1.0 / 30, 100.0), (1.0, 3000.0), (1.05, 945.0)]
+    inside = tune_ranges.check_ranges({"a": 10.0, "b": 20.0, "c": 30.0}, ranges)
+    assert tune_ranges.binding(inside) == [] and inside["a"]["position"] == pytest.approx(0.5)
+
+
+def _synthetic_studies(best_at):
+    """A ``run_study`` stand-in: three finished trials over the round's ranges, the best (J = 0) at log
+    position ``best_at`` of k_p (the others at 0.3 and 0.6, J = 1, 2), k_v in the middle."""
+    def fake(settings, trials, *, storage, name, engine, echo, ranges):
+        study = optuna.create_study(study_name=name, direction="minimize")
+        dist = {p.name: optuna.distributions.FloatDistribution(p.low, p.high, log=True) for p in ranges}
+        at = lambda p, x: p.low * (p.high / p.low) ** x  # noqa: E731
+        for value, x in ((1.0, 0.3), (0.0, best_at), (2.0, 0.6)):
+            params = {"kp": at(ranges[0], x), "kv": at(ranges[1], 0.5)}
+            study.add_trial(optuna.trial.create_trial(params=params, distributions=dist, value=value,
+                                                      user_attrs={"e_last": value, "u_rms": 1.0, "peak": 1.0,
+                                                                  "diverged": 0}))
+        return study
+    return fake
+
+
+@pytest.mark.parametrize("best_at, side", [(0.99, "high"), (0.01, "low")])
+def test_a_best_trial_at_an_edge_widens_and_reruns_until_the_rounds_run_out(monkeypatch, best_at, side):
+    """Every round's best sits in the outer 5 % of k_p's range: each round widens that side by 30
+    (new studies ``-r<round>``), and after the last round the check fails and says where."""
+    monkeypatch.setattr(tune_tuner, "run_study", _synthetic_studies(best_at))
+    monkeypatch.setattr(tune_tuner, "evaluate_batch", _fake_scores(lambda kp: 0.0))
+    t = tune_controller(_settings(), [0, 4], 3, validation_seed=200_000, validation_robots=1, max_rounds=3)
+    first = space_ranges("pd")[0]
+    assert t.rounds == 3 and not t.ok and t.check["kp"]["side"] == side and t.check["kv"]["side"] is None
+    want = (first.low, first.high * 900) if side == "high" else (first.low / 900, first.high)
+    assert (t.ranges[0].low, t.ranges[0].high) == pytest.approx(want) and t.ranges[1] == space_ranges("pd")[1]
+    assert t.widened == {"kp": [side, side]} and [r.study.study_name for r in t.seeds] == ["pd-tpe-s0-r2",
+                                                                                           "pd-tpe-s4-r2"]
+    data = preset_data(t, storage=None, command="")
+    assert data["range_check"]["ok"] is False and data["range_check"]["params"]["kp"]["side"] == side
+
+
+@pytest.mark.parametrize("best_at", [0.06, 0.5, 0.94])
+def test_a_best_trial_inside_passes_in_one_round(monkeypatch, best_at):
+    monkeypatch.setattr(tune_tuner, "run_study", _synthetic_studies(best_at))
+    monkeypatch.setattr(tune_tuner, "evaluate_batch", _fake_scores(lambda kp: 0.0))
+    t = tune_controller(_settings(), [0], 3, validation_seed=200_000, validation_robots=1)
+    assert t.rounds == 1 and t.ok and t.widened == {} and t.seeds[0].study.study_name == "pd-tpe-s0-r0"
+    assert t.check["kp"]["position"] == pytest.approx(best_at)
+
+
+def test_the_cli_fails_in_one_line_and_still_writes_the_flagged_preset_when_a_range_binds(tmp_path, monkeypatch,
+                                                                                        capsys):
+    monkeypatch.setattr(tune_tuner, "run_study", _synthetic_studies(0.99))
+    monkeypatch.setattr(tune_tuner, "evaluate_batch", _fake_scores(lambda kp: 0.0))
+    code = tune_cli.tune_main(["--controller", "pd", "--trials", "3", "--periods", "0.005", "--robots", "1",
+                               "--memory", "--preset-dir", str(tmp_path), "--max-rounds", "2"])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+    assert code == 2 and len(err) == 1 and "pd (kp)" in err[0] and "after 2 round(s)" in err[0]
+    assert load_preset("pd", tmp_path).range_ok is False and (tmp_path / "pd.trials.json").is_file()
+
+
+def test_the_preset_is_the_tuner_seed_best_on_the_validation_robots(monkeypatch):
+    """Validation J ranks the seeds' bests the other way round from training J: the chosen seed is the
+    one whose training best is the worst, and every seed's training and validation J are kept."""
+    centre = math.sqrt(space_ranges("pd")[0].low * space_ranges("pd")[0].high)
+    train = _fake_scores(lambda kp: math.log(kp / centre) ** 2)
+    monkeypatch.setattr(tune_study, "evaluate_batch", train)
+    monkeypatch.setattr(tune_tuner, "evaluate_batch", _fake_scores(lambda kp: -math.log(kp / centre) ** 2))
+    t = tune_controller(_settings(batch=2), [0, 1, 2], 4, validation_seed=200_000, validation_robots=1, max_rounds=1)
+    training = [r.study.best_value for r in t.seeds]
+    assert t.chosen == training.index(max(training)) and len(set(training)) == 3
+    assert [r.validation["value"] for r in t.seeds] == pytest.approx([-v for v in training])
+    assert choose([{"value": math.nan}, {"value": 2.0}, {"value": 2.0}]) == 1
+
+
+def test_validation_draws_must_not_overlap_the_training_draws():
+    with pytest.raises(ConfigError, match="shares draws"):
+        tune_tuner.check_validation_seed(100_000, 16, 100_010, 16)
+    tune_tuner.check_validation_seed(100_000, 16, 200_000, 16)
 
 
 @pytest.mark.parametrize("argv, says", [
@@ -206,6 +322,8 @@ def test_preset_round_trip_and_committed_presets(tmp_path):
     (["--controller", "pd", "--batch", "1", "--robots", "200000000"], "needs about"),
     (["--periods", "nan"], "--periods must be a finite positive number"),
     (["--seed", str(2 ** 61)], "out of range"),
+    (["--validation-seed", "100000"], "shares draws"),
+    (["--validation-seed", "5"], "--validation-seed must be >= 100000"),
 ])
 def test_cli_bad_input_is_one_line_and_exit_2(argv, says, capsys):
     try:
@@ -232,14 +350,14 @@ def test_a_study_another_process_runs_is_refused_and_left_alone(tmp_path, capsys
 
     db = tmp_path / "t.db"
     url = f"sqlite:///{db}"
-    study = optuna.create_study(storage=url, study_name="s", direction="minimize")
+    study = optuna.create_study(storage=url, study_name="s-s0-r0", direction="minimize")
     running = study.ask()
-    with hold_lock(db.with_name("t.db.s.lock"), "test"):
+    with hold_lock(db.with_name("t.db.s-s0-r0.lock"), "test"):
         code = tune_cli.tune_main(["--controller", "pd", "--trials", "1", "--periods", "0.005", "--robots", "1",
-                                   "--storage", url, "--study", "s"])
+                                   "--storage", url, "--study", "s", "--tuner-seeds", "0"])
         err = capsys.readouterr().err.strip().splitlines()
-        assert code == 2 and len(err) == 1 and "study 's' in " + url + " is in use by another process (pid " in err[0]
-    states = [t.state for t in optuna.load_study(study_name="s", storage=url).get_trials(deepcopy=False)]
+        assert code == 2 and len(err) == 1 and "study 's-s0-r0' in " + url + " is in use by another process (pid " in err[0]
+    states = [t.state for t in optuna.load_study(study_name="s-s0-r0", storage=url).get_trials(deepcopy=False)]
     assert states == [optuna.trial.TrialState.RUNNING] and running.number == 0
 
 
@@ -249,7 +367,7 @@ def test_studies_created_at_once_in_a_new_database_all_open(tmp_path):
     import threading
 
     settings = StudySettings("pd", robots=1, periods=TINY)
-    ranges = space_ranges("pd", training_setup(1, TINY))
+    ranges = space_ranges("pd")
     for round_ in range(3):
         url, barrier, opened, errors = f"sqlite:///{tmp_path / f'new{round_}.db'}", threading.Barrier(3), [], []
 

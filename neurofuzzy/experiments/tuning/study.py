@@ -29,10 +29,8 @@ robots cost one simulation of ``T·R`` elements.
 from __future__ import annotations
 
 import contextlib
-import datetime
 import json
 import math
-import sys
 import urllib.parse
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -43,7 +41,6 @@ import optuna
 from optuna.trial import TrialState
 
 from ..._files import hold_lock
-from ..._version import __version__
 from ...errors import ConfigError
 from .objective import (
     TUNING_SEED_MIN,
@@ -53,7 +50,7 @@ from .objective import (
 )
 from .spaces import SPACES, build_batch, space_ranges
 
-__all__ = ["SAMPLERS", "StudySettings", "make_sampler", "batch_sampler", "open_study", "run_study", "preset_data",
+__all__ = ["SAMPLERS", "StudySettings", "make_sampler", "batch_sampler", "open_study", "run_study",
            "default_study_name"]
 
 #: How a study's draws are seeded (stored with it: a study begun under another scheme is not resumed).
@@ -93,8 +90,10 @@ class StudySettings:
         return self
 
 
-def default_study_name(s: StudySettings) -> str:
-    return f"{s.controller}-{s.sampler}-s{s.sampler_seed}"
+def default_study_name(s: StudySettings, base: str | None = None, round_: int = 0) -> str:
+    """``<base>-s<sampler seed>-r<round>``, ``base`` by default ``<controller>-<sampler>``: one study per
+    tuner seed and range round (:mod:`~neurofuzzy.experiments.tuning.tuner`)."""
+    return f"{base or f'{s.controller}-{s.sampler}'}-s{s.sampler_seed}-r{round_}"
 
 
 def make_sampler(name: str, seed: int, batch: int) -> optuna.samplers.BaseSampler:
@@ -177,8 +176,11 @@ def open_study(settings: StudySettings, ranges, *, storage: str | None, name: st
 
 
 def run_study(settings: StudySettings, trials: int, *, storage: str | None = None, name: str | None = None,
-              engine: str = "auto", echo: Callable[[str], None] | None = None) -> optuna.Study:
+              engine: str = "auto", echo: Callable[[str], None] | None = None, ranges=None) -> optuna.Study:
     """Run (or continue) a study until it holds ``trials`` finished trials; returns it.
+
+    ``ranges``: the parameters with their ranges (default the first round's,
+    :func:`~neurofuzzy.experiments.tuning.spaces.space_ranges`); stored with the study.
 
     Each batch: a fresh sampler (:func:`batch_sampler`), ask ``min(batch, missing)`` trials,
     build one controller of batch ``T·robots`` (:func:`~neurofuzzy.experiments.tuning.spaces.build_batch`),
@@ -191,12 +193,12 @@ def run_study(settings: StudySettings, trials: int, *, storage: str | None = Non
         raise ConfigError(f"trials must be a positive int, got {trials!r}")
     name = name or default_study_name(settings)
     with _study_lock(storage, name):
-        return _run_locked(settings, trials, storage, name, engine, echo)
+        return _run_locked(settings, trials, storage, name, engine, echo,
+                           tuple(ranges) if ranges is not None else space_ranges(settings.controller))
 
 
-def _run_locked(settings: StudySettings, trials: int, storage, name: str, engine: str, echo) -> optuna.Study:
+def _run_locked(settings: StudySettings, trials: int, storage, name: str, engine: str, echo, ranges) -> optuna.Study:
     setup = training_setup(settings.robots, settings.periods, settings.seed, settings.dtype)
-    ranges = space_ranges(settings.controller, setup)
     study = open_study(settings, ranges, storage=storage, name=name)
     for stale in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):  # left by a killed run
         study.tell(stale.number, state=TrialState.FAIL)
@@ -223,31 +225,5 @@ def _run_locked(settings: StudySettings, trials: int, storage, name: str, engine
         done += k
         if echo is not None:
             best = study.best_trial
-            echo(f"{settings.controller}: {done}/{trials} trials, best J = {best.value:.4g} (trial {best.number})")
+            echo(f"{name}: {done}/{trials} trials, best J = {best.value:.4g} (trial {best.number})")
     return study
-
-
-def preset_data(study: optuna.Study, settings: StudySettings, *, storage: str | None, command: str) -> dict:
-    """The preset file's content for the study's best trial (see :mod:`neurofuzzy.experiments.tuning.presets`)."""
-    best = study.best_trial
-    space = SPACES[settings.controller]
-    complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
-    return {
-        "controller": settings.controller,
-        "label": space.label,
-        "params": dict(best.params),
-        "constructor": space.constructor,
-        "objective": {"value": best.value, **{k: best.user_attrs.get(k) for k in ("e_last", "u_rms", "peak",
-                                                                                   "diverged")},
-                      "definition": objective_definition()},
-        "study": {"name": study.study_name, "storage": storage or "memory", "sampler": settings.sampler,
-                  "sampler_seed": settings.sampler_seed, "draws": study.user_attrs.get("draws"), "trials": complete,
-                  "batch": settings.batch,
-                  "best_trial": best.number, "training_seed": settings.seed, "robots": settings.robots,
-                  "periods": settings.periods, "dtype": settings.dtype,
-                  "space": {p[0]: [p[1], p[2]] for p in study.user_attrs["space"]}},
-        "command": command,
-        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "versions": {"neurofuzzy": __version__, "optuna": optuna.__version__,
-                     "python": sys.version.split()[0]},
-    }
