@@ -244,7 +244,9 @@ def _synthetic_studies(best_at):
     def fake(settings, trials, *, storage, name, engine, echo, ranges):
         study = optuna.create_study(study_name=name, direction="minimize")
         dist = {p.name: optuna.distributions.FloatDistribution(p.low, p.high, log=True) for p in ranges}
-        at = lambda p, x: p.low * (p.high / p.low) ** x  # noqa: E731
+        def at(p, x):
+            return p.low * (p.high / p.low) ** x
+
         for value, x in ((1.0, 0.3), (0.0, best_at), (2.0, 0.6)):
             params = {"kp": at(ranges[0], x), "kv": at(ranges[1], 0.5)}
             study.add_trial(optuna.trial.create_trial(params=params, distributions=dist, value=value,

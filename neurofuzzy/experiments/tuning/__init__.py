@@ -3,10 +3,13 @@
 * :mod:`~neurofuzzy.experiments.tuning.spaces` — the search space of every controller and its batched constructor;
 * :mod:`~neurofuzzy.experiments.tuning.objective` — the training set and the one objective, scored in one batched run;
 * :mod:`~neurofuzzy.experiments.tuning.study` — Optuna studies, ask/tell by batch (needs the ``tune`` extra);
+* :mod:`~neurofuzzy.experiments.tuning.ranges` — the range check of a best trial and the widening of a binding bound;
+* :mod:`~neurofuzzy.experiments.tuning.tuner` — one controller over several tuner seeds and range rounds, chosen
+  on validation robots; the preset's content and the trial records (needs the ``tune`` extra);
 * :mod:`~neurofuzzy.experiments.tuning.presets` — the tuned preset files and building a controller from one;
 * :mod:`~neurofuzzy.app.tune` — ``python -m tune``.
 
-Only :mod:`~neurofuzzy.experiments.tuning.study` and the CLI import Optuna, so :func:`load_preset` works
+Only :mod:`~neurofuzzy.experiments.tuning.study`, :mod:`~neurofuzzy.experiments.tuning.tuner` and the CLI import Optuna, so :func:`load_preset` works
 without it.
 """
 from .objective import (

@@ -39,7 +39,14 @@ from ..._files import atomic_write
 from ...errors import ConfigError
 from ..config import CONFIG_DIR
 from ..scenarios import Setup
-from .spaces import CONTROLLERS, LEGACY_PARAMS, SPACES, build_batch, fuzzy_weights, gamma_star
+from .spaces import (
+    CONTROLLERS,
+    LEGACY_PARAMS,
+    SPACES,
+    build_batch,
+    fuzzy_weights,
+    gamma_star,
+)
 
 __all__ = ["PRESET_DIR", "TunedPreset", "load_preset", "save_preset", "save_trials", "trials_path", "preset_names"]
 
@@ -57,7 +64,8 @@ class TunedPreset:
 
     @property
     def label(self) -> str:
-        return SPACES[self.controller].label
+        """The file's own label (what it was tuned as), else the search space's."""
+        return str(self.data.get("label") or SPACES[self.controller].label)
 
     def controller_for(self, setup: Setup, batch: int) -> torch.nn.Module:
         """The tuned controller with ``batch_shape (batch,)`` for ``setup`` (its dtype, device, nominal

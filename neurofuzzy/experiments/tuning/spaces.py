@@ -40,7 +40,11 @@ from ...control.baselines import (
     nominal_scaled_gamma,
 )
 from ...control.controller import resolve_rho
-from ...control.riccati import attenuation_bound, solve_attenuation_riccati, tracking_error_matrices
+from ...control.riccati import (
+    attenuation_bound,
+    solve_attenuation_riccati,
+    tracking_error_matrices,
+)
 from ...errors import ConfigError
 from ..scenarios import INF, Setup, Variant, build_fuzzy
 
