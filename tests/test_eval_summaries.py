@@ -83,3 +83,55 @@ def test_metrics_json_keeps_infinities_apart_from_missing_values(tmp_path):
     back = ev._kept(tmp_path / "metrics.json", [])
     assert back == data and back["payload"]["metrics"]["PD (tuned)"]["summary"]["rms_last_period"][0]["median"] == math.inf
     assert comparison_bullets(back) == comparison_bullets(data)
+
+
+def _band(median, lo, hi, reached=32):
+    return {"median": median, "lo": lo, "hi": hi, "min": 5.0, "max": 400.0, "reached": reached, "seeds": 32}
+
+
+def _long(a, b):
+    rows = {"fuzzy ρ=0.01": {"periods_to_band": a}, "fuzzy ρ=0.5": {"periods_to_band": b}}
+    return {"paper_long": {"config": {"periods": 500.0, "tolerance": 0.05}, "metrics": {}, "long_horizon": rows}}
+
+
+def test_sooner_is_claimed_only_where_the_intervals_of_the_medians_lie_apart():
+    """"which ρ enters the band sooner" names a ρ only where the two intervals do not overlap; otherwise the
+    bullet says the difference is within the seed noise."""
+    apart = comparison_bullets(_long(_band(20.0, 15.0, 25.0), _band(50.0, 40.0, 60.0)))
+    assert "sooner: **fuzzy ρ=0.01**" in apart and "intervals lie apart" in apart
+    close = comparison_bullets(_long(_band(37.0, 25.0, 45.0), _band(49.0, 40.0, 60.0)))
+    assert "within the seed noise" in close and "sooner: **" not in close
+
+
+def test_never_is_claimed_only_where_the_whole_interval_is_never():
+    """A median of "never" whose interval reaches a finite period is not written as "never"."""
+    from neurofuzzy.experiments.report.comparisons import from_period
+
+    assert from_period(_band(math.inf, math.inf, math.inf), 500).startswith("never within 500 periods")
+    tie = from_period(_band(math.inf, 300.0, math.inf), 500)
+    assert not tie.startswith("never") and "within the seed noise" in tie
+    assert from_period(_band(37.0, 30.0, 45.0), 500) == "from period 37 [30, 45] on"
+
+
+def test_lower_is_claimed_only_where_the_intervals_lie_apart():
+    from neurofuzzy.experiments.report.comparisons import interval_order
+
+    assert interval_order(_iv(1.0, 0.9, 1.1), _iv(2.0, 1.8, 2.2)) == -1
+    assert interval_order(_iv(2.0, 1.8, 2.2), _iv(1.0, 0.9, 1.1)) == 1
+    assert interval_order(_iv(1.0, 0.9, 1.9), _iv(2.0, 1.8, 2.2)) == 0
+    cfg = {"periods": 10.0, "tolerance": 0.05}
+    overlap = {"payload": {"config": cfg, "metrics": {"fuzzy (tuned)": _row(1e-3, 100.0, "fuzzy"),
+                                                      "PD (tuned)": _row(2e-3, 120.0, "pd")}}}
+    overlap["payload"]["metrics"]["fuzzy (tuned)"]["summary"]["rms_last_period"] = [_iv(1e-3, 5e-4, 2.5e-3)] * 2
+    text = comparison_bullets(overlap)
+    assert "**0 of 1 tuned baselines**" in text and "within the seed noise" in text
+
+
+def test_the_tuned_bullet_carries_the_pareto_verdict_or_why_it_is_skipped():
+    cfg = {"periods": 10.0, "tolerance": 0.05}
+    data = {"payload": {"config": cfg, "metrics": {"fuzzy (tuned)": _row(1e-3, 100.0, "fuzzy"),
+                                                   "PD (tuned)": _row(2e-3, 120.0, "pd")},
+                        "pareto": {"verdicts": {"PD (tuned)": "crosses"}, "trials": {}}}}
+    assert "Pareto: the fuzzy controller's front crosses this baseline's" in comparison_bullets(data)
+    data["payload"]["pareto"] = {"skipped": "no trials file f"}
+    assert "Pareto comparison of the tuner trials: skipped — no trials file f." in comparison_bullets(data)

@@ -271,6 +271,9 @@ def _eval_parser() -> argparse.ArgumentParser:
                         "tables (and --update-readme) show them all")
     p.add_argument("--update-readme", metavar="README.md",
                    help="replace the text between <!-- results:start --> and <!-- results:end --> with the tables")
+    p.add_argument("--perturb", type=float, default=0.0, metavar="REL",
+                   help="rerun every adaptive entry with its initial parameters perturbed by REL (relative, e.g. "
+                        "1e-12) and report how far each metric moves (default 0: off)")
     _common(p)
     return p
 
@@ -298,6 +301,8 @@ def _eval(argv) -> int:
             raise ConfigError(f"--scenarios {' '.join(args.scenarios)!r} names no scenario; give one or more of "
                               f"{', '.join(SCENARIOS)} (or leave --scenarios out for all)")
     overrides = parse_overrides(_items(args))
+    if not (args.perturb == 0 or 0 < args.perturb < 1):
+        raise ConfigError(f"--perturb must be 0 (off) or a relative size in (0, 1), e.g. 1e-12; got {args.perturb!r}")
     _check_eval_sizes(names, overrides, args.quick)
     if args.update_readme and not Path(args.update_readme).is_file():
         raise ConfigError(f"--update-readme: no file {args.update_readme}")
@@ -313,7 +318,7 @@ def _eval(argv) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"eval__{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     report = evaluate_to(out, names, overrides, trained=trained, quick=args.quick,
                          echo=lambda msg: print(msg, file=sys.stderr, flush=True), sweep=sweep_for(args.ray),
-                         keep_others=args.keep_others)
+                         keep_others=args.keep_others, perturb=args.perturb)
     print(report.markdown)
     print(f"metrics:     {report.metrics}")
     print(f"table:       {report.table}")

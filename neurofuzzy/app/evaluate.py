@@ -11,6 +11,9 @@
 * ``fig4_paper.png`` — Fig. 4 of the paper scenario's two fuzzy ρ variants (seed 0);
 * ``learning_<scenario>.png`` — median RMS error per period over the seeds, interval as a band;
 * ``boxes_<scenario>.png`` — the per-seed last-period RMS errors as box plots;
+* ``pareto_<scenario>.png`` — for a tuned scenario whose tuner trials exist, every tuned controller's
+  trials and Pareto front (:mod:`neurofuzzy.experiments.pareto`; ``metrics.json`` gets the section
+  under ``"pareto"``, with the reason where it is skipped);
 * ``tb/`` — TensorBoard events, tags ``eval/<scenario>/<controller>/…``.
 
 :func:`trained_from_checkpoint` turns a training checkpoint into the controller the
@@ -31,6 +34,7 @@ from ..errors import ConfigError
 from ..experiments import results as R
 from ..experiments import scenarios as ex
 from ..experiments.config import ExperimentConfig
+from ..experiments.pareto import pareto_section
 from ..experiments.report.strict_json import from_strict_json, strict_json
 from ..experiments.report.tables import markdown_tables
 from ..experiments.tuned import TUNED_SCENARIOS, tuned_outcomes
@@ -148,6 +152,11 @@ def _figures(name: str, res: dict, out: Path, writer) -> list[Path]:
                            title=f"{name}: last-period RMS error of every seed")
     paths.append(out / f"boxes_{name}.png")
     plots.save(fig, paths[-1])
+    if res.get("pareto", {}).get("trials"):
+        fig = plots.pareto_fronts(res["pareto"]["trials"], title=f"{name}: tuner trials (training robots) and "
+                                  f"fronts; stars: medians on this scenario's seeds")
+        paths.append(out / f"pareto_{name}.png")
+        plots.save(fig, paths[-1])
     if name == "paper":
         labels = [v.label for v in ex.paper_variants(ExperimentConfig.from_dict(cfg))]
         rows = {label: {"t": runs[label].record["t"], **{k: runs[label].record[k][:, 0] for k in ("e", "ed", "u")}}
@@ -177,7 +186,8 @@ def _kept(path: Path, names) -> dict:
 
 
 def evaluate_to(out, names, overrides: dict | None = None, *, trained=None, quick: bool = False,
-                echo: Callable[[str], None] | None = None, sweep=None, keep_others: bool = False) -> EvalReport:
+                echo: Callable[[str], None] | None = None, sweep=None, keep_others: bool = False,
+                perturb: float = 0.0, trials_dir=None) -> EvalReport:
     """Run ``names`` (scenario keys of :data:`~neurofuzzy.experiments.scenarios.SCENARIOS`) and write the report to ``out``.
 
     ``sweep`` (a :class:`neurofuzzy.sim.sweep.Sweep`, e.g. on Ray) shards the scenarios'
@@ -187,6 +197,10 @@ def evaluate_to(out, names, overrides: dict | None = None, *, trained=None, quic
     their figures): only ``names`` are rerun, and the tables are rendered from the union, in
     the order of :data:`~neurofuzzy.experiments.scenarios.SCENARIOS`. The file is re-read at every write,
     so another evaluation writing other scenarios into the same folder meanwhile is kept too.
+    ``perturb > 0`` reruns every adaptive entry with θ(0) perturbed by that relative amount
+    (:mod:`neurofuzzy.experiments.perturbation`; MuJoCo entries are not rerun) and each such row
+    gets ``"perturbation"``: how far each metric moved. ``trials_dir``: where the tuner trials of
+    the Pareto statement are read (default: the tuned presets' folder).
     """
     say = echo or (lambda msg: None)
     out = Path(out)
@@ -211,11 +225,15 @@ def evaluate_to(out, names, overrides: dict | None = None, *, trained=None, quic
             ov = quick_overrides(name, overrides) if quick else dict(overrides or {})
             say(f"scenario {name} ...")
             options = dict(window=ex.PERIOD / per, keep_until=10 * ex.PERIOD if name == "paper" else 0.0)
+            if perturb:
+                options["perturb"] = perturb
             with using(sweep):
                 res = ex.evaluate([name], ov, trained=trained, **options)[name]
                 if name in TUNED_SCENARIOS:  # the tuned presets on the same held-out seeds
                     res["runs"].update(tuned_outcomes(ExperimentConfig.from_dict(res["config"]), options))
             res["metrics"] = R.scenario_rows(res["runs"], res["config"], per)
+            if name in TUNED_SCENARIOS:
+                res["pareto"] = pareto_section(res["metrics"], trials_dir)
             if res["config"]["periods"] >= LONG_HORIZON:
                 res["long_horizon"] = R.long_horizon(res["runs"], res["config"]["tolerance"])
             results[name] = res

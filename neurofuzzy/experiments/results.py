@@ -22,8 +22,12 @@ import torch
 from ..sim import metrics as M
 from ..sim.period_stats import MAXIMA, SUMS, PeriodStats
 from .intervals import median_interval, median_interval_along
+from .scenarios import PERIOD
+from .tuning.objective import PEAK_LIMIT
 
-__all__ = ["METRICS", "median_interval", "row_of", "scenario_rows", "curve_summary", "long_horizon", "theorem_row",
+__all__ = ["METRICS", "WHOLE_RUN_METRICS", "STEP_METRICS", "step_time", "per_seed_metrics", "perturbation_row",
+           "relative_change", "UNSTABLE", "median_interval", "row_of",
+           "scenario_rows", "curve_summary", "long_horizon", "theorem_row",
            "coarsen", "ABLATION"]
 
 #: (key, table header, number format) of the per-joint metrics, in table order.
@@ -33,6 +37,19 @@ METRICS = [
     ("rms_torque", "RMS torque, whole run (N m)", ".3g"),
     ("rms_torque_last_period", "RMS torque, last period (N m)", ".3g"),
     ("peak_torque", "peak torque (N m)", ".3g"),
+]
+#: (key, table header, number format) of the whole-run metrics (:func:`neurofuzzy.sim.metrics.transient_metrics`
+#: and the peak torque over the tuner's limit), in the order of the whole-run table.
+WHOLE_RUN_METRICS = [
+    ("rms_whole_run", "RMS e, whole run (rad)", ".2e"),
+    ("rms_first_period", "RMS e, first period (rad)", ".2e"),
+    ("rms_torque_after_first", "RMS torque after period 1 (N m)", ".3g"),
+    ("peak_torque_over_limit", f"peak torque / U_max (U_max = {PEAK_LIMIT:g} N m)", ".3g"),
+]
+#: The same for a scenario whose plant changes during the run (the payload step).
+STEP_METRICS = [
+    ("peak_error_after_step", "max abs e from the payload step on (rad)", ".2e"),
+    ("periods_to_reenter_band", "periods from the payload step until max abs e stays in the band", ".0f"),
 ]
 #: Label prefix of the no-learning ablation (:func:`neurofuzzy.experiments.scenarios.paper_variants`).
 ABLATION = "no learning"
@@ -93,12 +110,63 @@ def theorem_row(stats: PeriodStats, cfg: dict) -> dict:
     return out
 
 
+def step_time(cfg: dict) -> float | None:
+    """Time (s) of the scenario's payload step (``payload_time``, or half-way), None without one."""
+    if cfg.get("payload_factor", 1.0) == 1.0:
+        return None
+    t = cfg.get("payload_time")
+    return cfg["periods"] * PERIOD / 2 if t is None else float(t)
+
+
+def per_seed_metrics(stats: PeriodStats, diverged: torch.Tensor, cfg: dict) -> dict[str, torch.Tensor]:
+    """Every per-seed metric of an entry: :func:`~neurofuzzy.sim.metrics.entry_metrics`, the whole-run
+    ones (:func:`~neurofuzzy.sim.metrics.transient_metrics`, the payload step's where there is one)
+    and ``peak_torque_over_limit`` — the peak ``|u|`` over joints and steps over the tuner's limit
+    :data:`~neurofuzzy.experiments.tuning.objective.PEAK_LIMIT` (above 1: the tuner would penalise
+    it), shape ``(S,)``."""
+    out = M.entry_metrics(stats, diverged, cfg["tolerance"])
+    out.update(M.transient_metrics(stats, diverged, step_time(cfg), cfg["tolerance"]))
+    out["peak_torque_over_limit"] = out["peak_torque"].amax(-1) / PEAK_LIMIT
+    return out
+
+
+def relative_change(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``|b − a| / |a|`` elementwise: 0 where ``a == b`` (two ``+inf`` too), ``+inf`` where only one
+    of them is finite or ``a = 0 ≠ b``; ``nan`` (not applicable) stays ``nan``."""
+    d = ((b - a).abs() / a.abs()).nan_to_num(math.inf, posinf=math.inf)
+    d = torch.where(a == b, torch.zeros_like(d), d)
+    return torch.where(a.isnan() | b.isnan(), torch.full_like(d, math.nan), d)
+
+
+#: A metric whose relative change under the perturbation is above this, on some seed, is not stable.
+UNSTABLE = 0.01
+
+
+def perturbation_row(base: dict[str, torch.Tensor], twin: dict[str, torch.Tensor], rel: float) -> dict:
+    """How far each per-seed metric moved when θ(0) was perturbed by ``rel`` (relative):
+    ``change`` — per seed, :func:`relative_change` (lists); ``max`` — the largest over the seeds
+    (per joint); ``over`` — seeds whose change exceeds :data:`UNSTABLE` (1 %), per joint."""
+    change = {k: relative_change(v, twin[k]) for k, v in base.items()}
+
+    def per_joint(d, op):
+        cols = [d] if d.dim() == 1 else [d[:, j] for j in range(d.shape[1])]
+        return [op(c[~c.isnan()]) if bool((~c.isnan()).any()) else math.nan for c in cols]
+
+    return {"rel": rel, "unstable_above": UNSTABLE, "change": {k: d.tolist() for k, d in change.items()},
+            "max": {k: per_joint(d, lambda c: float(c.max())) for k, d in change.items()},
+            "over": {k: per_joint(d, lambda c: int((c > UNSTABLE).sum())) for k, d in change.items()}}
+
+
 def row_of(outcome, cfg: dict, periods_per_window: int = 1) -> dict:
     """The metrics row of one entry. ``periods_per_window``: windows merged into a period (a
     ``--quick`` run has finer windows for its curves)."""
     fine = outcome.stats
-    stats = coarsen(fine, periods_per_window) if periods_per_window > 1 else fine
-    per_seed = M.entry_metrics(stats, outcome.diverged, cfg["tolerance"])
+
+    def coarse(s):
+        return coarsen(s, periods_per_window) if periods_per_window > 1 else s
+
+    stats = coarse(fine)
+    per_seed = per_seed_metrics(stats, outcome.diverged, cfg)
     row = {k: v.tolist() for k, v in per_seed.items()}
     row["seeds"] = len(outcome.seeds)
     row["seed_list"] = list(outcome.seeds)
@@ -109,6 +177,10 @@ def row_of(outcome, cfg: dict, periods_per_window: int = 1) -> dict:
     row["curve"] = curve_summary(fine.rms_e())
     if int(stats.law_steps.sum()) > 0:
         row["theorem"] = theorem_row(stats, cfg)
+    twin = outcome.perturbed
+    if twin is not None:
+        row["perturbation"] = perturbation_row(per_seed, per_seed_metrics(coarse(twin.stats), twin.diverged, cfg),
+                                               twin.extra["perturb"])
     row.update({k: v for k, v in outcome.extra.items()})
     return row
 

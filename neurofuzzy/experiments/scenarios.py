@@ -58,7 +58,7 @@ from .config import ExperimentConfig, load_config
 __all__ = [
     "Setup", "Variant", "Outcome", "build_setup", "build_fuzzy", "build_baselines", "run", "run_outcomes",
     "paper_variants", "SCENARIOS", "evaluate", "resolve_device", "draw_generator", "seeds_of", "EVAL_SEED_LIMIT",
-    "one_thread",
+    "one_thread", "baseline_seeds", "ROBOT_SPREAD", "SAMPLED",
 ]
 
 PERIOD = PaperTrajectory.period  # s, the paper trajectory's (Sec. 6)
@@ -366,7 +366,9 @@ class Outcome:
     elements, periods of ``stats.period`` seconds; ``diverged``, ``diverged_step`` (control
     step from t = 0, −1 if never), ``diverged_reason``: ``(S,)``; ``record``: ``{"t": (T,),
     "e", "ed", "u": (T, S, n)}`` of the first ``keep_until`` seconds, every ``keep_every``-th
-    control step (figures), or None; ``extra``: scenario-specific measurements (JSON values).
+    control step (figures), or None; ``extra``: scenario-specific measurements (JSON values);
+    ``perturbed``: the same entry rerun with θ(0) perturbed (``run_outcomes(perturb=…)``), its
+    ``extra["perturb"]`` the relative size, or None.
     """
 
     seeds: list
@@ -376,12 +378,14 @@ class Outcome:
     diverged_reason: torch.Tensor
     record: dict | None = None
     extra: dict = dataclasses.field(default_factory=dict)
+    perturbed: "Outcome | None" = None
 
     def select(self, s: slice, seed0: int) -> "Outcome":
         """Elements ``s``, as seeds ``seed0, seed0 + 1, …``."""
         rec = None if self.record is None else {k: (v if k == "t" else v[:, s]) for k, v in self.record.items()}
+        twin = None if self.perturbed is None else self.perturbed.select(s, seed0)
         return Outcome(list(range(seed0, seed0 + (s.stop - s.start))), self.stats.rows(s), self.diverged[s],
-                       self.diverged_step[s], self.diverged_reason[s], rec, dict(self.extra))
+                       self.diverged_step[s], self.diverged_reason[s], rec, dict(self.extra), twin)
 
 
 #: Bytes of recording one simulate call of :func:`run_outcomes` may hold while it keeps rows for figures.
@@ -391,7 +395,7 @@ RECORD_BYTES = 192 * 2 ** 20
 def run_outcomes(setup: Setup, controller, groups: dict[str, slice], *, window: float = PERIOD,
                  t_end: float | None = None, keep_until: float = 0.0, keep_every: int = 10, robot=None,
                  observe_at: tuple = (), observe=None, adapt: bool = True, sensing: dict | None = None,
-                 u_max=None) -> dict[str, Outcome]:
+                 u_max=None, perturb: float = 0.0) -> dict[str, Outcome]:
     """Simulate every element of ``controller`` as one batch and return one :class:`Outcome` per
     group of elements (``label → slice``; element ``j`` of a group is seed ``cfg.seed + j``).
 
@@ -405,12 +409,50 @@ def run_outcomes(setup: Setup, controller, groups: dict[str, slice], *, window: 
     :class:`~neurofuzzy.sim.measurement.Measurement`) gives the controller a measured state; element
     ``j`` of each group draws its noise from seed ``cfg.seed + j`` (``Measurement.from_seed``), so
     the same seed sees the same noise in every entry. ``u_max`` saturates the torque (N m).
+
+    ``perturb > 0``: a copy of the controller taken before the run, its θ(0) perturbed by
+    ``perturb`` relative (:func:`neurofuzzy.experiments.perturbation.perturb_theta_`, element ``j``
+    of a group from seed ``cfg.seed + j``), runs the same run again on a fresh plant (no record,
+    no ``observe``); each group with an adaptive element gets it as :attr:`Outcome.perturbed`.
     """
     cfg = setup.cfg
     B = max(g.stop for g in groups.values())
+    fresh = robot
     robot = _tile_robot(setup.robot, B) if robot is None else robot
-    q0, qd0 = setup.initial_state(B)
-    t_end = setup.t_end if t_end is None else t_end
+    seeds = [0] * B
+    for g in groups.values():
+        seeds[g] = [cfg.seed + j for j in range(g.stop - g.start)]
+    twin = twin_robot = None
+    if perturb:
+        from .perturbation import perturb_theta_
+
+        twin = copy.deepcopy(controller)
+        mask = perturb_theta_(twin, seeds, perturb)
+        twin_robot = _tile_robot(setup.robot, B) if fresh is None else copy.deepcopy(fresh)
+    extra = {} if u_max is None else {"u_max": u_max}
+    if sensing:
+        keys = torch.cat([Measurement.from_seed(sd, 1).keys for sd in seeds])
+        extra["measurement"] = Measurement(keys, **sensing)
+    run_kw = dict(B=B, t_end=setup.t_end if t_end is None else t_end, window=window, adapt=adapt, extra=extra)
+    whole = _simulate_outcome(setup, controller, robot, keep_until=keep_until, keep_every=keep_every,
+                              observe_at=observe_at, observe=observe, **run_kw)
+    if twin is not None and bool(mask.any()):
+        whole.perturbed = _simulate_outcome(setup, twin, twin_robot, **run_kw)
+        whole.perturbed.extra["perturb"] = perturb
+    out = {}
+    for label, g in groups.items():
+        o = whole.select(g, cfg.seed)
+        if o.perturbed is not None and not bool(mask[g].any()):
+            o.perturbed = None
+        out[label] = o
+    return out
+
+
+def _simulate_outcome(setup: Setup, controller, robot, *, B: int, t_end: float, window: float, adapt: bool, extra: dict,
+                      keep_until: float = 0.0, keep_every: int = 10, observe_at: tuple = (),
+                      observe=None) -> Outcome:
+    """One run of :func:`run_outcomes` (its docstring): every element, as one :class:`Outcome` (seeds unset)."""
+    cfg = setup.cfg
     cp = cfg.control_period
     total = math.floor(t_end / cp + 1e-9)
     itemsize = torch.finfo(setup.dtype).bits // 8
@@ -419,12 +461,8 @@ def run_outcomes(setup: Setup, controller, groups: dict[str, slice], *, window: 
     keep_steps = min(total, round(keep_until / cp))
     cuts |= set(range(rec_steps, keep_steps, rec_steps)) | ({keep_steps} if 0 < keep_steps < total else set())
     bounds = [0, *sorted(c for c in cuts if 0 < c < total), total]
+    q0, qd0 = setup.initial_state(B)
     state, stats, kept = dict(q0=q0, qd0=qd0, t0=0.0), None, []
-    extra = {} if u_max is None else {"u_max": u_max}
-    if sensing:
-        seeds = [cfg.seed + j for g in sorted(groups.values(), key=lambda g: g.start) for j in range(g.stop - g.start)]
-        keys = torch.cat([Measurement.from_seed(sd, 1).keys for sd in seeds])
-        extra["measurement"] = Measurement(keys, **sensing)
     div_step = torch.full((B,), -1, dtype=torch.int64)
     reason = torch.zeros(B, dtype=torch.int64)
     for a, b in zip(bounds[:-1], bounds[1:]):
@@ -449,8 +487,7 @@ def run_outcomes(setup: Setup, controller, groups: dict[str, slice], *, window: 
         record = {k: torch.cat([p[k] for p in kept], 0) for k in kept[0]}
         keep = record["t"] < keep_until
         record = {k: v[keep] for k, v in record.items()}
-    whole = Outcome([], stats.rows(slice(0, B)), res.diverged.cpu(), div_step, reason, record)
-    return {label: whole.select(g, cfg.seed) for label, g in groups.items()}
+    return Outcome([], stats.rows(slice(0, B)), res.diverged.cpu(), div_step, reason, record)
 
 
 # ---------------------------------------------------------------------------- scenarios
@@ -458,15 +495,33 @@ def _fuzzy_groups(variants: list[Variant], k: int) -> dict[str, slice]:
     return {v.label: slice(i * k, (i + 1) * k) for i, v in enumerate(variants)}
 
 
+def baseline_seeds(cfg: ExperimentConfig, sensing: dict | None = None) -> int:
+    """Elements of each baseline: ``cfg.batch``, or 1 where no seed changes a baseline's run (the
+    plant is not sampled and nothing is measured with noise): that entry is one run, not seeds."""
+    noisy = bool(sensing) and any(sensing.get(key, 0) for key in ("q_sigma", "qd_sigma", "q_step"))
+    return cfg.batch if cfg.uncertainty > 0 or noisy else 1
+
+
+def _deterministic(runs: dict[str, Outcome], labels) -> dict[str, Outcome]:
+    """Mark the one-run entries ``labels`` (``extra["deterministic"]``: the table says "1 run")."""
+    for label in labels:
+        runs[label].extra["deterministic"] = True
+    return runs
+
+
 def _groups(setup: Setup, variants: list[Variant], baselines=True, k=None, **options) -> dict[str, Outcome]:
     k = setup.cfg.batch if k is None else k
     fuzzy = build_fuzzy(setup, variants, k)
     runs = run_outcomes(setup, fuzzy, _fuzzy_groups(variants, k), **options)
     if baselines:
-        bank = build_baselines(setup, baselines if isinstance(baselines, tuple) else
+        kb = baseline_seeds(setup.cfg)
+        cfg_b = dataclasses.replace(setup.cfg, batch=kb)
+        bank = build_baselines(dataclasses.replace(setup, cfg=cfg_b), baselines if isinstance(baselines, tuple) else
                                ("pd", "ct_nominal", "ct_true", "slotine_li"))
-        groups = {label: slice(i * k, (i + 1) * k) for i, label in enumerate(bank.labels)}
+        groups = {label: slice(i * kb, (i + 1) * kb) for i, label in enumerate(bank.labels)}
         runs.update(run_outcomes(setup, bank, groups, **options))
+        if kb == 1 and k > 1:
+            _deterministic(runs, bank.labels)
     return runs
 
 
@@ -650,7 +705,7 @@ def scenario_mujoco(cfg: ExperimentConfig, options: dict, **_) -> dict[str, Outc
     integrator = mujoco_integrator(cfg.integrator)
     setup = build_setup(cfg)
     k = cfg.batch
-    k_base = k if cfg.uncertainty > 0 else 1
+    k_base = baseline_seeds(cfg)
     variants = paper_variants(cfg, ablation=True, prior=True)
     bank = build_baselines(dataclasses.replace(setup, cfg=dataclasses.replace(cfg, batch=k_base)))
     controller = ControllerBank({"_fuzzy": build_fuzzy(setup, variants, k), **dict(zip(bank.labels, bank.members))},
@@ -684,7 +739,7 @@ def scenario_mujoco(cfg: ExperimentConfig, options: dict, **_) -> dict[str, Outc
     for label, size in zip(labels, sizes):
         out[label] = whole.select(slice(start, start + size), cfg.seed)
         start += size
-    return out
+    return _deterministic(out, bank.labels) if k_base == 1 < k else out
 
 
 def noise_dead_zone(P: torch.Tensor, *, q_sigma: float = 0.0, qd_sigma: float = 0.0, q_step: float = 0.0,
@@ -730,10 +785,11 @@ def scenario_robust(cfg: ExperimentConfig, options: dict, sensing: dict | None =
     runs = run_outcomes(setup, build_fuzzy(setup, variants, k), _fuzzy_groups(variants, k), **opts)
     for v in variants[:-1]:
         runs[v.label].extra["d0"] = cfg.d0 if v.d0 is None else v.d0
-    bank = build_baselines(setup, ("pd", "ct_nominal"))
-    runs.update(run_outcomes(setup, bank, {label: slice(i * k, (i + 1) * k) for i, label in enumerate(bank.labels)},
+    kb = baseline_seeds(cfg, sensing)
+    bank = build_baselines(dataclasses.replace(setup, cfg=dataclasses.replace(cfg, batch=kb)), ("pd", "ct_nominal"))
+    runs.update(run_outcomes(setup, bank, {label: slice(i * kb, (i + 1) * kb) for i, label in enumerate(bank.labels)},
                              **opts))
-    return runs
+    return _deterministic(runs, bank.labels) if kb == 1 < k else runs
 
 
 def rule_scaled_radius(n: int, labels: int = 4, radius_2: float = 2000.0) -> float:
@@ -751,29 +807,40 @@ def rule_scaled_radius(n: int, labels: int = 4, radius_2: float = 2000.0) -> flo
 
 #: Seeds of every entry of the results tables (the Monte Carlo scenario has its 1000 robots).
 SEEDS = 32
+#: The plant's inertial uncertainty of the scenarios that sample one robot per seed: every mass and
+#: rotor inertia times a factor uniform in ``[1 − 0.2, 1 + 0.2]`` (``PlanarArm.sample_uncertain``).
+ROBOT_SPREAD = 0.2
+#: Overrides of a scenario that compares on "seeds": ``SEEDS`` seeds, each its own sampled robot.
+SAMPLED = {"batch": SEEDS, "uncertainty": ROBOT_SPREAD}
 
 #: Scenario name → (runner, config preset, overrides). ``runner(cfg, options, trained=…, trained_cfg=…)``
 #: returns label → :class:`Outcome`; ``options`` go to :func:`run_outcomes`.
+#:
+#: Which scenarios sample the plant: every one on the ``physical`` arm (and ``three_link``) draws seed
+#: ``j``'s robot with ±:data:`ROBOT_SPREAD` inertial error (``montecarlo``: its preset's ±20 %), so
+#: every controller has a spread over the seeds. ``paper``, ``paper_long`` and ``bias`` reproduce
+#: Sec. 6 on its one printed plant: there the fuzzy entries have seeds (their own random c_u(0) and
+#: least-squares points) and each baseline, which no seed changes, is one run ("1 run" in the table).
 SCENARIOS: dict[str, tuple[Callable, str, dict]] = {
     "paper": (scenario_paper, "paper", {"batch": SEEDS}),
     "paper_long": (scenario_paper_long, "paper", {"periods": 500.0, "batch": SEEDS}),
     "bias": (scenario_bias, "paper", {"rhos": [0.5], "batch": SEEDS}),
-    "physical": (scenario_physical, "physical", {"batch": SEEDS}),
-    "payload": (scenario_payload, "physical", {"payload_factor": 2.0, "batch": SEEDS}),
-    "unseen": (scenario_unseen, "physical", {"trajectory": "unseen", "periods": 5.0, "batch": SEEDS}),
+    "physical": (scenario_physical, "physical", {**SAMPLED}),
+    "payload": (scenario_payload, "physical", {"payload_factor": 2.0, **SAMPLED}),
+    "unseen": (scenario_unseen, "physical", {"trajectory": "unseen", "periods": 5.0, **SAMPLED}),
     "montecarlo": (scenario_montecarlo, "montecarlo", {}),
-    "three_link": (scenario_three_link, "three_link", {"batch": SEEDS, "radius": rule_scaled_radius(3)}),
+    "three_link": (scenario_three_link, "three_link", {"radius": rule_scaled_radius(3), **SAMPLED}),
     "payload_mid": (scenario_payload, "physical", {"payload_factor": 2.0, "payload_time": 5.5 * PERIOD,
-                                                   "batch": SEEDS}),
-    "far_start": (scenario_physical, "physical", {"q0": [2.5, -2.5], "batch": SEEDS}),
-    "mujoco": (scenario_mujoco, "physical", {"batch": SEEDS}),
+                                                   **SAMPLED}),
+    "far_start": (scenario_physical, "physical", {"q0": [2.5, -2.5], **SAMPLED}),
+    "mujoco": (scenario_mujoco, "physical", {**SAMPLED}),
     # robustness: a measured state (noise on q and q̇; a 14-bit encoder; a delay) and a torque limit
     "noise": (functools.partial(scenario_robust, sensing={"q_sigma": 1e-4, "qd_sigma": 1e-2}), "physical",
-              {"batch": SEEDS}),
+              {**SAMPLED}),
     "quantised": (functools.partial(scenario_robust, sensing={"q_step": 2 * math.pi / 2 ** 14}), "physical",
-                  {"batch": SEEDS}),
-    "delay": (functools.partial(scenario_robust, sensing={"delay": 2}), "physical", {"batch": SEEDS}),
-    "saturation": (functools.partial(scenario_robust, u_max=[300.0, 150.0]), "physical", {"batch": SEEDS}),
+                  {**SAMPLED}),
+    "delay": (functools.partial(scenario_robust, sensing={"delay": 2}), "physical", {**SAMPLED}),
+    "saturation": (functools.partial(scenario_robust, u_max=[300.0, 150.0]), "physical", {**SAMPLED}),
 }
 
 

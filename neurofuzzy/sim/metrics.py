@@ -15,7 +15,8 @@ import math
 import torch
 
 __all__ = ["period_index", "rms_from_sums", "rms_per_period", "last_period_rms", "stays_from", "periods_to_band",
-           "overtaking_period", "max_abs_after_first", "dead_zone_fraction", "entry_metrics"]
+           "overtaking_period", "max_abs_after_first", "dead_zone_fraction", "entry_metrics", "rms_torque_after_first",
+           "step_response", "transient_metrics"]
 
 
 def period_index(t: torch.Tensor, period: float) -> torch.Tensor:
@@ -111,3 +112,41 @@ def entry_metrics(stats, diverged: torch.Tensor, tol: float) -> dict[str, torch.
     band = periods_to_band(stats, tol).nan_to_num(math.inf)
     out["periods_to_band"] = torch.where(diverged, torch.full_like(band, math.inf), band)
     return out
+
+
+def rms_torque_after_first(stats) -> torch.Tensor:
+    """RMS torque over every step after the first period (``nan`` for a run of one period): the
+    torque of the tracking, without the start-up transient. Shape: ``→ (B, n)``."""
+    if stats.u_sq.shape[1] < 2:
+        return torch.full(stats.u_sq.shape[::2], math.nan, dtype=torch.float64)
+    return rms_from_sums(stats.u_sq[:, 1:].sum(1), stats.steps[:, 1:].sum(1)[:, None])
+
+
+def step_response(stats, t_step: float, tol: float) -> dict[str, torch.Tensor]:
+    """The response to a plant change at time ``t_step`` (s), from the period holding it on:
+    ``peak_error_after_step`` — ``max |e|`` per joint from that period to the end; and
+    ``periods_to_reenter_band`` — whole periods, counted from that period, before ``max_j |e_j|``
+    stays at most ``tol`` for good (0: inside throughout; ``+inf``: outside in the last period).
+    A change inside a period counts that whole period (its steps before the change too).
+
+    Shape: ``→ (B, n)`` and ``(B,)``.
+    """
+    p = max(0, math.floor(t_step / stats.period + 1e-9) - stats.first)
+    after = stats.e_max[:, p:]
+    return {"peak_error_after_step": after.amax(1),
+            "periods_to_reenter_band": stays_from(after.amax(-1) <= tol).nan_to_num(math.inf)}
+
+
+def transient_metrics(stats, diverged: torch.Tensor, t_step: float | None = None,
+                      tol: float = 0.05) -> dict[str, torch.Tensor]:
+    """Per-robot metrics of the whole run, beside :func:`entry_metrics` (the same ``+inf`` for a
+    diverged robot): ``rms_whole_run`` and ``rms_first_period`` of ``e``, and
+    ``rms_torque_after_first`` (:func:`rms_torque_after_first`), ``(B, n)``; where the plant
+    changes at ``t_step``, :func:`step_response` too.
+    """
+    out = {"rms_whole_run": stats.whole_rms_e(), "rms_first_period": stats.rms_e()[:, 0],
+           "rms_torque_after_first": rms_torque_after_first(stats)}
+    if t_step is not None:
+        out.update(step_response(stats, t_step, tol))
+    return {k: torch.where(diverged.view(-1, *([1] * (v.dim() - 1))), torch.full_like(v, math.inf), v)
+            for k, v in out.items()}

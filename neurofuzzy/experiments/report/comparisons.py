@@ -5,14 +5,16 @@ into one bullet per comparison, each with the numbers it rests on (medians over 
 their 95 % interval of the median) and what the comparison it states gives, counted (on how
 many joints, against how many baselines). A scenario that was not run leaves its bullets out.
 
-A comparison says "lower" or "higher" by the medians and adds whether the two intervals of
-the median overlap or lie apart, so a reader sees which differences the seeds resolve.
+A comparison says "lower", "higher", "sooner", "below" or "never" only where the 95 % intervals
+of the median say so: "lower" where the two intervals lie apart, "never" where the whole
+interval of the median is "never". Where the intervals overlap it says that the difference is
+within the seed noise (:func:`interval_order`), with the numbers.
 """
 from __future__ import annotations
 
 import math
 
-__all__ = ["comparison_bullets", "fmt", "FUZZY_NO_PRIOR"]
+__all__ = ["comparison_bullets", "fmt", "FUZZY_NO_PRIOR", "interval_order", "from_period"]
 
 #: Label prefix of the fuzzy controller without prior knowledge (random c_u(0)).
 FUZZY_NO_PRIOR = "fuzzy ρ="
@@ -35,25 +37,37 @@ def _f(v, spec=".2e") -> str:
     return fmt(v, spec, inf="never")
 
 
-def _from_period(median) -> str:
-    """``from period k on``, or ``never`` where the median seed never gets there (+∞; ``None`` in a
-    ``metrics.json`` written before infinities were kept apart from missing values)."""
-    never = median is None or (isinstance(median, float) and (math.isinf(median) or math.isnan(median)))
-    return "never" if never else f"from period {_f(median, '.0f')} on"
+def from_period(iv: dict, horizon: float) -> str:
+    """When a condition holds for good, from the interval of the median of the period it starts
+    (``median``, ``lo``, ``hi``; +∞ = never within ``horizon`` periods): "from period m [lo, hi] on";
+    "never within … periods" only where the whole interval is never; otherwise the median seed's
+    never, said to be within the seed noise."""
+    def never(v):
+        return v is None or (isinstance(v, float) and (math.isinf(v) or math.isnan(v)))
+
+    text = f"[{_f(iv.get('lo'), '.0f')}, {_f(iv.get('hi'), '.0f')}]"
+    if not never(iv["median"]):
+        return f"from period {_f(iv['median'], '.0f')} {text} on"
+    if never(iv.get("lo")):
+        return f"never within {horizon:g} periods (median and its interval {text})"
+    return (f"not within {horizon:g} periods by the median, but its interval {text} includes a finite period: "
+            "whether the median seed gets there is within the seed noise")
 
 
 def _ivs(iv: dict, spec=".2e") -> str:
     return f"{_f(iv['median'], spec)} [{_f(iv['lo'], spec)}, {_f(iv['hi'], spec)}]"
 
 
-def _overlap(a: dict, b: dict) -> bool:
-    return not (a["hi"] < b["lo"] or b["hi"] < a["lo"])
+def interval_order(a: dict, b: dict) -> int:
+    """``-1`` where ``a``'s interval of the median lies wholly below ``b``'s, ``1`` wholly above, ``0``
+    where they overlap (the difference is within the seed noise)."""
+    return -1 if a["hi"] < b["lo"] else 1 if b["hi"] < a["lo"] else 0
 
 
 def _cmp(a: dict, b: dict) -> str:
-    """``"lower"``/``"higher"``/``"equal"`` median of ``a`` than ``b``, with "(intervals overlap)" where they do."""
-    word = "lower" if a["median"] < b["median"] else "higher" if a["median"] > b["median"] else "equal"
-    return word + (" (intervals overlap)" if _overlap(a, b) else " (intervals apart)")
+    """``"lower"``/``"higher"`` where the intervals of ``a`` and ``b`` lie apart, else "within the seed noise"."""
+    return {-1: "lower (intervals apart)", 1: "higher (intervals apart)",
+            0: "within the seed noise (intervals overlap)"}[interval_order(a, b)]
 
 
 def _find(metrics: dict, prefix: str) -> list[str]:
@@ -72,24 +86,26 @@ def _long_horizon(data: dict) -> list[str]:
     cfg, lh = res["config"], res["long_horizon"]
     out = []
     rhos = [label for label in lh if label.startswith(FUZZY_NO_PRIOR)]
+    horizon = cfg["periods"]
     for label in rhos + [label for label in lh if label not in rhos]:
         e = lh[label]
         band = e["periods_to_band"]
         text = (f"`paper_long`, **{_md(label)}**: max abs e stays below {cfg['tolerance']:g} rad "
-                f"{_from_period(band['median'])} (median; range {_f(band['min'], '.0f')}–{_f(band['max'], '.0f')}, "
-                f"{band['reached']}/{band['seeds']} seeds reach it within {cfg['periods']:g} periods)")
+                f"{from_period(band, horizon)} (median [95 % interval]; range {_f(band['min'], '.0f')}–"
+                f"{_f(band['max'], '.0f')}, {band['reached']}/{band['seeds']} seeds reach it within "
+                f"{horizon:g} periods)")
         if "overtakes_ablation" in e:
             o = e["overtakes_ablation"]
-            text += (f"; it stays below the no-learning ablation {_from_period(o['median'])} (median; "
-                     f"range {_f(o['min'], '.0f')}–{_f(o['max'], '.0f')}, {o['reached']}/{o['seeds']} seeds)")
+            text += (f"; it stays below the no-learning ablation {from_period(o, horizon)} (range "
+                     f"{_f(o['min'], '.0f')}–{_f(o['max'], '.0f')}, {o['reached']}/{o['seeds']} seeds)")
         out.append(text + ".")
     if len(rhos) >= 2:
         a, b = (lh[r]["periods_to_band"] for r in rhos[:2])
-        faster = rhos[0] if a["median"] < b["median"] else rhos[1] if b["median"] < a["median"] else None
+        order = interval_order(a, b)
+        nums = f"{_ivs(a, '.0f')} against {_ivs(b, '.0f')} periods"
         out.append("`paper_long`, which ρ enters the band sooner: "
-                   + (f"**{_md(faster)}** (median {_f(min(a['median'], b['median']), '.0f')} against "
-                      f"{_f(max(a['median'], b['median']), '.0f')} periods)." if faster else
-                      f"neither (both medians {_f(a['median'], '.0f')})."))
+                   + (f"**{_md(rhos[0] if order < 0 else rhos[1])}** ({nums}; the intervals lie apart)." if order else
+                      f"the difference is within the seed noise ({nums}; the intervals overlap)."))
     drift = {label: row for label, row in res["metrics"].items() if "theta_drift" in row and label in rhos}
     if drift:
         from ..intervals import median_interval
@@ -131,12 +147,12 @@ def _half_ablation(data: dict) -> list[str]:
         return []
     f, a = m[fuzzy[0]], m[abl[0]]
     n = len(f["summary"]["rms_last_period"])
-    below = sum(_iv(f, "rms_last_period", j)["hi"] < 0.5 * _iv(a, "rms_last_period", j)["median"] for j in range(n))
+    below = sum(_iv(f, "rms_last_period", j)["hi"] < 0.5 * _iv(a, "rms_last_period", j)["lo"] for j in range(n))
     nums = "; ".join(f"joint {j + 1}: {_ivs(_iv(f, 'rms_last_period', j))} against half of "
-                     f"{_f(_iv(a, 'rms_last_period', j)['median'])}" for j in range(n))
+                     f"{_ivs(_iv(a, 'rms_last_period', j))}" for j in range(n))
     return [f"`physical`, {fuzzy[0]} against half the no-learning ablation's last-period RMS error after "
-            f"{res['config']['periods']:g} periods: the upper end of its interval lies below half the ablation's "
-            f"median on **{below} of {n} joints** — {nums}."]
+            f"{res['config']['periods']:g} periods: its interval of the median lies below half the ablation's "
+            f"interval on **{below} of {n} joints** (elsewhere within the seed noise or above) — {nums}."]
 
 
 def _prior_vs_ct(data: dict) -> list[str]:
@@ -155,12 +171,20 @@ def _prior_vs_ct(data: dict) -> list[str]:
             "error: " + "; ".join(parts) + "."]
 
 
-def _medians(row: dict, key: str, n: int) -> list[float]:
-    return [_iv(row, key, j)["median"] for j in range(n)]
+def _joint_orders(f: dict, b: dict, key: str, n: int) -> list[int]:
+    return [interval_order(_iv(f, key, j), _iv(b, key, j)) for j in range(n)]
+
+
+def _pareto_words(res: dict, label: str) -> str:
+    """The Pareto verdict of the fuzzy front against baseline ``label`` (``pareto`` section), or ``""``."""
+    verdict = res.get("pareto", {}).get("verdicts", {}).get(label)
+    return f"; Pareto: the fuzzy controller's front {verdict} this baseline's" if verdict else ""
 
 
 def _tuned_comparison(data: dict) -> list[str]:
-    """The tuned fuzzy controller without prior knowledge against each tuned baseline: error and torque."""
+    """The tuned fuzzy controller without prior knowledge against each tuned baseline: error and torque
+    on the evaluation seeds, decided by the intervals joint by joint, and the Pareto verdict of the
+    tuner trials' fronts (:mod:`neurofuzzy.experiments.pareto`) where it exists."""
     out = []
     for name in ("payload", "montecarlo"):
         res = data.get(name)
@@ -174,20 +198,26 @@ def _tuned_comparison(data: dict) -> list[str]:
             continue
         f = m[fuzzy[0]]
         n = len(f["summary"]["rms_last_period"])
-        e_f, u_f = _medians(f, "rms_last_period", n), _medians(f, "rms_torque", n)
         wins, parts = 0, []
         for label in tuned:
             b = m[label]
-            e_b, u_b = _medians(b, "rms_last_period", n), _medians(b, "rms_torque", n)
-            lower = sum(x * x for x in e_f) < sum(x * x for x in e_b)
-            cheaper = sum(x * x for x in u_f) <= sum(x * x for x in u_b)
+            lower = all(o < 0 for o in _joint_orders(f, b, "rms_last_period", n))
+            cheaper = all(_iv(f, "rms_torque", j)["hi"] <= _iv(b, "rms_torque", j)["lo"] for j in range(n))
             wins += lower and cheaper
-            parts.append(f"{label}: e {', '.join(_f(x) for x in e_b)} rad, u {', '.join(_f(x, '.3g') for x in u_b)} N m "
-                         f"({'lower' if lower else 'not lower'} error, {'no more' if cheaper else 'more'} torque for the fuzzy)")
-        out.append(f"`{name}`, the tuned fuzzy controller without prior knowledge has the lower median last-period "
-                   f"RMS error at no more whole-run RMS torque (RMS over the joints of the medians) than "
-                   f"**{wins} of {len(tuned)} tuned baselines** — {fuzzy[0]}: e {', '.join(_f(x) for x in e_f)} rad, "
-                   f"u {', '.join(_f(x, '.3g') for x in u_f)} N m; " + "; ".join(parts) + ".")
+            e = "lower error" if lower else ("higher error" if all(o > 0 for o in _joint_orders(
+                f, b, "rms_last_period", n)) else "error within the seed noise on some joint")
+            u = "no more torque" if cheaper else "more torque or within the seed noise"
+            parts.append(f"{label}: e {', '.join(_ivs(_iv(b, 'rms_last_period', j)) for j in range(n))} rad, "
+                         f"u {', '.join(_ivs(_iv(b, 'rms_torque', j), '.3g') for j in range(n))} N m "
+                         f"({e}, {u} for the fuzzy{_pareto_words(res, label)})")
+        out.append(f"`{name}`, the tuned fuzzy controller without prior knowledge has, on every joint, an interval of "
+                   f"the median last-period RMS error below the baseline's and of the whole-run RMS torque not above "
+                   f"it against **{wins} of {len(tuned)} tuned baselines** — {fuzzy[0]}: e "
+                   f"{', '.join(_ivs(_iv(f, 'rms_last_period', j)) for j in range(n))} rad, u "
+                   f"{', '.join(_ivs(_iv(f, 'rms_torque', j), '.3g') for j in range(n))} N m; "
+                   + "; ".join(parts) + ".")
+        if "skipped" in res.get("pareto", {}):
+            out.append(f"`{name}`, Pareto comparison of the tuner trials: skipped — {res['pareto']['skipped']}.")
     return out
 
 

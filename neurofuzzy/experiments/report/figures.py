@@ -10,7 +10,7 @@ import torch  # noqa: E402
 from ..._files import atomic_write  # noqa: E402
 from ...sim.trajectories import PaperTrajectory  # noqa: E402
 
-__all__ = ["figure4", "learning_curves", "learning_bands", "seed_boxes", "save", "TORQUE_CLIP_AFTER"]
+__all__ = ["figure4", "learning_curves", "learning_bands", "seed_boxes", "pareto_fronts", "save", "TORQUE_CLIP_AFTER"]
 
 #: Fig. 4's torque axes are scaled to the torque after this time (s); an inset shows the start.
 TORQUE_CLIP_AFTER = 0.5
@@ -167,6 +167,32 @@ def seed_boxes(values: dict[str, torch.Tensor], *, ylabel: str, title: str = "")
         ax.grid(alpha=0.3, which="both", axis="y")
     if title:
         fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def pareto_fronts(section: dict, *, title: str = "") -> plt.Figure:
+    """Last-period error against whole-run torque: every tuned controller's feasible tuner trials as
+    points, its Pareto front as a step line and its evaluated median as a star
+    (``section``: :func:`neurofuzzy.experiments.pareto.pareto_section`'s ``"trials"``; log axes)."""
+    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    for k, (controller, t) in enumerate(section.items()):
+        color = f"C{k % 10}"
+        if t["points"]:
+            u, e = zip(*t["points"])
+            ax.scatter(u, e, s=6, alpha=0.35, color=color)
+        if t["front"]:
+            u, e = zip(*t["front"])
+            ax.step(u, e, where="post", color=color, lw=1.5, label=f"{t['label']} ({len(t['points'])} feasible)")
+        ax.scatter(*t["evaluated"], marker="*", s=120, color=color, edgecolor="k", zorder=3)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("whole-run RMS torque, mean over joints (N m)")
+    ax.set_ylabel("last-period RMS error, mean over joints (rad)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
     fig.tight_layout()
     return fig
 

@@ -26,7 +26,8 @@ from .. import results as R
 from .comparisons import fmt as _fmt
 from .comparisons import comparison_bullets
 
-__all__ = ["markdown_tables", "headline_table", "update_readme", "README_START", "README_END", "HEADLINE_START",
+__all__ = ["markdown_tables", "headline_table", "whole_run_table", "perturbation_table", "pareto_table",
+           "update_readme", "README_START", "README_END", "HEADLINE_START",
            "HEADLINE_END", "RESULTS_PAGE", "HEADLINE_SCENARIOS"]
 
 README_START, README_END = "<!-- results:start -->", "<!-- results:end -->"
@@ -51,10 +52,23 @@ def _periods(iv: dict) -> str:
 
 
 def _range_cell(r: dict) -> str:
+    """``median [lo, hi]`` (95 % interval of the median), then the range over the seeds that get there."""
     if r["reached"] == 0:
         return f"never (0/{r['seeds']})"
-    med = "never" if r["median"] == math.inf else _fmt(r["median"], ".0f")
-    return f"{med}, range {_fmt(r['min'], '.0f')}–{_fmt(r['max'], '.0f')} ({r['reached']}/{r['seeds']} seeds)"
+    return (f"{_periods(r)}; range {_fmt(r['min'], '.0f')}–{_fmt(r['max'], '.0f')} "
+            f"({r['reached']}/{r['seeds']} seeds)")
+
+
+def _seeds_cell(row: dict) -> str:
+    """``"1 run"`` for an entry no seed changes (a baseline on an unsampled plant), else the seed count."""
+    return "1 run" if row.get("deterministic") else str(row["seeds"])
+
+
+def _plant_note(cfg: dict) -> str:
+    """What the seeds of a scenario vary: the sampled robot, or only the fuzzy controller's own draws."""
+    if cfg.get("uncertainty", 0) > 0:
+        return f"plant sampled per seed (masses and rotor inertias ±{100 * cfg['uncertainty']:g} %)"
+    return "one plant (not sampled): the seeds vary the fuzzy controller's draws; a baseline is 1 run"
 
 
 def _coverage_note(metrics: dict) -> str:
@@ -76,14 +90,16 @@ def markdown_tables(results: dict) -> str:
         head = ["controller", "seeds"] + [h for _, h, _ in R.METRICS] + \
             [f"periods to abs e < {cfg['tolerance']:g}", "diverged"]
         title = f"**{scenario}** — robot `{cfg['robot']}`, trajectory `{cfg['trajectory']}`, " \
-                f"{cfg['periods']:g} periods; {_coverage_note(metrics)}"
+                f"{cfg['periods']:g} periods; {_plant_note(cfg)}; {_coverage_note(metrics)}"
         lines = [title, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for label, row in metrics.items():
-            cells = [label, str(row["seeds"])] + [_cell(row["summary"][k], spec) for k, _, spec in R.METRICS]
+            cells = [label, _seeds_cell(row)] + [_cell(row["summary"][k], spec) for k, _, spec in R.METRICS]
             cells += [_periods(row["summary"]["periods_to_band"][0]),
                       f"{sum(bool(d) for d in row['diverged'])}/{row['seeds']}"]
             lines.append("| " + " | ".join(cells) + " |")
         out.append("\n".join(lines))
+        out += [t for t in (whole_run_table(scenario, metrics), perturbation_table(scenario, metrics),
+                            pareto_table(scenario, res.get("pareto"))) if t]
         if res.get("long_horizon"):
             out.append(_long_horizon_table(scenario, res["long_horizon"], cfg))
         theorem = {label: row["theorem"] for label, row in metrics.items() if "theorem" in row}
@@ -98,13 +114,80 @@ def _long_horizon_table(scenario: str, lh: dict, cfg: dict) -> str:
     head = ["controller", f"periods until max abs e stays < {cfg['tolerance']:g} rad",
             "periods until it stays below the ablation"] + [f"RMS e in period {p} (rad)" for p in ats]
     lines = [f"**{scenario}, long horizon** — per seed, the number of whole periods before the condition holds "
-             f"for every later period: median, range over the seeds that reach it", "",
+             f"for every later period: median [95 % interval of the median]; range over the seeds that reach it",
+             "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, e in lh.items():
         over = _range_cell(e["overtakes_ablation"]) if "overtakes_ablation" in e else "—"
         cells = [label, _range_cell(e["periods_to_band"]), over] + \
             [_cell(e["rms_at"][str(p)], ".2e") if str(p) in e["rms_at"] else "—" for p in ats]
         lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def whole_run_table(scenario: str, metrics: dict) -> str:
+    """The metrics of the whole run (:data:`~neurofuzzy.experiments.results.WHOLE_RUN_METRICS`, and the
+    payload step's where the scenario has one), median [interval] per joint; empty for rows written
+    without them."""
+    rows = {label: row for label, row in metrics.items() if "rms_whole_run" in row["summary"]}
+    if not rows:
+        return ""
+    keys = R.WHOLE_RUN_METRICS + [m for m in R.STEP_METRICS if all(m[0] in r["summary"] for r in rows.values())]
+    head = ["controller"] + [h for _, h, _ in keys] + ["seeds over U_max"]
+    lines = [f"**{scenario}, the whole run** — the start-up transient, the torque after it, the peak against the "
+             f"tuner's limit U_max{' and the payload step' if len(keys) > len(R.WHOLE_RUN_METRICS) else ''}; "
+             "median [95 % interval of the median]", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, row in rows.items():
+        cells = [label] + [_periods(row["summary"][k][0]) if k == "periods_to_reenter_band" else
+                           _cell(row["summary"][k], spec) for k, _, spec in keys]
+        cells.append(f"{sum(v > 1 for v in row['peak_torque_over_limit'])}/{row['seeds']}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def perturbation_table(scenario: str, metrics: dict) -> str:
+    """Per rerun entry and metric: the largest relative change over the seeds when θ(0) was perturbed,
+    and how many seeds changed by more than 1 % (``max (k/S)``, per joint); empty without reruns."""
+    rows = {label: row for label, row in metrics.items() if "perturbation" in row}
+    if not rows:
+        return ""
+    first = next(iter(rows.values()))["perturbation"]
+    keys = [(k, h) for k, h, _ in R.METRICS + R.WHOLE_RUN_METRICS + R.STEP_METRICS
+            if k in first["max"] and k != "peak_torque_over_limit"]  # the peak torque's change, scaled
+    keys.append(("periods_to_band", "periods to the band"))
+    head = ["controller"] + [h for _, h in keys]
+    lines = [f"**{scenario}, θ(0) perturbed by {first['rel']:g} (relative)** — per metric, the largest relative "
+             f"change over the seeds, and (in parentheses) the seeds that changed by more than "
+             f"{100 * first['unstable_above']:g} %: a figure that moves far more than {first['rel']:g} amplifies "
+             "rounding and may differ between CPUs", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for label, row in rows.items():
+        pr, S = row["perturbation"], row["seeds"]
+        cells = [label] + ["<br>".join("—" if m is None or math.isnan(m) else f"{_fmt(m, '.1e')} ({o}/{S})"
+                                       for m, o in zip(pr["max"][k], pr["over"][k])) for k, _ in keys]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def pareto_table(scenario: str, pareto: dict | None) -> str:
+    """The Pareto verdicts of a tuned scenario (:func:`neurofuzzy.experiments.pareto.pareto_section`),
+    or the reason they are skipped; empty for a scenario without the section."""
+    if not pareto:
+        return ""
+    title = (f"**{scenario}, tuned: the fuzzy controller's Pareto front against each baseline's** — fronts of "
+             "last-period RMS error against whole-run RMS torque over the feasible tuner trials (no diverged "
+             f"robot, peak within U_max; `neurofuzzy.experiments.pareto`)")
+    if "skipped" in pareto:
+        return f"{title}: skipped — {pareto['skipped']}."
+    t = pareto["trials"]
+    head = ["tuned baseline", "the fuzzy front …", "trials (feasible) of the baseline", "front points"]
+    lines = [title, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    by_label = {v["label"]: v for v in t.values()}
+    for label, verdict in pareto["verdicts"].items():
+        b = by_label.get(label)
+        lines.append(f"| {label} | {verdict} | " + (f"{b['trials']} ({len(b['points'])}) | {len(b['front'])} |"
+                                                    if b else "— | — |"))
+    f = t["fuzzy"]
+    lines.append(f"| (the fuzzy controller itself) | — | {f['trials']} ({len(f['points'])}) | {len(f['front'])} |")
     return "\n".join(lines)
 
 
