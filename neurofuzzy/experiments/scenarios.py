@@ -284,16 +284,22 @@ def build_fuzzy(setup: Setup, variants: list[Variant], per_variant: int | None =
     return c
 
 
-def build_baselines(setup: Setup, names=("pd", "ct_nominal", "ct_true", "slotine_li")) -> ControllerBank:
-    """The baselines side by side, ``cfg.batch`` elements each (see :mod:`neurofuzzy.control.baselines`)."""
+def build_baselines(setup: Setup, names=("pd", "ct_nominal", "ct_true", "slotine_li"), *,
+                    batched: bool = False) -> ControllerBank:
+    """The baselines side by side, ``cfg.batch`` elements each (see :mod:`neurofuzzy.control.baselines`).
+
+    ``batched``: every member gets ``batch_shape (cfg.batch,)`` (``ControlStep``, the MuJoCo engine's
+    path, needs one element per robot); otherwise PD and computed torque are one controller that
+    broadcasts over the elements."""
     cfg = setup.cfg
     kp, kv = cfg.gains
     k = cfg.batch
+    bs = {"batch_shape": (k,)} if batched else {}
     makers: dict[str, Callable[[], torch.nn.Module]] = {
-        "pd": lambda: PDController(setup.n, dtype=setup.dtype, device=setup.device),
-        "ct_nominal": lambda: ComputedTorqueController(setup.nominal, kp, kv),
+        "pd": lambda: PDController(setup.n, dtype=setup.dtype, device=setup.device, **bs),
+        "ct_nominal": lambda: ComputedTorqueController(setup.nominal, kp, kv, **bs),
         # A copy: the controller knows the true parameters at t = 0, not a later payload change.
-        "ct_true": lambda: ComputedTorqueController(copy.deepcopy(setup.robot), kp, kv),
+        "ct_true": lambda: ComputedTorqueController(copy.deepcopy(setup.robot), kp, kv, **bs),
         "slotine_li": lambda: SlotineLiController(setup.nominal, batch_shape=(k,)),
     }
     labels = {"pd": "PD (no model)", "ct_nominal": "computed torque, nominal model",
@@ -707,7 +713,7 @@ def scenario_mujoco(cfg: ExperimentConfig, options: dict, **_) -> dict[str, Outc
     k = cfg.batch
     k_base = baseline_seeds(cfg)
     variants = paper_variants(cfg, ablation=True, prior=True)
-    bank = build_baselines(dataclasses.replace(setup, cfg=dataclasses.replace(cfg, batch=k_base)))
+    bank = build_baselines(dataclasses.replace(setup, cfg=dataclasses.replace(cfg, batch=k_base)), batched=True)
     controller = ControllerBank({"_fuzzy": build_fuzzy(setup, variants, k), **dict(zip(bank.labels, bank.members))},
                                 [k * len(variants)] + [k_base] * len(bank.labels))
     sizes = [k] * len(variants) + [k_base] * len(bank.labels)
