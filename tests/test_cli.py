@@ -98,7 +98,9 @@ def test_eval_writes_metrics_table_figures_and_events(trained, tmp_path, capsys)
     assert "PD (no model)" in metrics["paper"]["metrics"]
     table = (out / "results.md").read_text()
     assert "**paper**" in table and "| controller |" in table
-    assert metrics["paper"]["metrics"]["PD (no model)"]["seeds"] == 4  # --quick: 4 seeds per entry
+    assert metrics["paper"]["metrics"]["fuzzy ρ=0.5"]["seeds"] == 4  # --quick: 4 seeds per entry
+    pd = metrics["paper"]["metrics"]["PD (no model)"]  # no seed changes a baseline on the paper's one plant
+    assert pd["seeds"] == 1 and pd["deterministic"] and "| PD (no model) | 1 run |" in table
     for name in ("fig4_paper.png", "learning_paper.png", "learning_unseen.png", "boxes_paper.png"):
         assert (out / name).read_bytes()[:8] == PNG
     tags = events(out / "tb").Tags()
@@ -247,6 +249,7 @@ def _not_a_dir(tmp_path):
     (eval_main, ["--checkpoint", "corrupt"], "not a neurofuzzy data file"),
     (eval_main, ["--scenarios", "nope", "--out", "{tmp}/e"], "nope"),
     (eval_main, ["--set", "batch=0", "--out", "{tmp}/e"], "batch"),
+    (eval_main, ["--perturb", "2", "--out", "{tmp}/e"], "--perturb"),
     (eval_main, ["--scenarios", "paper", "--out", "not_a_dir"], "Not a directory"),
 ])
 def test_bad_input_is_one_line_error_and_nonzero_exit(tmp_path, capsys, trained, main, argv, needle):

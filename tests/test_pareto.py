@@ -81,3 +81,18 @@ def test_section_skips_with_a_reason_and_gives_a_verdict_per_baseline_with_trial
     assert sec["verdicts"]["PID (tuned)"].startswith("skipped: no trials file")
     assert sec["trials"]["fuzzy"]["front"] == [[1.0, 1.0], [2.0, 0.5]]
     assert sec["trials"]["fuzzy"]["evaluated"] == [100.0, 1e-3]
+
+
+def test_the_figure_draws_every_controllers_trials_front_and_evaluated_point(tmp_path):
+    """One scatter of trials, one step line per front (legend: label and feasible count) and one star each."""
+    from neurofuzzy.experiments.report import figures as plots
+
+    section = {"fuzzy": {"label": "fuzzy (tuned)", "trials": 3, "points": [[1.0, 1.0], [2.0, 0.5], [3.0, 0.9]],
+                         "front": [[1.0, 1.0], [2.0, 0.5]], "evaluated": [1.5, 0.8]},
+               "pd": {"label": "PD (tuned)", "trials": 1, "points": [[1.5, 2.0]], "front": [[1.5, 2.0]],
+                      "evaluated": [1.4, 2.1]}}
+    fig = plots.pareto_fronts(section, title="payload")
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert labels == ["fuzzy (tuned) (3 feasible)", "PD (tuned) (1 feasible)"]
+    plots.save(fig, tmp_path / "p.png")
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
