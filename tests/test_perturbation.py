@@ -84,3 +84,20 @@ def test_perturbation_row_gives_the_largest_change_and_the_seeds_over_one_percen
     assert row["rel"] == 1e-12 and row["over"] == {"m": [1, 0], "p": [1]}
     assert row["max"]["m"][0] == pytest.approx(0.05) and row["max"]["m"][1] == 0.0
     assert row["max"]["p"] == [pytest.approx(1 / 3)]
+
+
+def test_a_scenario_run_with_perturb_reruns_exactly_its_adaptive_entries():
+    """evaluate(..., perturb=rel): the fuzzy variants, the ablation and Slotine–Li carry a rerun with θ(0)
+    perturbed, PD and computed torque (nothing adapted) none; over a few steps every metric moves by
+    rounding only, and the rows carry the change per metric."""
+    from neurofuzzy.experiments import scenarios as ex
+
+    runs = ex.evaluate(["paper"], {"periods": 0.005, "batch": 2}, perturb=1e-12)["paper"]["runs"]
+    rerun = {label for label, o in runs.items() if o.perturbed is not None}
+    assert rerun == {label for label in runs if label.startswith(("fuzzy", "no learning", "Slotine"))}
+    cfg = ex.scenario_config("paper", {"periods": 0.005, "batch": 2}).to_dict()
+    for label in rerun:
+        row = R.row_of(runs[label], cfg)
+        assert row["perturbation"]["rel"] == 1e-12
+        assert max(row["perturbation"]["max"]["rms_last_period"]) < 1e-6, label
+    assert "perturbation" not in R.row_of(runs["PD (no model)"], cfg)
