@@ -64,11 +64,14 @@ def _seeds_cell(row: dict) -> str:
     return "1 run" if row.get("deterministic") else str(row["seeds"])
 
 
-def _plant_note(cfg: dict) -> str:
-    """What the seeds of a scenario vary: the sampled robot, or only the fuzzy controller's own draws."""
+def _plant_note(cfg: dict, metrics: dict) -> str:
+    """What the seeds of a scenario vary: the sampled robot, or only the fuzzy controller's own draws
+    (and which entries are then one run)."""
     if cfg.get("uncertainty", 0) > 0:
         return f"plant sampled per seed (masses and rotor inertias ±{100 * cfg['uncertainty']:g} %)"
-    return "one plant (not sampled): the seeds vary the fuzzy controller's draws; a baseline is 1 run"
+    once = any(row.get("deterministic") for row in metrics.values())
+    return ("one plant (not sampled): the seeds vary the fuzzy controller's own draws"
+            + ("; each baseline is 1 run" if once else ""))
 
 
 def _coverage_note(metrics: dict) -> str:
@@ -90,7 +93,7 @@ def markdown_tables(results: dict) -> str:
         head = ["controller", "seeds"] + [h for _, h, _ in R.METRICS] + \
             [f"periods to abs e < {cfg['tolerance']:g}", "diverged"]
         title = f"**{scenario}** — robot `{cfg['robot']}`, trajectory `{cfg['trajectory']}`, " \
-                f"{cfg['periods']:g} periods; {_plant_note(cfg)}; {_coverage_note(metrics)}"
+                f"{cfg['periods']:g} periods; {_plant_note(cfg, metrics)}; {_coverage_note(metrics)}"
         lines = [title, "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for label, row in metrics.items():
             cells = [label, _seeds_cell(row)] + [_cell(row["summary"][k], spec) for k, _, spec in R.METRICS]
