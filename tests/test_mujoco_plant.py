@@ -164,7 +164,9 @@ def test_mujoco_scenario_runs_every_controller_of_the_physical_scenario():
     physical_labels = [v.label for v in ex.paper_variants(cfg, ablation=True, prior=True)]
     physical_labels += ex.build_baselines(ex.build_setup(cfg)).labels
     assert sorted(runs) == sorted(physical_labels)
-    assert runs[physical_labels[0]].seeds == [0, 1] and runs["PD (no model)"].seeds == [0]  # no seed changes PD
+    # every seed is its own sampled robot, so PD runs per seed too, and its two runs differ
+    assert runs[physical_labels[0]].seeds == [0, 1] and runs["PD (no model)"].seeds == [0, 1]
+    assert not torch.equal(runs["PD (no model)"].stats.u_sq[0], runs["PD (no model)"].stats.u_sq[1])
     assert all(o.stats.steps.sum() == 80 * len(o.seeds) for o in runs.values())
     metrics = scenario_rows(runs, cfg.to_dict())
     assert set(metrics) == set(physical_labels)
