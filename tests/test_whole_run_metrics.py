@@ -1,6 +1,7 @@
 """The metrics that show the whole run (start-up transient, torque after it, peak against the tuner's
 limit, the payload step's response), the seeds of each scenario (sampled robots or one run), and the
 tables that show them."""
+import dataclasses
 import math
 
 import pytest
@@ -103,3 +104,13 @@ def test_a_one_run_entry_reads_1_run_and_the_whole_run_table_shows_the_new_metri
     assert "RMS e, first period" in text and "payload step" in text and "| 1/3 |" in text
     assert "never [2, never]" in text
     assert T.pareto_table("payload", {"skipped": "no trials file x"}).endswith("skipped — no trials file x.")
+
+
+def test_unseen_with_one_trained_controller_runs_it_on_the_first_seeds_robot():
+    """With a checkpoint's one controller the two trained rows are seed 0 on seed 0's sampled robot; the
+    other rows keep every seed."""
+    cfg = ex.scenario_config("unseen", {"periods": 0.005, "batch": 2})
+    one = ex.build_fuzzy(ex.build_setup(dataclasses.replace(cfg, batch=1)), ex.paper_variants(cfg)[-1:], 1)
+    runs = ex.evaluate(["unseen"], {"periods": 0.005, "batch": 2}, trained=one)["unseen"]["runs"]
+    assert runs["trained, adaptation on"].seeds == [0] and runs["trained, adaptation frozen"].seeds == [0]
+    assert runs["computed torque, nominal model"].seeds == [0, 1]

@@ -634,24 +634,26 @@ def scenario_unseen(cfg: ExperimentConfig, options: dict, trained: AdaptiveFuzzy
     """A controller trained on the paper trajectory, on an unseen one: adaptation frozen and on.
 
     ``trained`` comes from a checkpoint (``eval --checkpoint``: one controller, so the two
-    trained rows have one seed) or, without one, from a training run of ``trained_cfg`` (the
-    physical config on the paper trajectory, same seeds) done here, one trained element per seed.
+    trained rows have one seed, ``cfg.seed``, and its robot) or, without one, from a training run of
+    ``trained_cfg`` (the physical config on the paper trajectory, same seeds, so the same sampled
+    robots) done here, one trained element per seed.
     """
     setup = build_setup(cfg)
     k = 1 if trained is not None else cfg.batch
+    own = setup if k == cfg.batch else build_setup(dataclasses.replace(cfg, batch=k))  # the trained rows' robots
     if trained is None:
         trained = _train_seeds(dataclasses.replace(trained_cfg or cfg, batch=cfg.batch, seed=cfg.seed))
     theta = trained.state_dict()
     base = paper_variants(cfg)[-1]
     frozen = Variant("trained, adaptation frozen", base.rho, [[INF] * (2 + setup.n)] * setup.n, "random")
     adapting = Variant("trained, adaptation on", base.rho, base.weights, "random")
-    fuzzy = build_fuzzy(setup, [frozen, adapting], k)
+    fuzzy = build_fuzzy(own, [frozen, adapting], k)
     with torch.no_grad():  # both variants start from the trained element of their seed
         for name in ("implication.theta_c", "implication.alpha", "defuzzification.omega", "defuzzification.bias"):
             dst = fuzzy.get_parameter(name) if "bias" not in name else fuzzy.get_buffer(name)
             src = theta[name][:k].to(dst)
             dst.copy_(torch.cat([src, src]))
-    runs = run_outcomes(setup, fuzzy, _fuzzy_groups([frozen, adapting], k), **options)
+    runs = run_outcomes(own, fuzzy, _fuzzy_groups([frozen, adapting], k), **options)
     runs.update(_groups(setup, [Variant("fresh fuzzy (untrained)", base.rho, base.weights, "random"),
                                 paper_variants(cfg, ablation=True)[-1]], baselines=("ct_nominal",), **options))
     return runs
