@@ -12,7 +12,17 @@ Decisions: the inputs are standardised inside the model, the logits are not
 (no target scaling); the consequents start at 0 (uniform probabilities); binary
 problems have two logits too, and ``decision_function`` is then ``z_1 - z_0``
 (scikit-learn's convention: positive for ``classes_[1]``); there is no least-squares
-(hybrid) step, since the cross-entropy is not quadratic in the consequents.
+(hybrid) step in ``fit``, since the cross-entropy is not quadratic in the consequents.
+
+Online learning (``partial_fit``): the premises stay fixed (built from the first
+batch, or those of ``fit``) and the logits are fitted by recursive least squares
+to the one-hot class indicators (each sample's squared error scaled by its class
+weight), the streaming form of the regressor's least-squares step
+(:class:`~neurofuzzy.fuzzy.tsk.online.RecursiveLeastSquares`). Indicator regression
+ranks the classes well but its softmax probabilities are flatter than those of the
+cross-entropy fit; ``class_weight="balanced"`` is refused there (it needs the class
+counts of all the data), and ``classes=`` is required on the first call, as in
+scikit-learn's online classifiers.
 """
 from __future__ import annotations
 
@@ -48,6 +58,8 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
         dtype: ``"float64"`` or ``"float32"``.
         n_iter_no_change, validation_fraction, tol: early stopping on the held-out cross-entropy
             (:mod:`~neurofuzzy.fuzzy.tsk.estimator`; off by default).
+        ridge: ``partial_fit``'s initial information ``δ I`` (``> 0``; 1e-9 where 0).
+        forgetting: ``partial_fit``'s recursive least-squares forgetting factor in ``(0, 1]``.
 
     Attributes:
         classes_: the class labels, sorted; ``model_``: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`
@@ -67,7 +79,8 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
 
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, tnorm="product",
                  firing="auto", epochs=100, lr=0.02, batch_size=None, class_weight=None, cluster="kmeans",
-                 random_state=0, dtype="float64", n_iter_no_change=None, validation_fraction=0.1, tol=1e-4):
+                 random_state=0, dtype="float64", n_iter_no_change=None, validation_fraction=0.1, tol=1e-4,
+                 ridge=1e-9, forgetting=1.0):
         self.rules = rules
         self.n_rules = n_rules
         self.n_labels = n_labels
@@ -85,6 +98,8 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
         self.n_iter_no_change = n_iter_no_change
         self.validation_fraction = validation_fraction
         self.tol = tol
+        self.ridge = ridge
+        self.forgetting = forgetting
 
     def fit(self, X, y):
         self._check_settings()
@@ -96,12 +111,7 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
         if K < 2:
             raise ConfigError(f"TSKClassifier needs samples of at least 2 classes, got 1 class ({self.classes_[0]!r})")
         codes = enc.transform(y)
-        try:
-            w = compute_class_weight(self.class_weight, classes=np.arange(K), y=codes) \
-                if not isinstance(self.class_weight, dict) else \
-                np.array([float(self.class_weight.get(c, 1.0)) for c in self.classes_])
-        except ValueError as exc:
-            raise ConfigError(f"class_weight must be None, 'balanced' or a dict {{class: weight}}: {exc}") from None
+        w = self._class_weights(codes)
         x = self._tensor(X)
         target = torch.zeros(len(X), K, dtype=x.dtype)
         target[torch.arange(len(X)), torch.from_numpy(codes)] = torch.as_tensor(w[codes], dtype=x.dtype)
@@ -112,6 +122,56 @@ class TSKClassifier(ClassifierMixin, TSKEstimatorBase):
                                  batch_size=self.batch_size, seed=seed, loss="cross_entropy", x_val=xv, y_val=tv,
                                  callback=self._stopper())
         self.n_iter_ = len(self.history_.train_loss)
+        return self
+
+    def _class_weights(self, codes: np.ndarray) -> np.ndarray:
+        """The weight of each class ``(K,)`` from ``class_weight`` (``codes``: the samples' class indices)."""
+        K = len(self.classes_)
+        try:
+            return compute_class_weight(self.class_weight, classes=np.arange(K), y=codes) \
+                if not isinstance(self.class_weight, dict) else \
+                np.array([float(self.class_weight.get(c, 1.0)) for c in self.classes_])
+        except ValueError as exc:
+            raise ConfigError(f"class_weight must be None, 'balanced' or a dict {{class: weight}}: {exc}") from None
+
+    def _start_online(self, classes) -> None:
+        """The first ``partial_fit`` call's classes (module docstring)."""
+        if classes is None:
+            raise ConfigError("the first partial_fit call needs classes= (every class label the stream can hold)")
+        self.classes_ = np.unique(np.asarray(classes))
+        if len(self.classes_) < 2:
+            raise ConfigError(f"TSKClassifier needs at least 2 classes, got classes={list(self.classes_)!r}")
+
+    def partial_fit(self, X, y, classes=None):
+        """Online learning: the logits by recursive least squares on this batch (module docstring).
+
+        ``classes`` (all labels) is required on the first call unless ``fit`` ran before;
+        when given later it must be the same set. The premises stay fixed; with
+        ``forgetting=1`` the consequents equal the batch least squares on the class
+        indicators of every sample seen, with ``ridge`` as the penalty.
+        """
+        self._check_settings()
+        if isinstance(self.class_weight, str):
+            raise ConfigError(f"partial_fit takes class_weight None or a dict {{class: weight}}, got "
+                              f"{self.class_weight!r} (it needs the class counts of all the data)")
+        started = hasattr(self, "model_")
+        if not started:
+            self._start_online(classes)
+        elif classes is not None and not np.array_equal(np.unique(np.asarray(classes)), self.classes_):
+            raise ConfigError(f"classes={list(np.unique(classes))!r} differ from those of the first call, "
+                              f"{list(self.classes_)!r}")
+        X, y = validate_data(self, X, y, dtype=_DT[self.dtype][1], reset=not started)
+        check_classification_targets(y)
+        codes = np.searchsorted(self.classes_, y).clip(0, len(self.classes_) - 1)
+        if not np.array_equal(self.classes_[codes], y):
+            raise ConfigError(f"partial_fit got labels outside classes {list(self.classes_)!r}: "
+                              f"{sorted(set(np.asarray(y).tolist()) - set(self.classes_.tolist()))!r}")
+        x = self._tensor(X)
+        target = torch.zeros(len(X), len(self.classes_), dtype=x.dtype)
+        target[torch.arange(len(X)), torch.from_numpy(codes)] = 1.0
+        if not started:
+            self.model_ = self._build(x, target, fit_seed(self.random_state), standardize_targets=False)
+        self._online_update(x, target, self._class_weights(codes)[codes])
         return self
 
     def decision_function(self, X):

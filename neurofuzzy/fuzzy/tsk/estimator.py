@@ -128,6 +128,19 @@ class TSKEstimatorBase(BaseEstimator):
                              spread=bool(getattr(self, "spread", False)), cluster=self.cluster, seed=seed,
                              standardize_targets=standardize_targets, **kw)
 
+    def _online_update(self, x: torch.Tensor, t: torch.Tensor, sample_weight=None) -> None:
+        """``partial_fit``'s step: recursive least squares of ``model_``'s consequents on ``x``, ``t (N, o)``.
+
+        One :class:`~neurofuzzy.fuzzy.tsk.online.RecursiveLeastSquares` per fitted model (a new
+        ``fit`` starts a new one), forgetting ``forgetting`` (1 where the estimator has none), initial
+        information ``ridge`` (1e-9 where ``ridge`` is absent, 0 or ``"gcv"``).
+        """
+        if getattr(self, "rls_", None) is None or self.rls_.model is not self.model_:
+            ridge = getattr(self, "ridge", 0.0)
+            delta = ridge if not isinstance(ridge, str) and float(ridge) > 0 else 1e-9
+            self.rls_ = RecursiveLeastSquares(self.model_, forgetting=getattr(self, "forgetting", 1.0), ridge=delta)
+        self.rls_.update_(x, t, sample_weight)
+
     def _outputs(self, X) -> np.ndarray:
         """The fitted model's outputs on ``X``, with the zero-firing warning. Shape: ``(N, o)``."""
         check_is_fitted(self, "model_")
@@ -251,10 +264,7 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
             self.model_ = self._build(x, yt, fit_seed(self.random_state))
         if yt.shape[1] != self.model_.o:
             raise ConfigError(f"partial_fit got {yt.shape[1]} outputs, the model has {self.model_.o}")
-        if getattr(self, "rls_", None) is None or self.rls_.model is not self.model_:
-            delta = self.ridge if not isinstance(self.ridge, str) and float(self.ridge) > 0 else 1e-9
-            self.rls_ = RecursiveLeastSquares(self.model_, forgetting=self.forgetting, ridge=delta)
-        self.rls_.update_(x, yt)
+        self._online_update(x, yt)
         return self
 
     def predict(self, X):

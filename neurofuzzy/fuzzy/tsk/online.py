@@ -59,11 +59,14 @@ class RecursiveLeastSquares:
         self.seen = 0
 
     @torch.no_grad()
-    def update_(self, x, y) -> torch.Tensor:
+    def update_(self, x, y, sample_weight=None) -> torch.Tensor:
         """Take the samples ``x``, ``y`` in order, then write the solution into the consequents.
 
-        Shape: x ``(N, d)``; y ``(N,)``, ``(N, o)`` or ``(N, *batch, o)``. Returns the coefficients
-        ``(*batch, o, P)``.
+        ``sample_weight`` (``s_i >= 0``, default all 1) scales each sample's squared error:
+        ``G_t = λ G_{t-1} + s_t φ_t φ_tᵀ``, ``b_t = λ b_{t-1} + s_t φ_t y_t``.
+
+        Shape: x ``(N, d)``; y ``(N,)``, ``(N, o)`` or ``(N, *batch, o)``; sample_weight ``(N,)``.
+        Returns the coefficients ``(*batch, o, P)``.
         """
         model = self.model
         x, y = model.as_tensor(x), model.as_tensor(y)
@@ -73,6 +76,8 @@ class RecursiveLeastSquares:
         ys = scaled_targets(model, x, y).expand(*phi.shape[:-1], model.o)  # (N, *batch, o)
         n = x.shape[0]
         w = self.lam ** torch.arange(n - 1, -1, -1, dtype=phi.dtype, device=phi.device)  # (N,): λ^{n-1-i}
+        if sample_weight is not None:
+            w = w * model.as_tensor(sample_weight).reshape(n)
         A = phi.movedim(0, -2)  # (*batch, N, P)
         Aw = A * w.unsqueeze(-1)
         self.G = self.lam ** n * self.G + Aw.mT @ A
