@@ -4,6 +4,7 @@ The independent reader is fuzzylite: its C++ command line (Debian/Ubuntu package
 and exports the .fis format, and pyfuzzylite (the ``fis`` extra) evaluates what it converts; pyfuzzylite
 itself reads and writes only its own FLL format. Those tests skip where either is missing.
 """
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -13,14 +14,16 @@ import pytest
 import torch
 
 from neurofuzzy import ConfigError
-from neurofuzzy.fuzzy.tsk import fit_adam, fit_hybrid, load_model, rmse, save_model, tsk_from_data
+from neurofuzzy.fuzzy.membership import Sigmoid
+from neurofuzzy.fuzzy.tsk import TSKConfig, build_tsk, fit_adam, fit_hybrid, load_model, rmse, save_model, tsk_from_data
 from neurofuzzy.fuzzy.tsk.fis import load_fis, save_fis
 
 D64 = torch.float64
 CASES = [{"membership": "gaussian"}, {"membership": "generalized_bell", "tnorm": "min"},
          {"membership": "triangular", "num_labels": 3}, {"membership": "trapezoidal", "order": 0},
          {"membership": "gaussian", "rules": "cluster", "num_rules": 5},
-         {"membership": "generalized_bell", "rules": "list", "num_labels": 3, "rule_table": [[0, 1, 2], [2, -1, 0]]}]
+         {"membership": "generalized_bell", "rules": "list", "num_labels": 3, "rule_table": [[0, 1, 2], [2, -1, 0]]},
+         {"membership": "sigmoid"}]
 
 
 def _data(seed, n=120, d=3):
@@ -29,9 +32,19 @@ def _data(seed, n=120, d=3):
     return x, torch.stack([torch.sin(x).sum(1), x[:, 0] * x[:, 1]], 1)
 
 
+def _sigmoid_model(x, y):
+    """A grid of two sigmoid labels per input (one opening left, one right) on standardised inputs: built from
+    a config as placeholders and given its labels by hand (no data initialisation makes sigmoids)."""
+    m = build_tsk(TSKConfig(d=x.shape[1], o=y.shape[1], num_labels=2, membership="sigmoid"),
+                  x_offset=x.mean(0), x_scale=x.std(0), y_offset=y.mean(0), y_scale=y.std(0))
+    labels = Sigmoid(x.shape[1], centres=[-0.5, 0.5], slopes=[-3.0, 4.0], dtype=D64)
+    m.antecedent.membership.load_state_dict(labels.state_dict())
+    return m
+
+
 def _fitted(kw, seed):
     x, y = _data(seed)
-    m = tsk_from_data(x, y, **kw)
+    m = _sigmoid_model(x, y) if kw.get("membership") == "sigmoid" else tsk_from_data(x, y, **kw)
     fit_hybrid(m, x, y, epochs=3)
     return m, x
 
@@ -155,3 +168,9 @@ def test_what_the_format_cannot_hold_is_refused_by_name(tmp_path):
         load_fis(tmp_path / "r.fis")
     with pytest.raises(ConfigError, match="cannot read"):
         load_fis(tmp_path / "absent.fis")
+    sig = save_fis(_sigmoid_model(x, y), tmp_path / "s.fis").read_text()
+    (tmp_path / "z.fis").write_text(re.sub(r"'sigmf',\[\S+ ", "'sigmf',[0.0 ", sig, count=1))
+    with pytest.raises(ConfigError, match="non-zero"):
+        load_fis(tmp_path / "z.fis")
+    with pytest.raises(ConfigError, match="membership for a data-initialised model"):
+        tsk_from_data(x, y, membership="sigmoid")

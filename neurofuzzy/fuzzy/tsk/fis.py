@@ -17,6 +17,7 @@ name with a :class:`~neurofuzzy.errors.ConfigError`):
 | ``gbellmf [a b c]`` | ``generalized_bell``, width ``a``, shape ``b`` |
 | ``trimf [a b c]`` | ``triangular``, centre ``b``, spreads ``b-a``, ``c-b`` |
 | ``trapmf [a b c d]`` | ``trapezoidal``, centre ``(b+c)/2``, core ``(c-b)/2``, spreads ``b-a``, ``d-c`` |
+| ``sigmf [a c]``: ``1/(1+exp(-a(x-c)))`` | ``sigmoid``, signed slope ``a``, centre ``c`` |
 | ``linear [a_1 .. a_d c]``, ``constant [c]`` | first-order (or, all constant, zero-order) consequents |
 | ``AndMethod`` ``prod`` / ``min`` | ``tnorm="product"`` / ``"min"`` |
 | ``DefuzzMethod='wtaver'`` | the normalised TSK output |
@@ -32,8 +33,9 @@ standardisation and output scaling folded in), one output function per rule,
 every number with Python's shortest exact ``repr``; ``Range`` is
 ``offset ± 3 scale`` widened to the label centres (Sugeno evaluation ignores it).
 ``ImpMethod``/``AggMethod`` do not change a Sugeno ``wtaver`` output; they are
-written as ``prod``/``sum`` and not checked on load. ``sigmf`` is refused: our
-``Sigmoid`` family is not one :func:`~neurofuzzy.fuzzy.tsk.build_tsk` makes.
+written as ``prod``/``sum`` and not checked on load. ``sigmf`` labels load into our
+``Sigmoid`` family (a model with them is built by :func:`~neurofuzzy.fuzzy.tsk.build_tsk`
+as placeholders, then given the file's labels; no data initialisation makes sigmoids).
 
 Shape symbols: ``d`` inputs, ``L`` labels, ``R`` rules, ``o`` outputs.
 """
@@ -54,7 +56,7 @@ __all__ = ["FIS_FAMILIES", "load_fis", "save_fis"]
 
 #: FIS membership type -> (our family, number of parameters).
 FIS_FAMILIES = {"gaussmf": ("gaussian", 2), "gbellmf": ("generalized_bell", 3), "trimf": ("triangular", 3),
-                "trapmf": ("trapezoidal", 4)}
+                "trapmf": ("trapezoidal", 4), "sigmf": ("sigmoid", 2)}
 _OUR = {v[0]: k for k, v in FIS_FAMILIES.items()}
 _AND = {"prod": "product", "min": "min"}
 
@@ -68,6 +70,8 @@ def _fis_params(fam: torch.nn.Module, k: int, lo: torch.Tensor, sc: torch.Tensor
     c = lo[k] + sc[k] * fam.centre[k]  # (L,)
     if isinstance(fam, M.Gaussian):
         return [[sc[k] * w / math.sqrt(2.0), ci] for w, ci in zip(fam.width[k], c)]
+    if isinstance(fam, M.Sigmoid):  # s (z - c) = (s / sc) (x - x_c)
+        return [[s / sc[k], ci] for s, ci in zip(fam.slope[k], c)]
     if isinstance(fam, M.GeneralizedBell):
         return [[sc[k] * a, b, ci] for a, b, ci in zip(fam.width[k], fam.shape[k], c)]
     left, right = sc[k] * fam._value("left")[k], sc[k] * fam._value("right")[k]
@@ -229,12 +233,14 @@ def _family(inputs: list, path):
         kw = {"centres": p[..., 1], "widths": math.sqrt(2.0) * p[..., 0]}
     elif mf_type == "gbellmf":
         kw = {"centres": p[..., 2], "widths": p[..., 0], "shapes": p[..., 1]}
+    elif mf_type == "sigmf":
+        kw = {"centres": p[..., 1], "slopes": p[..., 0]}  # signed, non-zero (checked by Sigmoid)
     elif mf_type == "trimf":
         kw = {"centres": p[..., 1], "left": p[..., 1] - p[..., 0], "right": p[..., 2] - p[..., 1]}
     else:
         kw = {"centres": 0.5 * (p[..., 1] + p[..., 2]), "core": 0.5 * (p[..., 2] - p[..., 1]),
               "left": p[..., 1] - p[..., 0], "right": p[..., 3] - p[..., 2]}
-    if any(bool((v <= 0).any()) for k, v in kw.items() if k != "centres"):
+    if any(bool((v <= 0).any()) for k, v in kw.items() if k not in ("centres", "slopes")):
         raise ConfigError(f"{path}: {mf_type} widths, shapes and spreads must be > 0 here (degenerate "
                           f"shoulders such as trimf [a a c] have no exact form in our families)")
     return name, M.MEMBERSHIPS[name](len(inputs), **kw, dtype=torch.float64)

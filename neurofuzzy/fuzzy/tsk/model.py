@@ -28,6 +28,7 @@ from torch import nn
 
 from ..._checks import check_trailing
 from ...errors import ConfigError
+from .. import membership as M
 from .antecedent import FIRING_DOMAINS, Antecedent, Firing
 from .consequents import Consequent
 from .init import cluster_labels, grid_labels, make_family
@@ -211,18 +212,27 @@ def build_tsk(config: TSKConfig, centres: Optional[torch.Tensor] = None, s: Opti
     """A :class:`TSK` with the structure of ``config``; labels from ``centres``, ``s`` (:mod:`.init`).
 
     Without ``centres`` the labels are placeholders (evenly spaced on ``[-1, 1]``),
-    to be overwritten by ``load_state_dict``.
+    to be overwritten by ``load_state_dict``; only then may ``config.membership`` be
+    ``"sigmoid"`` (labels from a FIS file or a saved model: a sigmoid has no
+    initialisation from data, :data:`~neurofuzzy.fuzzy.tsk.init.DATA_FAMILIES`; the
+    placeholders open to the right and the ``sign`` buffer comes with the state).
 
     Shape:
         centres, s: ``(d, L)`` or ``(*batch_shape, d, L)`` (``L = R`` for cluster rules).
     """
     c = config
     dtype = c.torch_dtype
-    if centres is None:
+    placeholders = centres is None
+    if placeholders:
         t = torch.linspace(-1.0, 1.0, c.num_labels, dtype=dtype) if c.num_labels > 1 else torch.zeros(1, dtype=dtype)
         centres = t.expand(c.d, c.num_labels)
         s = torch.ones_like(centres)
-    fam = make_family(c.membership, c.d, centres.to(dtype), s.to(dtype), batch_shape=c.batch_shape, dtype=dtype, device=device)
+    if c.membership == "sigmoid" and placeholders:  # labels set afterwards (load_fis, load_model)
+        fam = M.Sigmoid(c.d, centres.to(dtype), torch.ones_like(centres, dtype=dtype), batch_shape=c.batch_shape,
+                        dtype=dtype, device=device)
+    else:
+        fam = make_family(c.membership, c.d, centres.to(dtype), s.to(dtype), batch_shape=c.batch_shape,
+                          dtype=dtype, device=device)
     rules = {"grid": GridRules, "cluster": ClusterRules}.get(c.rules)
     rules = RuleList(c.rule_table) if rules is None else rules()
     ante = Antecedent(fam, rules, tnorm=c.tnorm, firing=c.firing, max_bytes=max_bytes)
