@@ -299,7 +299,7 @@ def test_rules_as_text_and_plots():
     m = tsk_from_data(x, x.sum(1), num_labels=2)
     least_squares_(m, x, x.sum(1))
     lines = rules_as_text(m, label_names=["LO", "HI"])
-    assert len(lines) == 4 and lines[3].startswith("R4: IF z1 is HI AND z2 is HI THEN y1 = ")
+    assert len(lines) == 4 and lines[3].startswith("R4: IF x1 is HI AND x2 is HI THEN y1 = ")
     assert len(plot_memberships(m).axes) == 2
     assert plot_surface(m).axes
 

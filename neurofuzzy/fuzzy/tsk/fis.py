@@ -50,7 +50,7 @@ import torch
 from ..._files import atomic_write
 from ...errors import ConfigError
 from .. import membership as M
-from .model import TSK, TSKConfig, build_tsk
+from .model import TSK, TSKConfig, build_tsk, consequents_in_original_units
 
 __all__ = ["FIS_FAMILIES", "load_fis", "save_fis"]
 
@@ -97,17 +97,6 @@ def _exportable(model: TSK) -> str:
     return _OUR[cfg.membership]
 
 
-def _consequents(model: TSK) -> torch.Tensor:
-    """Rule coefficients in original units, ``(o, R, d + 1)`` (last entry the constant)."""
-    th = model.consequent.theta.detach()
-    xo, xs, yo, ys = (b.detach() for b in (model.x_offset, model.x_scale, model.y_offset, model.y_scale))
-    if model.consequent.order == 0:
-        th = torch.cat([torch.zeros(*th.shape, model.d, dtype=th.dtype), th.unsqueeze(-1)], -1)
-    a = th[..., :-1] / xs  # (o, R, d)
-    const = th[..., -1] - (a * xo).sum(-1)
-    return torch.cat([a * ys[:, None, None], (const * ys[:, None] + yo[:, None]).unsqueeze(-1)], -1)
-
-
 def _range(off: float, scale: float, centres) -> str:
     lo, hi = min([off - 3 * scale, *centres]), max([off + 3 * scale, *centres])
     return f"[{_num(lo)} {_num(hi)}]"
@@ -131,7 +120,7 @@ def save_fis(model: TSK, path, *, name: str = "neurofuzzy", input_names=None, ou
     with torch.no_grad():
         xo, xs = model.x_offset.double(), model.x_scale.double()
         table = model.antecedent.rules.antecedents(d, fam.num_labels)  # (R, d), -1 absent
-        coef = _consequents(model).double()  # (o, R, d + 1)
+        coef = consequents_in_original_units(model).double()  # (o, R, d + 1)
         params = [_fis_params(fam, k, xo, xs) for k in range(d)]
     ins = input_names or [f"x{k + 1}" for k in range(d)]
     outs = output_names or [f"y{k + 1}" for k in range(o)]

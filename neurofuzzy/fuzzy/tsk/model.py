@@ -34,7 +34,7 @@ from .consequents import Consequent
 from .init import cluster_labels, grid_labels, make_family
 from .rules import RULE_BASES, ClusterRules, GridRules, RuleList
 
-__all__ = ["TSKConfig", "TSK", "tsk_from_data", "build_tsk"]
+__all__ = ["TSKConfig", "TSK", "tsk_from_data", "build_tsk", "consequents_in_original_units"]
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -205,6 +205,23 @@ class TSK(nn.Module):
         f = self.antecedent.fire(z)
         phi = self.consequent.regressor(f.g, z.expand(*f.g.shape[:-1], self.d))
         return phi, f
+
+
+def consequents_in_original_units(model: "TSK") -> torch.Tensor:
+    """Rule coefficients on the original inputs and outputs, the standardisation folded in.
+
+    With ``z = (x - x_offset) / x_scale`` and ``y = y_offset + y_scale · u``, a rule's
+    ``u = Σ_k θ_k z_k + θ_0`` is ``y = Σ_k a_k x_k + a_0`` with ``a_k = y_scale θ_k / x_scale_k``
+    and ``a_0 = y_scale (θ_0 - Σ_k θ_k x_offset_k / x_scale_k) + y_offset`` (zero-order:
+    ``a_k = 0``). Shape: ``-> (*batch_shape, o, R, d + 1)``, the last entry the constant.
+    """
+    th = model.consequent.theta.detach()
+    xo, xs, yo, ys = (b.detach() for b in (model.x_offset, model.x_scale, model.y_offset, model.y_scale))
+    if model.consequent.order == 0:
+        th = torch.cat([torch.zeros(*th.shape, model.d, dtype=th.dtype, device=th.device), th.unsqueeze(-1)], -1)
+    a = th[..., :-1] / xs  # (*batch, o, R, d)
+    const = th[..., -1] - (a * xo).sum(-1)
+    return torch.cat([a * ys[:, None, None], (const * ys[:, None] + yo[:, None]).unsqueeze(-1)], -1)
 
 
 def build_tsk(config: TSKConfig, centres: Optional[torch.Tensor] = None, s: Optional[torch.Tensor] = None, *,
