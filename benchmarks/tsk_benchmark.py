@@ -32,11 +32,31 @@ Tasks (each printed as a markdown table; the last line of output is one JSON obj
    alternating; also the largest difference between the two results (they
    compute the same thing).
 
+5. **Defaults against scikit-learn (regression).** Friedman #1 (``make_friedman1``),
+   d = 10 and 20, noise σ = 0 and 1; per seed 1000 samples drawn with that seed,
+   the first 750 train and the last 250 test; ``TSKRegressor()``,
+   ``GradientBoostingRegressor()`` and the training mean (``DummyRegressor()``),
+   each at its library's defaults with ``random_state`` = the seed. Median and 95 %
+   interval (2.5th-97.5th percentile over the seeds) of the test RMSE and of the
+   fit time.
+6. **Defaults against scikit-learn and highFIS (classification).** iris, wine,
+   breast cancer (scikit-learn's bundled copies); per seed a stratified split,
+   70 % train, 30 % test, with that seed; ``TSKClassifier()``,
+   ``LogisticRegression()`` after ``StandardScaler()`` (its solver needs scaled
+   inputs; our models standardise inside), ``HistGradientBoostingClassifier()``
+   and highFIS ``HTSKClassifier()`` where installed (xanfis pins numpy <= 1.26 and
+   pandas < 2.2, so it is not installed beside numpy 2). Median and 95 % interval
+   of test accuracy, log-loss and fit time.
+
+   The tuning budget of 5 and 6 is the same for every model: none (library
+   defaults, nothing chosen on the test data).
+
 Usage::
 
     python benchmarks/tsk_benchmark.py            # everything (about 15 minutes on 2 busy cores)
     python benchmarks/tsk_benchmark.py --quick    # small sizes, a minute or two
     python benchmarks/tsk_benchmark.py --no-peers # without highFIS/xanfis
+    python benchmarks/tsk_benchmark.py --only defaults --markdown   # tables 5 and 6 only, no JSON line
 
 Threads default to 1 (``--threads``) because the machine is shared: every
 timing is taken in this one process, ours and the peers' alike.
@@ -277,6 +297,102 @@ def task_batched(models: int, epochs: int, repeats: int, device: str) -> dict:
     return out
 
 
+def med_interval(v, digits: int = 4) -> str:
+    """``median [2.5th, 97.5th percentile]`` of the values over seeds."""
+    lo, med, hi = np.percentile(np.asarray(v, dtype=float), [2.5, 50.0, 97.5])
+    return f"{med:.{digits}g} [{lo:.{digits}g}, {hi:.{digits}g}]"
+
+
+def _timed_fit(est, X, y):
+    t0 = time.perf_counter()
+    est.fit(X, y)
+    return est, time.perf_counter() - t0
+
+
+def default_regressors(seed: int) -> dict:
+    from sklearn.dummy import DummyRegressor
+    from sklearn.ensemble import GradientBoostingRegressor
+
+    from neurofuzzy import TSKRegressor
+
+    return {"neurofuzzy TSKRegressor()": TSKRegressor(random_state=seed),
+            "GradientBoostingRegressor()": GradientBoostingRegressor(random_state=seed),
+            "training mean (DummyRegressor())": DummyRegressor()}
+
+
+def task_friedman_defaults(seeds: int) -> dict:
+    from sklearn.datasets import make_friedman1
+
+    print(f"\n**Friedman #1 at defaults** (per seed 1000 samples drawn with the seed, 750 train / 250 test; "
+          f"every model at its library's defaults; {seeds} seeds; median [2.5th, 97.5th percentile])\n")
+    print("| d | noise σ | model | test RMSE | fit s |")
+    print("|---:|---:|---|---:|---:|")
+    out = {}
+    for d in (10, 20):
+        for noise in (0.0, 1.0):
+            runs = {}
+            for seed in range(seeds):
+                X, y = make_friedman1(1000, n_features=d, noise=noise, random_state=seed)
+                for name, est in default_regressors(seed).items():
+                    est, wall = _timed_fit(est, X[:750], y[:750])
+                    err = float(np.sqrt(np.mean((est.predict(X[750:]) - y[750:]) ** 2)))
+                    runs.setdefault(name, {"test_rmse": [], "fit_s": []})
+                    runs[name]["test_rmse"].append(err)
+                    runs[name]["fit_s"].append(wall)
+            for name, r in runs.items():
+                print(f"| {d} | {noise:g} | {name} | {med_interval(r['test_rmse'])} | {med_interval(r['fit_s'], 3)} |")
+            out[f"d{d}_noise{noise:g}"] = runs
+    return out
+
+
+def default_classifiers(seed: int, with_highfis: bool) -> dict:
+    from sklearn.ensemble import HistGradientBoostingClassifier
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    from neurofuzzy import TSKClassifier
+
+    models = {"neurofuzzy TSKClassifier()": TSKClassifier(random_state=seed),
+              "StandardScaler + LogisticRegression()": make_pipeline(StandardScaler(), LogisticRegression()),
+              "HistGradientBoostingClassifier()": HistGradientBoostingClassifier(random_state=seed)}
+    if with_highfis:
+        import highfis
+
+        models["highFIS HTSKClassifier()"] = highfis.HTSKClassifier(random_state=seed, verbose=False)
+    return models
+
+
+def task_classification_defaults(seeds: int, with_highfis: bool) -> dict:
+    from sklearn.datasets import load_breast_cancer, load_iris, load_wine
+    from sklearn.metrics import log_loss
+    from sklearn.model_selection import train_test_split
+
+    print(f"\n**Classification at defaults** (scikit-learn's bundled data; per seed a stratified 70 / 30 split "
+          f"drawn with the seed; every model at its library's defaults; {seeds} seeds; median [2.5th, 97.5th "
+          f"percentile])\n")
+    print("| data | model | test accuracy | test log-loss | fit s |")
+    print("|---|---|---:|---:|---:|")
+    out = {}
+    for data, load in (("iris", load_iris), ("wine", load_wine), ("breast cancer", load_breast_cancer)):
+        X, y = load(return_X_y=True)
+        runs = {}
+        for seed in range(seeds):
+            Xtr, Xte, ytr, yte = train_test_split(X, y, test_size=0.3, stratify=y, random_state=seed)
+            for name, est in default_classifiers(seed, with_highfis).items():
+                est, wall = _timed_fit(est, Xtr, ytr)
+                proba = np.asarray(est.predict_proba(Xte), dtype=float)
+                r = runs.setdefault(name, {"accuracy": [], "log_loss": [], "fit_s": []})
+                r["accuracy"].append(float(np.mean(np.ravel(est.predict(Xte)) == yte)))
+                r["log_loss"].append(float(log_loss(yte, proba, labels=np.unique(y))))
+                r["fit_s"].append(wall)
+        for name, r in runs.items():
+            print(f"| {data} | {name} | {med_interval(r['accuracy'], 3)} | {med_interval(r['log_loss'], 3)} | "
+                  f"{med_interval(r['fit_s'], 3)} |")
+        out[data] = runs
+    return out
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="small sizes (a minute or two)")
@@ -286,6 +402,10 @@ def main(argv=None) -> None:
     ap.add_argument("--peer-seeds", type=int, default=3, help="seeds of each peer's Friedman runs")
     ap.add_argument("--repeats", type=int, default=3, help="repeats of the speed measurement (best kept)")
     ap.add_argument("--device", default="cpu", help="device of the batched-models task (e.g. cuda)")
+    ap.add_argument("--only", choices=("all", "defaults"), default="all",
+                    help="'defaults': only the two tables of models at their defaults (tasks 5 and 6)")
+    ap.add_argument("--default-seeds", type=int, default=5, help="seeds of tasks 5 and 6")
+    ap.add_argument("--markdown", action="store_true", help="print the tables only (no closing JSON line)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.optim.Adam([torch.zeros(1, requires_grad=True)])  # torch's one-time optimizer imports, outside the timings
@@ -305,6 +425,18 @@ def main(argv=None) -> None:
             print("xanfis not installed: its rows are skipped (pip install -e '.[bench]')")
     print(f"machine: {platform.machine()}, torch {torch.__version__}, threads={torch.get_num_threads()}")
     result = {"machine": platform.machine(), "torch": torch.__version__, "threads": torch.get_num_threads()}
+    if args.only == "all":
+        result.update(_toolkit_tasks(args, peers))
+    result["friedman_defaults"] = task_friedman_defaults(2 if q else args.default_seeds)
+    result["classification_defaults"] = task_classification_defaults(2 if q else args.default_seeds,
+                                                                     "highFIS HTSKRegressor" in peers)
+    if not args.markdown:
+        print(json.dumps(result))
+
+
+def _toolkit_tasks(args, peers: dict) -> dict:
+    """Tasks 1-4 (module docstring)."""
+    q, result = args.quick, {}
     result.update(task_mackey_glass(epochs=50 if q else 500, lr=0.01))
     pe = {"highFIS HTSKRegressor": 20 if q else 200, "xanfis AnfisRegressor": 10 if q else 100}
     for d in (10, 20):
@@ -312,7 +444,7 @@ def main(argv=None) -> None:
                                                  20 if q else 200, pe, peers)
     result["speed"] = task_speed(20 if q else 100, 1 if q else args.repeats, "highFIS HTSKRegressor" in peers)
     result["batched"] = task_batched(8 if q else 64, 5, 1 if q else 2, args.device)
-    print(json.dumps(result))
+    return result
 
 
 if __name__ == "__main__":
