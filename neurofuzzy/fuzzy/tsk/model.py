@@ -28,12 +28,13 @@ from torch import nn
 
 from ..._checks import check_trailing
 from ...errors import ConfigError
+from .. import membership as M
 from .antecedent import FIRING_DOMAINS, Antecedent, Firing
 from .consequents import Consequent
 from .init import cluster_labels, grid_labels, make_family
 from .rules import RULE_BASES, ClusterRules, GridRules, RuleList
 
-__all__ = ["TSKConfig", "TSK", "tsk_from_data", "build_tsk"]
+__all__ = ["TSKConfig", "TSK", "tsk_from_data", "build_tsk", "consequents_in_original_units"]
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -206,23 +207,49 @@ class TSK(nn.Module):
         return phi, f
 
 
+def consequents_in_original_units(model: "TSK") -> torch.Tensor:
+    """Rule coefficients on the original inputs and outputs, the standardisation folded in.
+
+    With ``z = (x - x_offset) / x_scale`` and ``y = y_offset + y_scale · u``, a rule's
+    ``u = Σ_k θ_k z_k + θ_0`` is ``y = Σ_k a_k x_k + a_0`` with ``a_k = y_scale θ_k / x_scale_k``
+    and ``a_0 = y_scale (θ_0 - Σ_k θ_k x_offset_k / x_scale_k) + y_offset`` (zero-order:
+    ``a_k = 0``). Shape: ``-> (*batch_shape, o, R, d + 1)``, the last entry the constant.
+    """
+    th = model.consequent.theta.detach()
+    xo, xs, yo, ys = (b.detach() for b in (model.x_offset, model.x_scale, model.y_offset, model.y_scale))
+    if model.consequent.order == 0:
+        th = torch.cat([torch.zeros(*th.shape, model.d, dtype=th.dtype, device=th.device), th.unsqueeze(-1)], -1)
+    a = th[..., :-1] / xs  # (*batch, o, R, d)
+    const = th[..., -1] - (a * xo).sum(-1)
+    return torch.cat([a * ys[:, None, None], (const * ys[:, None] + yo[:, None]).unsqueeze(-1)], -1)
+
+
 def build_tsk(config: TSKConfig, centres: Optional[torch.Tensor] = None, s: Optional[torch.Tensor] = None, *,
               device=None, max_bytes: Optional[int] = None, **scaling) -> TSK:
     """A :class:`TSK` with the structure of ``config``; labels from ``centres``, ``s`` (:mod:`.init`).
 
     Without ``centres`` the labels are placeholders (evenly spaced on ``[-1, 1]``),
-    to be overwritten by ``load_state_dict``.
+    to be overwritten by ``load_state_dict``; only then may ``config.membership`` be
+    ``"sigmoid"`` (labels from a FIS file or a saved model: a sigmoid has no
+    initialisation from data, :data:`~neurofuzzy.fuzzy.tsk.init.DATA_FAMILIES`; the
+    placeholders open to the right and the ``sign`` buffer comes with the state).
 
     Shape:
         centres, s: ``(d, L)`` or ``(*batch_shape, d, L)`` (``L = R`` for cluster rules).
     """
     c = config
     dtype = c.torch_dtype
-    if centres is None:
+    placeholders = centres is None
+    if placeholders:
         t = torch.linspace(-1.0, 1.0, c.num_labels, dtype=dtype) if c.num_labels > 1 else torch.zeros(1, dtype=dtype)
         centres = t.expand(c.d, c.num_labels)
         s = torch.ones_like(centres)
-    fam = make_family(c.membership, c.d, centres.to(dtype), s.to(dtype), batch_shape=c.batch_shape, dtype=dtype, device=device)
+    if c.membership == "sigmoid" and placeholders:  # labels set afterwards (load_fis, load_model)
+        fam = M.Sigmoid(c.d, centres.to(dtype), torch.ones_like(centres, dtype=dtype), batch_shape=c.batch_shape,
+                        dtype=dtype, device=device)
+    else:
+        fam = make_family(c.membership, c.d, centres.to(dtype), s.to(dtype), batch_shape=c.batch_shape,
+                          dtype=dtype, device=device)
     rules = {"grid": GridRules, "cluster": ClusterRules}.get(c.rules)
     rules = RuleList(c.rule_table) if rules is None else rules()
     ante = Antecedent(fam, rules, tnorm=c.tnorm, firing=c.firing, max_bytes=max_bytes)
