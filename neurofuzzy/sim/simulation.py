@@ -60,7 +60,7 @@ import torch
 from .._checks import check_floating, check_trailing
 from ..errors import ConfigError, ShapeError
 from .engines import ENGINE_NAMES, Problem, select
-from .engines.base import Divergence, SimulationResult
+from .engines.base import Divergence, SimulationResult, check_record
 from .engines.eager import StepOutput, control_step
 from .integrators import INTEGRATORS
 from .measurement import Measurement
@@ -129,7 +129,7 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
              events: Iterable = (), progress: Callable | None = None,
              frozen: torch.Tensor | None = None, engine: str = "auto",
              stats_period: float | None = None, measurement: Measurement | None = None, u_max=None,
-             delay_line: torch.Tensor | None = None) -> SimulationResult:
+             delay_line: torch.Tensor | None = None, record=None) -> SimulationResult:
     """Simulate ``B`` robots of eq. (1) under ``controller`` tracking ``trajectory``.
 
     Control steps start at ``t_k = t0 + k · control_period`` (accumulated in float64,
@@ -174,6 +174,10 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
         u_max: ``None`` or the torque limits (N m, ``> 0``): a number, ``(n,)`` or ``(B, n)``.
         delay_line: the measurement model's delay line to continue from (``resume_kwargs``
             passes it); ``None``: a fresh one (the robot at rest at ``q0``, ``qd0`` before ``t0``).
+        record: ``None`` (default: every field and the law's diagnostics) or the names to record,
+            from ``RECORDABLE`` = ``("q", "qd", "q_ref", "qd_ref", "u", "e", "ed", "diagnostics")``,
+            e.g. ``("q", "e")``; the others come back ``None`` (``diagnostics``: ``{}``). The numba
+            engine then writes only those (less memory and time); the results are the same.
 
     Shape: ``q0, qd0: (B, n)`` -> ``SimulationResult`` with ``T = ceil(n_steps / record_every)``.
 
@@ -193,7 +197,8 @@ def simulate(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Tensor,
     problem = make_problem(robot, controller, trajectory, q0, qd0, t_end=t_end, dt=dt, control_period=control_period,
                            t0=t0, integrator=integrator, adapt=adapt, record_every=record_every, q_limit=q_limit,
                            qd_limit=qd_limit, events=events, progress=progress, frozen=frozen,
-                           stats_period=stats_period, measurement=measurement, u_max=u_max, delay_line=delay_line)
+                           stats_period=stats_period, measurement=measurement, u_max=u_max, delay_line=delay_line,
+                           record=record)
     return select(engine, problem).run(problem)
 
 
@@ -202,10 +207,12 @@ def make_problem(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Ten
                  adapt: bool = True, record_every: int = 1, q_limit: float = 1e2, qd_limit: float = 1e3,
                  events: Iterable = (), progress: Callable | None = None,
                  frozen: torch.Tensor | None = None, stats_period: float | None = None,
-                 measurement: Measurement | None = None, u_max=None, delay_line: torch.Tensor | None = None) -> Problem:
+                 measurement: Measurement | None = None, u_max=None, delay_line: torch.Tensor | None = None,
+                 record=None) -> Problem:
     """The checked :class:`~neurofuzzy.sim.engines.Problem` of a ``simulate`` call (same arguments)."""
     n_sub, n_steps = _check_setup(robot, q0, qd0, dt, control_period, t0, t_end, integrator, record_every)
     stats_period = check_period(stats_period)
+    record = check_record(record)
     step0 = round(float(t0) / control_period)  # the absolute index of step 0 (the noise's counter)
     measurement, delay_line = _check_measurement(measurement, delay_line, q0, qd0, step0)
     u_max = check_u_max(u_max, q0.shape[0], q0.shape[1], q0.dtype, q0.device)
@@ -229,7 +236,7 @@ def make_problem(robot, controller, trajectory, q0: torch.Tensor, qd0: torch.Ten
                       integrator=integrator, adapt=bool(adapt), record_every=record_every, q_limit=float(q_limit),
                       qd_limit=float(qd_limit), frozen=frozen, reason=reason, step_of=step_of, pending=pending,
                       progress=progress, stats_period=stats_period, measurement=measurement, delay_line=delay_line,
-                      step0=step0, u_max=u_max)
+                      step0=step0, u_max=u_max, record=record)
     return problem
 
 

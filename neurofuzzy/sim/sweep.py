@@ -329,7 +329,8 @@ def merge(parts: Sequence[SimulationResult]) -> SimulationResult:
         if set(p.diagnostics) != set(first.diagnostics):
             raise ConfigError(f"shards of one job recorded different diagnostics: {sorted(p.diagnostics)} "
                               f"vs {sorted(first.diagnostics)}")
-    fields = {k: torch.cat([getattr(p, k) for p in parts], 1) for k in _PER_STEP}
+    fields = {k: None if getattr(first, k) is None else torch.cat([getattr(p, k) for p in parts], 1)
+              for k in _PER_STEP}
     fields.update({k: torch.cat([getattr(p, k) for p in parts], 0) for k in _PER_ELEMENT})
     fields.update({k: getattr(first, k) for k in _SAME})
     if first.delay_line is not None:

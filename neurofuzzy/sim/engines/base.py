@@ -19,17 +19,36 @@ from typing import Callable
 
 import torch
 
-from ...errors import EngineFallbackWarning
+from ...errors import ConfigError, EngineFallbackWarning
 from ..metrics import period_index
 from ..period_stats import PeriodStats
 from ..trajectories import Reference
 
 __all__ = ["Divergence", "SimulationResult", "Problem", "Engine", "EngineFallbackWarning", "fire_due",
            "reference_like", "RECORD", "PeriodStats", "loop_extras_reason", "ControlPeriods", "divergence_reason",
-           "freeze", "hold"]
+           "freeze", "hold", "RECORDABLE", "check_record"]
 
 #: The ``(T, B, n)`` fields of :class:`SimulationResult`, in the order engines record them.
 RECORD = ("q", "qd", "q_ref", "qd_ref", "u", "e", "ed")
+#: What ``simulate(record=...)`` may name: the fields of :data:`RECORD` and the law's ``"diagnostics"``.
+RECORDABLE = RECORD + ("diagnostics",)
+
+
+def check_record(record) -> tuple[str, ...]:
+    """``simulate``'s ``record`` as the tuple of :data:`RECORDABLE` names to keep, in that order:
+    ``None`` → all of them; otherwise an iterable of distinct names (may be empty: only the final
+    state, the divergence bookkeeping and the statistics are returned)."""
+    if record is None:
+        return RECORDABLE
+    if isinstance(record, str):
+        raise ConfigError(f"record must be a sequence of names (e.g. ('q', 'e')), not the string {record!r}; "
+                          f"names: {', '.join(RECORDABLE)}")
+    names = list(record)
+    bad = [x for x in names if x not in RECORDABLE]
+    if bad or len(set(names)) != len(names):
+        why = f"unknown {bad}" if bad else f"repeated names in {names}"
+        raise ConfigError(f"record: {why}; allowed: {', '.join(RECORDABLE)} (None: all)")
+    return tuple(x for x in RECORDABLE if x in names)
 
 
 class Divergence(IntEnum):
@@ -62,7 +81,8 @@ class SimulationResult:
     Shape:
         t: ``(T,)`` float64; q, qd, q_ref, qd_ref, u, e, ed: ``(T, B, n)``
         (``e = q − q_ref``, ``ed = q̇ − q̇_ref`` of the true state; ``u`` the torque the
-        plant received, clipped to ``u_max``); diagnostics: ``{name: (T, B)}``;
+        plant received, clipped to ``u_max``), each ``None`` when ``simulate``'s ``record``
+        left it out; diagnostics: ``{name: (T, B)}`` (empty when left out);
         diverged: ``(B,)`` bool; diverged_step: ``(B,)`` int64, the control step of this
         call at which the element froze (0 for ``FROZEN_ON_ENTRY``, −1 if never);
         diverged_reason: ``(B,)`` int64 ``Divergence`` codes;
@@ -92,13 +112,13 @@ class SimulationResult:
     """
 
     t: torch.Tensor
-    q: torch.Tensor
-    qd: torch.Tensor
-    q_ref: torch.Tensor
-    qd_ref: torch.Tensor
-    u: torch.Tensor
-    e: torch.Tensor
-    ed: torch.Tensor
+    q: torch.Tensor | None
+    qd: torch.Tensor | None
+    q_ref: torch.Tensor | None
+    qd_ref: torch.Tensor | None
+    u: torch.Tensor | None
+    e: torch.Tensor | None
+    ed: torch.Tensor | None
     diverged: torch.Tensor
     diverged_step: torch.Tensor
     diverged_reason: torch.Tensor
@@ -159,6 +179,7 @@ class Problem:
     delay_line: torch.Tensor | None = None
     step0: int = 0
     u_max: torch.Tensor | None = None
+    record: tuple = RECORDABLE
 
     @property
     def B(self) -> int:
@@ -327,6 +348,9 @@ def finish(problem: Problem, fields: dict, t: list[float] | torch.Tensor, q, qd,
     """The :class:`SimulationResult` of ``problem`` from an engine's records."""
     if not isinstance(t, torch.Tensor):
         t = torch.tensor(t, dtype=torch.float64, device=problem.device).reshape(problem.T)
+    fields = {k: (fields[k] if k in problem.record else None) for k in RECORD}
+    if "diagnostics" not in problem.record:
+        diagnostics = {}
     return SimulationResult(
         t=t, **fields, diverged=frozen, diverged_step=step_of, diverged_reason=reason, q_final=q, qd_final=qd,
         t_final=t_final, n_steps=problem.n_steps, control_period=problem.control_period, dt=problem.dt,

@@ -24,34 +24,50 @@ rules, ``K = 2 + n`` parameter blocks per joint, ``S`` control periods in a segm
 """
 from __future__ import annotations
 
+import types as pytypes
+
 import numpy as np
 from numba import carray, njit, prange, types
 from numba.extending import intrinsic
 
 from .noise import measure_robot
 
-# Not 'fast': no-NaN/no-inf flags would fold away the divergence checks.
+# Floating-point semantics. float32 kernels may reassociate and contract (``_FM``: the loops
+# over the rules vectorise, in an order that depends on the CPU's vector width and LLVM's
+# tuning for it); not 'fast': no-NaN/no-inf flags would fold away the divergence checks.
+# float64 kernels are compiled without fast-math (``_EXACT``): every operation is rounded in
+# the program's order, so a float64 run gives the same bits on every x86-64 CPU (AVX2 or
+# AVX-512, any vector width; ``tests/test_float64_any_cpu.py``). The per-step pieces are inlined
+# into :func:`robot_segment`, and the helpers it calls leave ``fastmath`` unset, which numba
+# then takes from the caller: the one setting of each of its two compilations decides.
+# (``fastmath=False`` must be given explicitly: unset, a function inherits its caller's.)
 _FM = {"reassoc", "contract", "nsz"}
 # The per-robot code runs without numba's reference counting (``_nrt=False``): it allocates
 # nothing (the drivers hand it its work buffers) and every array it sees outlives the call, but
 # with counting on, each array passed to a function or viewed costs two atomic updates, about
 # 40 % of the kernel's time in a profile (``perf``: ``NRT_incref``/``NRT_decref``).
-_JIT = dict(cache=True, fastmath=_FM, error_model="numpy", boundscheck=False, nogil=True, _nrt=False)
+_JIT = dict(cache=True, error_model="numpy", boundscheck=False, nogil=True, _nrt=False)  # fastmath: the caller's
+_EXACT = dict(_JIT, fastmath=False)
+_FAST = dict(_JIT, fastmath=_FM)
 _DRIVER = dict(cache=True, fastmath=_FM, error_model="numpy", boundscheck=False, nogil=True)  # allocates
 _INLINE = dict(_JIT, inline="always")  # the per-step pieces: one function, no argument marshalling
 
 INTS = ("kind", "n", "L", "m", "k0", "nsteps", "rec_every", "T_rec", "nsub", "integrator", "plant_kind",
         "paper", "plant_batched", "dist", "normalize", "tnorm_min", "prod_sums", "labels_batched",
         "ctrl_batched", "alpha_live", "adapt", "symmetric", "model_kind", "model_paper", "model_batched",
-        "stats", "meas", "delay", "j0", "sat", "umax_batched")
+        "stats", "meas", "delay", "j0", "sat", "umax_batched", "rec_fields", "rec_diag")
 DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap", "rcond", "norm_eps", "tiny",
         "lam", "kd", "gamma", "zero", "half", "one", "two", "six", "nan")
 (I_KIND, I_N, I_L, I_M, I_K0, I_NSTEPS, I_REC_EVERY, I_T_REC, I_NSUB, I_INTEGRATOR, I_PLANT_KIND,
  I_PAPER, I_PLANT_BATCHED, I_DIST, I_NORMALIZE, I_TNORM_MIN, I_PROD_SUMS, I_LABELS_BATCHED,
  I_CTRL_BATCHED, I_ALPHA_LIVE, I_ADAPT, I_SYMMETRIC, I_MODEL_KIND, I_MODEL_PAPER, I_MODEL_BATCHED) = range(INTS.index("stats"))
 #: The loop extras' (``robot_segment``): statistics on, measurement model on, its delay, the absolute
-#: index of step 0, torque saturation on, one limit row per robot.
-I_STATS, I_MEAS, I_DELAY, I_J0, I_SAT, I_UMAX_BATCHED = range(INTS.index("stats"), len(INTS))
+#: index of step 0, torque saturation on, one limit row per robot; then what is recorded: a bit
+#: mask of ``base.RECORD``'s fields (bit j: field j, each in the record's next row) and the law's
+#: diagnostics on.
+I_STATS, I_MEAS, I_DELAY, I_J0, I_SAT, I_UMAX_BATCHED, I_REC_FIELDS, I_REC_DIAG = range(INTS.index("stats"), len(INTS))
+#: ``iv[I_REC_FIELDS]`` for every field of ``base.RECORD``.
+ALL_FIELDS = (1 << 7) - 1
 (D_DT, D_CP, D_Q_LIMIT, D_QD_LIMIT, D_D0_SQ, D_RADIUS, D_EPS_STAR, D_CAP, D_RCOND, D_NORM_EPS, D_TINY,
  D_LAM, D_KD, D_GAMMA, D_ZERO, D_HALF, D_ONE, D_TWO, D_SIX, D_NAN) = range(len(DBLS))
 N_DBLS = len(DBLS)
@@ -400,7 +416,7 @@ def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
     return s_gg
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _pass_row(row, a, bb, hp, g, m, upd):
     """One row: its pending step ``a x + b ĝ_prev`` (``upd``), then ``(row·ĝ, |row|²)``."""
     if not upd:
@@ -415,7 +431,7 @@ def _pass_row(row, a, bb, hp, g, m, upd):
     return dg, sq
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _pass_diag(row, p, r, bb, hp, g, m, upd):
     """ω_ii: its pending symmetric step (:func:`_mix` with ``y = x``), then ``(row·ĝ, |row|²)``."""
     if not upd:
@@ -431,7 +447,7 @@ def _pass_diag(row, p, r, bb, hp, g, m, upd):
     return dg, sq
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _pass_pair(x, y, cx, cy, hp, g, m, upd):
     """ω_ik and ω_ki (i < k): their pending symmetric step, each reading the other's old
     value (coefficients ``cx``, ``cy: (3,)``), then ``(x·ĝ, |x|², y·ĝ, |y|², x·y)``."""
@@ -456,7 +472,7 @@ def _pass_pair(x, y, cx, cy, hp, g, m, upd):
     return dx, sx, dy, sy, xy
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _dot_sq(row, g, m):
     """``(row·ĝ, |row|²)`` in one pass."""
     z = g.dtype.type(0)
@@ -468,7 +484,7 @@ def _dot_sq(row, g, m):
     return dg, sq
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _dot(a, b, m):
     z = a.dtype.type(0)
     for j in range(m):
@@ -476,7 +492,7 @@ def _dot(a, b, m):
     return z
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def theta_pass(thc, om, hp, g, n, m, sym, upd, cf, Gc, Gw, Sc, Sw, X):
     """Any n, either law: each row of θ read once, for its pending step (``upd``) and its
     two dot products (``·ĝ``, ``|·|²``); with the symmetric law (25) the ω pairs are read
@@ -753,7 +769,7 @@ SI_SATURATED, SI_PROJECTING, SI_RESCALED = range(3)
 SC_STEPS, SC_LAW, SC_DEAD_ZONE = range(3)
 
 
-@njit(cache=True, error_model="numpy", boundscheck=False, nogil=True, _nrt=False)  # no fast-math: float64 sums as torch's
+@njit(**_EXACT)  # no fast-math in either dtype: float64 sums as torch's
 def add_step_stats(sf, si, sc, b, p, n, q, rf, u, sat, law, inside, wk):
     """Add one counted control step of robot ``b`` to period column ``p``: ``e = q − q_d``,
     the applied ``u``, ``sat[i]`` (1 where joint i's torque was clipped) and, when ``law``
@@ -1044,13 +1060,31 @@ def _guard_torque(n, fz, sat_on, umax_b, u, sat, zero):
 
 
 @njit(**_INLINE)
-def _record(rec, b, at, n, q, qd, rf, u):
-    """Sample ``at`` of robot ``b`` into the robot-major record ``(B, 7, T, n)`` (``base.RECORD``)."""
-    for i in range(n):
-        rec[b, 0, at, i], rec[b, 1, at, i] = q[i], qd[i]
-        rec[b, 2, at, i], rec[b, 3, at, i] = rf[0, i], rf[1, i]
-        rec[b, 4, at, i] = u[i]
-        rec[b, 5, at, i], rec[b, 6, at, i] = q[i] - rf[0, i], qd[i] - rf[1, i]
+def _field(j, i, q, qd, rf, u):
+    """Joint ``i``'s entry of field ``j`` of ``base.RECORD`` (q, q̇, q_d, q̇_d, u, e, ė)."""
+    if j == 0:
+        return q[i]
+    if j == 1:
+        return qd[i]
+    if j == 4:
+        return u[i]
+    if j == 5:
+        return q[i] - rf[0, i]
+    if j == 6:
+        return qd[i] - rf[1, i]
+    return rf[j - 2, i]
+
+
+@njit(**_INLINE)
+def _record(rec, b, at, n, q, qd, rf, u, fields):
+    """Sample ``at`` of robot ``b`` into the robot-major record ``(B, F, T, n)``: the fields of
+    ``base.RECORD`` whose bit is set in ``fields``, in that order (``F`` of them)."""
+    o = 0
+    for j in range(7):
+        if (fields >> j) & 1:
+            for i in range(n):
+                rec[b, o, at, i] = _field(j, i, q, qd, rf, u)
+            o += 1
 
 
 @njit(**_INLINE)
@@ -1113,8 +1147,7 @@ def _flush_pending(n, m, sym, th, hp, mats, small):
         theta_pass(thc, om, hp, hp, n, m, sym, True, cf, Gc, Gw, Sc, Sw, X)
 
 
-@njit(**_JIT)
-def robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work):
+def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work):
     """Control steps ``k0 .. k0 + nsteps − 1`` of robot ``b`` (``n`` joints, ``L`` labels per input:
     compile-time constants, see :func:`segment_kernels`; the controller kind ``iv[I_KIND]`` and the
     plant kind ``iv[I_PLANT_KIND]``: run-time values; the argument groups: see above): torque,
@@ -1149,6 +1182,7 @@ def robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work
     th = (thc_all[ab], al_all[ab], om_all[ab])
     lab, cons = (cen[lb], slo[lb], wid[lb], is_sig), (xs, gains[ab], bias[ab], u)
     stats_on, meas, sat_on = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0
+    rec_fields, rec_diag = iv[I_REC_FIELDS], iv[I_REC_DIAG] != 0
     umax_b, mk = umax[b if iv[I_UMAX_BATCHED] else 0], model[b if iv[I_MODEL_BATCHED] else 0]
     alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
     pend = False  # a step of θ_c, ω left in cf by the law (made with ĝ = hp)
@@ -1170,12 +1204,12 @@ def robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work
         bad_u, active = _guard_torque(n, fz, sat_on, umax_b, u, sat, zero)
         rec_now, at = k % rec_every == 0, k // rec_every
         if rec_now:
-            _record(rec, b, at, n, q, qd, rf, u)
+            _record(rec, b, at, n, q, qd, rf, u, rec_fields)
         if adapt and kind == ADAPTIVE:
             pend = adaptive_law(n, m, iv, dv, P1[ab], ri[ab], th[1], u, ft, mats[3], small[4], mats[4], small[5],
                                 mats[5], mats[6], small[6], gg, ff, active, small[7], mats[0], mats[1], mats[9])
             g, hp = hp, g
-            if rec_now:
+            if rec_now and rec_diag:
                 for j in range(4):
                     diag_rec[b, j, at] = small[7][j]
         elif adapt:
@@ -1194,6 +1228,20 @@ def robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work
         q_all[b, i], qd_all[b, i] = q[i], qd[i]
     frozen_all[b] = 1 if fz else 0
     reason_all[b], step_all[b] = reason, step_of
+
+
+def _compiled(fn, name: str, flags: dict):
+    """``fn`` compiled by numba with ``flags`` under the name ``name`` (its own cache files:
+    numba's cache keys hold the signature and the CPU, not the flags)."""
+    f = pytypes.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    f.__qualname__, f.__doc__ = name, fn.__doc__
+    return njit(**flags)(f)
+
+
+#: :func:`_robot_segment` for float32 (fast-math ``_FM``) and for float64 (``_EXACT``: the same
+#: bits on every CPU); :func:`segment_kernels` picks by dtype.
+robot_segment = _compiled(_robot_segment, "robot_segment", _FAST)
+robot_segment_exact = _compiled(_robot_segment, "robot_segment_exact", _EXACT)
 
 
 @njit(**_VIEW)
@@ -1233,10 +1281,12 @@ def _copy_in(n, q, qd, ref, qi, qdi, r0, r1, r2):
     return 0
 
 
-def _make_segment(n, L):
-    """The drivers of one (joints, labels): :func:`robot_segment` is compiled with them as
-    constants, so the loops over joints and labels unroll. Their arguments after ``iv, dv``
-    are :func:`robot_segment`'s groups ``state, tables, plantc, ctl, stats, loop``."""
+def _make_segment(n, L, exact):
+    """The drivers of one (joints, labels, exact): :func:`robot_segment` (float32) or
+    :func:`robot_segment_exact` (float64, ``exact``) is compiled with ``n, L`` as constants, so
+    the loops over joints and labels unroll. Their arguments after ``iv, dv`` are
+    :func:`robot_segment`'s groups ``state, tables, plantc, ctl, stats, loop``."""
+    segment = robot_segment_exact if exact else robot_segment
 
     @njit(parallel=True, **_DRIVER)
     def run_parallel(b0, b1, iv, dv, state, tables, plantc, ctl, stats, loop):
@@ -1244,14 +1294,14 @@ def _make_segment(n, L):
         nw = work_len(n, iv[I_M], L, iv[I_KIND], iv[I_ALPHA_LIVE])
         for b in prange(b0, b1):
             work = (np.empty(nw, state[0].dtype), np.empty(n, np.int64))
-            robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
 
     @njit(**_DRIVER)
     def run_serial(b0, b1, iv, dv, state, tables, plantc, ctl, stats, loop):
         """:func:`robot_segment` for robots ``b0 .. b1 − 1`` on the calling thread."""
         work = (np.empty(work_len(n, iv[I_M], L, iv[I_KIND], iv[I_ALPHA_LIVE]), state[0].dtype), np.empty(n, np.int64))
         for b in range(b0, b1):
-            robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
 
     @njit(**_DRIVER)
     def run_packed(dv, tab, q_in, qd_in, q_ref, qd_ref, qdd_ref):
@@ -1276,7 +1326,7 @@ def _make_segment(n, L):
             return bad
         iv = view1(tab, S_IV, tab)
         for b in range(B):
-            robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
             if reason[b] == DIV_NONFINITE_TORQUE:  # a singular gain: u = NaN, as on_singular="nan"
                 for i in range(n):
                     rec[b, 4, 0, i] = dv[D_NAN]
@@ -1286,7 +1336,7 @@ def _make_segment(n, L):
     return run_parallel, run_serial, run_packed
 
 
-_made: dict[tuple[int, int], tuple] = {}
+_made: dict[tuple[int, int, bool], tuple] = {}
 
 #: The labels per input of the variant that runs the baselines (which have no labels): the
 #: paper's controller's, so that a study of it and its baselines compiles one variant.
@@ -1298,9 +1348,10 @@ def variant_labels(kind: int, L: int) -> int:
     return int(L) if kind == ADAPTIVE else BASELINE_LABELS
 
 
-def segment_kernels(n: int, L: int) -> tuple:
-    """``(run_parallel, run_serial, run_packed)`` for ``n`` joints and ``L`` labels per input
-    (:func:`variant_labels`): every controller kind and plant kind runs on them (both are read
+def segment_kernels(n: int, L: int, dtype) -> tuple:
+    """``(run_parallel, run_serial, run_packed)`` for ``n`` joints, ``L`` labels per input
+    (:func:`variant_labels`) and the working dtype (``np.float32``: fast-math; ``np.float64``:
+    the same bits on every CPU, see ``_EXACT``): every controller kind and plant kind runs on them (both are read
     from ``iv`` at run time: a branch per step that the predictor always gets right, and one
     compiled variant where a kind each cost as much to compile).
 
@@ -1308,7 +1359,7 @@ def segment_kernels(n: int, L: int) -> tuple:
     spread over numba's threads; ``run_serial`` on the calling thread; ``run_packed`` is
     ``ControlStep``'s entry (compiled on its first call only). Each (joints, labels, dtype) is
     compiled on first use (numba caches it on disk: about a minute once per machine)."""
-    key = (int(n), int(L))
+    key = (int(n), int(L), np.dtype(dtype) == np.float64)
     if key not in _made:
         _made[key] = _make_segment(*key)
     return _made[key]

@@ -14,7 +14,8 @@ from numba import njit
 
 __all__ = ["standard_normal", "measure_robot", "measure_rows"]
 
-_STRICT = dict(cache=True, error_model="numpy", boundscheck=False, nogil=True)  # no fast-math: same bits everywhere
+_STRICT = dict(cache=True, error_model="numpy", boundscheck=False, nogil=True, fastmath=False)  # no fast-math: same bits everywhere
+# (explicitly: numba gives a function without the option its caller's, fast-math in float32 kernels)
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)

@@ -308,7 +308,7 @@ class KernelCall:
                         zero=0.0, half=0.5, one=1.0, two=2.0, six=6.0, nan=math.nan)
         self.ints = dict.fromkeys(K.INTS, 0)
         self.ints.update(n=n, nsub=n_sub, integrator=K.INTEGRATOR_CODES[integrator], adapt=int(adapt),
-                         rec_every=1)
+                         rec_every=1, rec_fields=K.ALL_FIELDS, rec_diag=1)
         self.stages = K.STAGES[integrator]
         one = np.zeros((1, 1), real)
         # every kernel argument exists (of its type); unused ones are 1-row placeholders
@@ -322,7 +322,7 @@ class KernelCall:
         self._controller_arrays(controller)
         self.set_robot(robot)
         self.variant_L = K.variant_labels(self.ints["kind"], self.ints["L"])
-        self.kernels = K.segment_kernels(n, self.variant_L)
+        self.kernels = K.segment_kernels(n, self.variant_L, self.np_dtype)
         # placeholders of the statistics when they are off (never written)
         self.no_stats = (np.zeros(1, np.int64), np.zeros((1, 5, 1, n)), np.zeros((1, 3, 1, n), np.int64),
                          np.zeros((1, 3, 1), np.int64))
@@ -534,8 +534,11 @@ class NumbaEngine(Engine):
                              delay=m.delay if m is not None else 0, j0=p.step0, sat=int(p.u_max is not None),
                              umax_batched=int(umax.shape[0] > 1))
         adaptive = p.adapt and any(call.ints["kind"] == K.ADAPTIVE for _, call in calls)
+        kept = [key for key in RECORD if key in p.record]  # the fields the kernel writes, in order
+        loop_ints.update(rec_fields=sum(1 << RECORD.index(key) for key in kept), rec_diag=int("diagnostics" in p.record))
+        adaptive = adaptive and "diagnostics" in p.record
         # robot-major storage; the result holds (T, B, ...) views of it
-        rec = torch.empty(B, len(RECORD), T, n, **real)
+        rec = torch.empty(B, len(kept), T, n, **real)
         diag = torch.zeros(B, len(DIAGNOSTICS), T if adaptive else 1, **real)
         q, qd = p.q0.clone().contiguous(), p.qd0.clone().contiguous()
         frozen, reason, step_of = (x.clone().contiguous() for x in (p.frozen, p.reason, p.step_of))
@@ -578,7 +581,7 @@ class NumbaEngine(Engine):
             p.progress(p.n_steps, p.n_steps, {"t": t_py, "q": q, "diverged": frozen})
         if p.adapt:
             _bump_versions(p.controller)
-        fields = {key: rec[:, j].transpose(0, 1) for j, key in enumerate(RECORD)}
+        fields = {key: rec[:, j].transpose(0, 1) for j, key in enumerate(kept)}
         diagnostics = {}
         if adaptive and T > 0:
             dd = diag.transpose(0, 2)  # (T, 4, B)

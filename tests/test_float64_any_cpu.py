@@ -1,0 +1,86 @@
+"""float64 runs of the numba engine give the same bits whatever vector width the CPU's code is
+compiled for: its float64 kernels round every operation in the program's order (no fast-math),
+so neither the width LLVM vectorises with nor the CPU family (AVX2, AVX-512) changes a result.
+
+Each width runs in a fresh interpreter (numba makes its code generator once per process) with
+``NUMBA_CPU_FEATURES`` set to the host's features plus LLVM's width preference; a float32
+fast-math dot product compiled in the same process shows the preference took effect (its loop
+uses no ``ymm``/``zmm`` registers at 128 bits). The run is the paper's controller (256 rules,
+symmetric law, dead-zone, projection active) on sampled two-link arms under the paper's
+disturbance, whose records and adapted parameters are compared bit for bit."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+PROBE = r"""
+import json, sys
+import numpy as np, torch
+import neurofuzzy as nf
+from neurofuzzy.sim.engines import jit
+import numba
+
+jit.load("kernels")
+F64 = torch.float64
+arm = nf.TwoLinkArm(dtype=F64).sample_uncertain(3, generator=torch.Generator().manual_seed(5))
+c = nf.AdaptiveFuzzyController(2, batch_shape=(3,), dtype=F64, d0=1e-4, validate=False)
+c.randomize_consequents_(generator=torch.Generator().manual_seed(4))
+q0 = torch.tensor([[-1.5, -1.2]] * 3, dtype=F64)
+res = nf.simulate(arm, c, nf.PaperTrajectory(dtype=F64), q0, torch.zeros_like(q0), t_end=0.3, engine="numba")
+np.savez(sys.argv[1], q=res.q.contiguous().numpy(), u=res.u.contiguous().numpy(), theta=c.theta.numpy(),
+         projecting=res.diagnostics["projecting"].contiguous().numpy())
+
+@numba.njit(fastmath=True)
+def dot(a, b):
+    s = np.float32(0)
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+x = np.ones(1024, np.float32)
+dot(x, x)
+asm = next(iter(dot.inspect_asm().values()))
+print(json.dumps({"wide": "ymm" in asm or "zmm" in asm, "zmm": "zmm" in asm}))
+"""
+NUMBA_VARS = ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "NUMBA_DISABLE_JIT", "NUMBA_OPT")
+
+
+def host_features() -> str:
+    from numba.core import codegen
+
+    return codegen.get_host_cpu_features()
+
+
+def run_at(preference: str | None, out) -> dict:
+    """The probe's run in a fresh interpreter; ``preference``: an LLVM width feature added to the
+    host's features (``None``: the package's default setting)."""
+    env = {k: v for k, v in os.environ.items() if k not in NUMBA_VARS}
+    if preference is not None:
+        env["NUMBA_CPU_FEATURES"] = f"{host_features()},{preference}"
+    done = subprocess.run([sys.executable, "-c", PROBE, str(out)], env=env, capture_output=True, text=True,
+                          timeout=1800)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+AVX2 = "+avx2" in host_features().split(",")
+
+
+@pytest.mark.skipif(not AVX2, reason="the widths compared need AVX2 (256-bit vectors)")
+def test_float64_runs_are_bitwise_the_same_at_every_vector_width(tmp_path):
+    widths = {"default": None, "128-bit": "+prefer-128-bit"}
+    if "+avx512f" in host_features().split(","):
+        widths["256-bit"] = "+prefer-256-bit"  # the package prefers 512 bits on AVX-512 processors
+    asm = {name: run_at(pref, tmp_path / f"{name}.npz") for name, pref in widths.items()}
+    assert asm["default"]["wide"] and not asm["128-bit"]["wide"]  # the preference changed the machine code
+    if "256-bit" in asm:
+        assert asm["default"]["zmm"] and not asm["256-bit"]["zmm"]
+    runs = {name: np.load(tmp_path / f"{name}.npz") for name in widths}
+    base = runs["default"]
+    assert np.isfinite(base["q"]).all() and base["projecting"].any()  # the projection ran
+    for name, got in runs.items():
+        for key in base.files:
+            assert got[key].tobytes() == base[key].tobytes(), f"{key} differs at {name} from the default width"
