@@ -3,9 +3,10 @@ compiled for: its float64 kernels round every operation in the program's order (
 so neither the width LLVM vectorises with nor the CPU family (AVX2, AVX-512) changes a result.
 
 Each width runs in a fresh interpreter (numba makes its code generator once per process) with
-``NUMBA_CPU_FEATURES`` set to the host's features plus LLVM's width preference; a float32
-fast-math dot product compiled in the same process shows the preference took effect (its loop
-uses no ``ymm``/``zmm`` registers at 128 bits). The run is the paper's controller (256 rules,
+``NUMBA_CPU_FEATURES`` set to the host's features with AVX off (128-bit SSE vectors, no FMA) or,
+on AVX-512 processors, with LLVM's 256-bit preference; a float32 fast-math dot product compiled
+in the same process shows the setting took effect (its loop in ``xmm`` registers only, or in no
+``zmm``). The run is the paper's controller (256 rules,
 symmetric law, dead-zone, projection active) on sampled two-link arms under the paper's
 disturbance, whose records and adapted parameters are compared bit for bit."""
 import json
@@ -28,6 +29,7 @@ F64 = torch.float64
 arm = nf.TwoLinkArm(dtype=F64).sample_uncertain(3, generator=torch.Generator().manual_seed(5))
 c = nf.AdaptiveFuzzyController(2, batch_shape=(3,), dtype=F64, d0=1e-4, validate=False)
 c.randomize_consequents_(generator=torch.Generator().manual_seed(4))
+c.radius = 0.999 * float(c.theta.flatten(-2).norm(dim=-1).min())  # every joint at the ball's edge
 q0 = torch.tensor([[-1.5, -1.2]] * 3, dtype=F64)
 res = nf.simulate(arm, c, nf.PaperTrajectory(dtype=F64), q0, torch.zeros_like(q0), t_end=0.3, engine="numba")
 np.savez(sys.argv[1], q=res.q.contiguous().numpy(), u=res.u.contiguous().numpy(), theta=c.theta.numpy(),
@@ -55,8 +57,8 @@ def host_features() -> str:
 
 
 def run_at(preference: str | None, out) -> dict:
-    """The probe's run in a fresh interpreter; ``preference``: an LLVM width feature added to the
-    host's features (``None``: the package's default setting)."""
+    """The probe's run in a fresh interpreter; ``preference``: LLVM features added to the host's
+    (``None``: the package's default setting)."""
     env = {k: v for k, v in os.environ.items() if k not in NUMBA_VARS}
     if preference is not None:
         env["NUMBA_CPU_FEATURES"] = f"{host_features()},{preference}"
@@ -71,7 +73,7 @@ AVX2 = "+avx2" in host_features().split(",")
 
 @pytest.mark.skipif(not AVX2, reason="the widths compared need AVX2 (256-bit vectors)")
 def test_float64_runs_are_bitwise_the_same_at_every_vector_width(tmp_path):
-    widths = {"default": None, "128-bit": "+prefer-128-bit"}
+    widths = {"default": None, "128-bit": "-avx"}
     if "+avx512f" in host_features().split(","):
         widths["256-bit"] = "+prefer-256-bit"  # the package prefers 512 bits on AVX-512 processors
     asm = {name: run_at(pref, tmp_path / f"{name}.npz") for name, pref in widths.items()}
