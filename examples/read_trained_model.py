@@ -8,9 +8,10 @@ ways:
 
 - :func:`~neurofuzzy.fuzzy.tsk.plot_memberships`: each input's labels after training. Where
   labels overlap, rules share credit; a label that drifted off the data covers nothing.
-- :func:`~neurofuzzy.fuzzy.tsk.rules_as_text`: one line per rule, on the standardised inputs
-  ``z`` the labels live on: "IF z1 is A1 AND z2 is A2 THEN y = …" with the rule's local linear
-  model.
+- :func:`~neurofuzzy.fuzzy.tsk.rules_as_text`: one line per rule, in the inputs' own units
+  (the model's standardisation folded in): "IF x1 is A1 AND x2 is A2 THEN y1 = …" with the
+  rule's local linear model (``units="standardised"`` writes it on the axis ``z`` the labels
+  live on).
 - :func:`~neurofuzzy.fuzzy.tsk.plot_surface`: the model's output over the two inputs, to hold
   against the target.
 
@@ -32,13 +33,13 @@ print(f"{model.num_rules} rules, training RMSE {float(rmse(model, x, y)):.4f}")
 
 # %%
 # The rules. ``y = sin(x1) + x2/2`` is linear in x2 everywhere, so every rule's coefficient of
-# z2 is about the same, while the coefficient of z1 changes sign from the middle label of z1 to
+# x2 is about the same, while the coefficient of x1 changes sign from the middle label of x1 to
 # the outer ones, where sin bends.
 print("\n".join(rules_as_text(model, digits=3)))
 
 # %%
-# The labels of each input after training (on the standardised axis ``z``).
-plot_memberships(model, input_names=["z1", "z2"])
+# The labels of each input after training, on each input's own axis.
+plot_memberships(model, input_names=["x1", "x2"])
 plt.show()
 
 # %%
