@@ -270,8 +270,9 @@ def _eval_parser() -> argparse.ArgumentParser:
                    help="rerun only --scenarios and keep the other scenarios already in --out's metrics.json; the "
                         "tables (and --update-readme) show them all")
     p.add_argument("--update-readme", metavar="README.md",
-                   help="write the tables into the file by its markers: <!-- results-headline:start/end -->: the headline "
-                        "table (and the results page docs/results.md beside it); <!-- results:start/end -->: all of them")
+                   help="write the tables into the file by its markers: <!-- results-headline:start/end -->: "
+                        "the headline table (and the results page docs/results.md beside it); "
+                        "<!-- results:start/end -->: all of them")
     p.add_argument("--perturb", type=float, default=0.0, metavar="REL",
                    help="rerun every adaptive entry with its initial parameters perturbed by REL (relative, e.g. "
                         "1e-12) and report how far each metric moves (default 0: off)")
