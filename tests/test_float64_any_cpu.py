@@ -3,8 +3,10 @@ compiled for: its float64 kernels round every operation in the program's order (
 so neither the width LLVM vectorises with nor the CPU family (AVX2, AVX-512) changes a result.
 
 Each width runs in a fresh interpreter (numba makes its code generator once per process) with
-``NUMBA_CPU_FEATURES`` set to the host's features with AVX off (128-bit SSE vectors, no FMA) or,
-on AVX-512 processors, with LLVM's 256-bit preference; a float32 fast-math dot product compiled
+``NUMBA_CPU_FEATURES`` set to the host's features with AVX off (128-bit SSE vectors, no FMA) and
+torch's CPU kernels at their baseline set (``ATEN_CPU_CAPABILITY=default``: torch computes the
+reference and the disturbance's stage times), or, on AVX-512 processors, with LLVM's 256-bit
+preference and torch's AVX2 kernels; a float32 fast-math dot product compiled
 in the same process shows the setting took effect (its loop in ``xmm`` registers only, or in no
 ``zmm``). The run is the paper's controller (256 rules,
 symmetric law, dead-zone, projection active) on sampled two-link arms under the paper's
@@ -56,12 +58,16 @@ def host_features() -> str:
     return codegen.get_host_cpu_features()
 
 
-def run_at(preference: str | None, out) -> dict:
+def run_at(preference: str | None, torch_kernels: str | None, out) -> dict:
     """The probe's run in a fresh interpreter; ``preference``: LLVM features added to the host's
-    (``None``: the package's default setting)."""
-    env = {k: v for k, v in os.environ.items() if k not in NUMBA_VARS}
+    (``None``: the package's default setting); ``torch_kernels``: torch's CPU kernel set
+    (``ATEN_CPU_CAPABILITY``; the engine computes the reference and the disturbance's stage
+    times with torch)."""
+    env = {k: v for k, v in os.environ.items() if k not in NUMBA_VARS + ("ATEN_CPU_CAPABILITY",)}
     if preference is not None:
         env["NUMBA_CPU_FEATURES"] = f"{host_features()},{preference}"
+    if torch_kernels is not None:
+        env["ATEN_CPU_CAPABILITY"] = torch_kernels
     done = subprocess.run([sys.executable, "-c", PROBE, str(out)], env=env, capture_output=True, text=True,
                           timeout=1800)
     assert done.returncode == 0, done.stderr[-2000:]
@@ -73,10 +79,10 @@ AVX2 = "+avx2" in host_features().split(",")
 
 @pytest.mark.skipif(not AVX2, reason="the widths compared need AVX2 (256-bit vectors)")
 def test_float64_runs_are_bitwise_the_same_at_every_vector_width(tmp_path):
-    widths = {"default": None, "128-bit": "-avx"}
+    widths = {"default": (None, None), "128-bit": ("-avx", "default")}
     if "+avx512f" in host_features().split(","):
-        widths["256-bit"] = "+prefer-256-bit"  # the package prefers 512 bits on AVX-512 processors
-    asm = {name: run_at(pref, tmp_path / f"{name}.npz") for name, pref in widths.items()}
+        widths["256-bit"] = ("+prefer-256-bit", "avx2")  # the package prefers 512 bits on AVX-512 processors
+    asm = {name: run_at(*how, tmp_path / f"{name}.npz") for name, how in widths.items()}
     assert asm["default"]["wide"] and not asm["128-bit"]["wide"]  # the preference changed the machine code
     if "256-bit" in asm:
         assert asm["default"]["zmm"] and not asm["256-bit"]["zmm"]
