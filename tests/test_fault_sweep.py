@@ -51,7 +51,7 @@ TRAIN = ["-m", "train", "--config", "quick", "--no-progress", "--chunk-steps", "
 EVAL = ["-m", "eval", "--quick", "--scenarios", "unseen", "--set", "engine=eager", "--set", "periods=0.01"]
 # One trial per batch: a kill can only cut a batch before its one value is told (see the tuning docs).
 TUNE = ["-m", "tune", "--controller", "pd", "--trials", "2", "--batch", "1", "--robots", "1", "--periods", "0.02",
-        "--engine", "eager", "--storage", "sqlite:///tuning.db", "--preset-dir", "presets"]
+        "--engine", "eager", "--storage", "sqlite:///tuning.db", "--preset-dir", "presets", "--tuner-seeds", "0"]
 INFORMATIONAL = ("events.out.tfevents.",)
 LOCK_SUFFIXES = ("run.lock", ".lock")
 
@@ -230,17 +230,22 @@ def _study(folder: Path) -> tuple[dict, list[tuple]]:
     import optuna
     from optuna.trial import TrialState
 
-    study = optuna.load_study(study_name="pd-tpe-s0", storage=f"sqlite:///{folder / 'tuning.db'}")
+    study = optuna.load_study(study_name="pd-tpe-s0-r0", storage=f"sqlite:///{folder / 'tuning.db'}")
     trials = study.get_trials(deepcopy=False)
     assert not [t.number for t in trials if t.state == TrialState.RUNNING]
     done = [(t.params, t.value, t.user_attrs) for t in trials if t.state == TrialState.COMPLETE]
     return study.user_attrs, done
 
 
-def _preset(folder: Path) -> dict:
+def _preset(folder: Path) -> tuple[dict, list]:
+    """The preset and its trial records, less what a kill may change: the date and the trial
+    numbers (a failed trial left by a kill takes a number)."""
     data = json.loads((folder / "presets" / "pd.json").read_text())
-    del data["date"], data["study"]["best_trial"]  # a failed trial left by a kill takes a trial number
-    return data
+    del data["date"], data["study"]["best_trial"]
+    for seed in data["tuner_seeds"]:
+        del seed["best_trial"]
+    trials = json.loads((folder / "presets" / "pd.trials.json").read_text())
+    return data, [{k: v for k, v in t.items() if k != "number"} for t in trials]
 
 
 def test_tune_killed_at_every_write_boundary_reruns_into_the_same_trials(tmp_path):
@@ -262,4 +267,4 @@ def test_tune_killed_at_every_write_boundary_reruns_into_the_same_trials(tmp_pat
         assert _study(folder) == want_study, spec
         assert _preset(folder) == want_preset, spec
         assert_no_temporaries(folder, spec, calls)
-    assert os.listdir(ref / "presets") == ["pd.json"]
+    assert sorted(os.listdir(ref / "presets")) == ["pd.json", "pd.trials.json"]

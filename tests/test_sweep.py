@@ -128,8 +128,9 @@ def test_sharded_equals_unsharded_in_process(dtype):
 
 
 def test_a_shared_plant_changed_by_an_event_is_written_back():
-    """The payload scenario's plant is one unbatched robot: every shard applies the payload to its copy."""
-    cfg = ex.scenario_config("payload", {"periods": T_END / ex.PERIOD, "payload_time": 0.1})
+    """The payload scenario on one unbatched robot (no sampled uncertainty): every shard applies the
+    payload to its copy, and the job's robot gets it too."""
+    cfg = ex.scenario_config("payload", {"periods": T_END / ex.PERIOD, "payload_time": 0.1, "uncertainty": 0.0})
     setup = ex.build_setup(cfg)
     assert setup.robot.batch_shape == ()
     controller = ex.build_fuzzy(setup, ex.paper_variants(cfg, ablation=True), 1)  # one element per variant

@@ -217,6 +217,17 @@ def nominal_scaled_gamma(nominal, gamma=1.0, *, floor: float = GAMMA_FLOOR) -> t
     is 0 adapting.
 
     Shape: ``gamma`` a number or ``(*batch,)`` → ``(*batch, 6)`` (``nominal`` unbatched).
+
+    Examples:
+        Every entry is γ times its nominal parameter squared, so Γ_j / a_nom,j² is the same for all:
+
+        >>> from neurofuzzy.control.baselines import two_link_parameters
+        >>> arm = neurofuzzy.TwoLinkArm(dtype=torch.float64)
+        >>> G = neurofuzzy.nominal_scaled_gamma(arm, 0.01)
+        >>> G.shape, torch.allclose(G / two_link_parameters(arm) ** 2, torch.full((6,), 0.01, dtype=torch.float64))
+        (torch.Size([6]), True)
+        >>> neurofuzzy.nominal_scaled_gamma(arm, torch.tensor([0.01, 0.1], dtype=torch.float64)).shape  # one γ per element
+        torch.Size([2, 6])
     """
     a = two_link_parameters(nominal).detach().abs()
     scale = torch.clamp(a, min=floor * float(a.max())).square()

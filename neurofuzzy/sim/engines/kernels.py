@@ -1183,8 +1183,7 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
     ab = cb if kind == ADAPTIVE else 0  # the adaptive controller's arrays are placeholders otherwise
     th = (thc_all[ab], al_all[ab], om_all[ab])
     lab, cons = (cen[lb], slo[lb], wid[lb], is_sig), (xs, gains[ab], bias[ab], u)
-    stats_on, meas, sat_on = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0
-    rec_fields, rec_diag = iv[I_REC_FIELDS], iv[I_REC_DIAG] != 0
+    stats_on, meas, sat_on, rec_diag = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0, iv[I_REC_DIAG] != 0
     umax_b, mk = umax[b if iv[I_UMAX_BATCHED] else 0], model[b if iv[I_MODEL_BATCHED] else 0]
     alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
     pend = False  # a step of θ_c, ω left in cf by the law (made with ĝ = hp)
@@ -1206,7 +1205,7 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
         bad_u, active = _guard_torque(n, fz, sat_on, umax_b, u, sat, zero)
         rec_now, at = k % rec_every == 0, k // rec_every
         if rec_now:
-            _record(rec, b, at, n, q, qd, rf, u, rec_fields)
+            _record(rec, b, at, n, q, qd, rf, u, iv[I_REC_FIELDS])
         if adapt and kind == ADAPTIVE:
             pend = adaptive_law(n, m, iv, dv, P1[ab], ri[ab], th[1], u, ft, mats[3], small[4], mats[4], small[5],
                                 mats[5], mats[6], small[6], gg, ff, active, small[7], mats[0], mats[1], mats[9])
