@@ -37,3 +37,32 @@ def test_commit_comparison_refuses_a_bad_revision_or_round_count_in_one_line(arg
 @pytest.mark.parametrize("args, what", [(["--robots", "0"], "--robots"), (["--rounds", "0"], "--rounds")])
 def test_the_pass_cost_benchmark_refuses_non_positive_counts_in_one_line(args, what):
     assert_refused_in_one_line(SCRIPT.parent / "pass_cost.py", args, what)
+
+
+def test_the_reference_kernel_runs_the_engines_problem_to_1e_9_in_q_float64():
+    """``benchmarks/reference_kernel.py``, configured from the package's robot, controller and
+    trajectory, follows ``simulate(..., engine="numba", record=("q", "e"))`` to 1e-9 relative in
+    q (and e) over 200 control steps of the throughput benchmark's problem, for two seeds; its
+    own copy of θ ends where the controller's does."""
+    import numpy as np
+    import torch
+
+    sys.path.insert(0, str(SCRIPT.parent))
+    import reference_kernel as ref
+    from throughput import build
+
+    from neurofuzzy import simulate
+
+    steps = 200
+    for seed in (0, 1):
+        robot, ctrl, traj, q0, qd0 = build(2, 2, torch.float64, "cpu", seed=seed)
+        p = ref.problem_from(robot, ctrl, traj, q0, qd0)
+        rec = ref.run(p, steps)
+        with torch.no_grad():
+            res = simulate(robot, ctrl, traj, q0, qd0, t_end=steps * 1e-3, engine="numba", record=("q", "e"))
+        q, e = res.q.numpy(), res.e.numpy()  # (T, B, n)
+        scale = np.abs(q).max()
+        assert np.abs(rec[:, 0].transpose(1, 0, 2) - q).max() <= 1e-9 * scale
+        assert np.abs(rec[:, 1].transpose(1, 0, 2) - e).max() <= 1e-9 * scale
+        theta = ctrl.numba_spec().arrays["theta_c"].detach().numpy()
+        assert np.abs(p.thc - theta).max() <= 1e-9 * np.abs(theta).max()
