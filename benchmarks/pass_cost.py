@@ -7,7 +7,10 @@ the benchmark controller does. It runs over the θ of ``R`` robots in turn, each
 rows (2 KiB): with ``R = 1`` θ stays in the L1 data cache, as in the kernel's robot-major layout
 (one robot through a whole segment); with ``R = 16`` (96 KiB) it comes from L2, as it would in a
 layout with the 16 robots of a float32 vector side by side. Buffers are 64-byte aligned, as the
-controller's tensors are.
+controller's tensors are. ``theta_pass_two`` is an always-inlined function without a fast-math
+setting of its own (it takes its caller's); it is called here from functions compiled with the
+float32 kernel's fast-math flags (``kernels._FM``: reassociation, contraction, no signed zeros),
+so the pass measured is the float32 kernel's code.
 
 Printed beside it: the matmul rate per thread (``throughput.matmul_gflops``), the pass's share of
 it (50 flops a rule: the step's 6 multiplications and 8 multiply-adds, the 14 multiply-adds of the
@@ -44,14 +47,18 @@ M = 256
 FLOPS_PER_RULE = 6 + 2 * 8 + 2 * 14
 
 
-# One call per robot, compiled as the kernel's own functions are: with the pass inlined straight
-# into the loop over robots (tried while writing this file), LLVM kept it scalar, ~7x slower for R > 1.
-@njit(**K._JIT)
+# One call per robot, compiled as the float32 kernel's functions are (its fast-math flags): with the pass
+# inlined straight into the loop over robots (tried while writing this file), LLVM kept it scalar,
+# ~7x slower for R > 1.
+_FAST32 = dict(K._JIT, fastmath=K._FM)
+
+
+@njit(**_FAST32)
 def _one(thc, om, hp, g, cf, Gc, Gw, Sc, Sw, X):
     return K.theta_pass_two(thc, om, hp, g, M, True, cf, Gc, Gw, Sc, Sw, X)
 
 
-@njit(**K._JIT)
+@njit(**_FAST32)
 def _passes(N, thc, om, hp, g, cf, Gc, Gw, Sc, Sw, X):
     """``N`` rounds of one pass over each robot's θ in turn. Returns a sum, so nothing is dropped."""
     t = thc.dtype.type(0)

@@ -6,7 +6,8 @@ normalised firing, the law (21)–(25) with dead-zone, projection, symmetric ω 
 discrete projection rescale, eq. (12) by a 2×2 solve, RK4 under zero-order hold with the paper
 disturbance), robots outer and control steps inner as the engine, and records q and e = q − q_d
 every step. It is written from the equations and the plain-NumPy oracles
-(``neurofuzzy/testing``), not from the engine's kernels, and compiled with ``fastmath=True``.
+(``neurofuzzy/testing``), not from the engine's kernels, and compiled with ``fastmath=True`` (which
+lets LLVM assume finite values, so its finite-value tests below may be folded away).
 :func:`problem_from` reads every number from the package's objects (labels, θ(0), P, R⁻¹, ρ, ε*,
 d0, gains, the plant's closed-form constants, the disturbance's gains, the trajectory's
 sinusoids), so both run the same problem.
@@ -29,8 +30,9 @@ How a step goes (the straightforward order; the engine's algebra is not reused):
 Stage switches (:func:`kernel`): each stage is a module-level constant the compiled function reads
 (numba takes globals as compile-time constants), so a variant with a stage off is a separate
 compilation without it, not a branch. ``STATS`` (off by default) adds per-step statistics of the
-kind the engine's ``stats_period`` keeps (Σe², max|e|, Σu², max|u|, max|θ_i|), for
-``stage_cost.py``.
+kind the engine's ``stats_period`` keeps (Σe², max|e|, Σu², max|u|, max|θ_i|, law steps), for
+``stage_cost.py``. A stage switched off leaves its outputs as they were (ĝ, the dot products, u
+and q keep their last values).
 
 Shape: ``B`` robots, ``n = 2``, ``m = 256``; ``thc (B, 2, m)``, ``om (B, 2, 2, m)``; the record
 ``rec (B, 2, S, 2)`` (field 0 q, field 1 e).
@@ -51,8 +53,8 @@ __all__ = ["Problem", "problem_from", "kernel", "run", "STAGES"]
 
 N, L, M, HALF_M = 2, 4, 256, 16
 #: The stages a variant can switch off (``stage_cost.py``), and the one it can switch on.
-STAGES = ("FIRING", "THETA_PASS", "LAW", "GAIN_SOLVE", "PLANT", "RECORD")
-FIRING = THETA_PASS = LAW = GAIN_SOLVE = PLANT = RECORD = 1
+STAGES = ("TRAJECTORY", "FIRING", "THETA_PASS", "LAW", "GAIN_SOLVE", "PLANT", "RECORD")
+TRAJECTORY = FIRING = THETA_PASS = LAW = GAIN_SOLVE = PLANT = RECORD = 1
 STATS = 0
 #: ``cst``: the working dtype's scalars, by index.
 (C_ZERO, C_HALF, C_ONE, C_TWO, C_SIX, C_CP, C_D0SQ, C_RHO, C_EPS, C_CAP, C_RCOND, C_TINY, C_NAN, C_QLIM,
@@ -314,8 +316,11 @@ def rk4(k, q, qd, u, dK, dkt, tt, dt, cst):
 
 
 @njit(inline="always", **_OPTS)
-def add_stats(st, e, u, acc):
-    """Per-step statistics (float64): Σe², max|e|, Σu², max|u| per joint, max |θ_i| (before the step)."""
+def add_stats(st, e, u, acc, stepped):
+    """Per-step statistics (float64): Σe², max|e|, Σu², max|u| per joint, max |θ_i| (before the step),
+    the count of steps the law stepped θ (outside the dead-zone), the count of steps."""
+    st[10] += 1 if stepped else 0
+    st[11] += 1
     for i in range(N):
         ei, ui = np.float64(e[i, 0]), np.float64(u[i])
         st[i] += ei * ei
@@ -338,7 +343,7 @@ def _robot(b, S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst):
     one = cst[C_ONE]
     q, qd, u, F, x = np.empty(N, q_all.dtype), np.empty(N, q_all.dtype), np.zeros(N, q_all.dtype), \
         np.empty(N, q_all.dtype), np.empty(2 * N, q_all.dtype)
-    mu, rf, e = np.empty((2 * N, L), q_all.dtype), np.empty((3, N), q_all.dtype), np.empty((N, 2), q_all.dtype)
+    mu, rf, e = np.empty((2 * N, L), q_all.dtype), np.zeros((3, N), q_all.dtype), np.empty((N, 2), q_all.dtype)
     head, tail, g = np.empty(HALF_M, q_all.dtype), np.empty(HALF_M, q_all.dtype), np.zeros(M, q_all.dtype)
     acc, cf = np.zeros(8, q_all.dtype), np.zeros((1 + N, N, 3), q_all.dtype)
     thc, om, k = thc_all[b], om_all[b], plant[b]
@@ -347,7 +352,8 @@ def _robot(b, S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst):
     t = t0
     for s in range(S):
         tt = real(t)
-        reference_at(tt, trj[0], trj[1], trj[2], trj[3], rf)
+        if TRAJECTORY:
+            reference_at(tt, trj[0], trj[1], trj[2], trj[3], rf)
         for i in range(N):
             x[i], x[N + i] = q[i] * xs[i], qd[i] * xs[N + i]
             e[i, 0], e[i, 1] = q[i] - rf[0, i], qd[i] - rf[1, i]
@@ -365,10 +371,13 @@ def _robot(b, S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst):
         if RECORD:
             for i in range(N):
                 rec[b, 0, s, i], rec[b, 1, s, i] = q[i], e[i, 0]
-        if STATS:
-            add_stats(stats[b], e, u, acc)
-        if LAW and active and law_coefficients(e, u, acc, P1, ri, cst, cf):
+        stepped = False
+        if LAW and active:
+            stepped = law_coefficients(e, u, acc, P1, ri, cst, cf)
+        if stepped:
             law_step(thc, om, g, acc, cf, cst)
+        if STATS:
+            add_stats(stats[b], e, u, acc, stepped)
         if PLANT:
             rk4(k, q, qd, u, dK, dkt, tt, real(dt), cst)
         ok = np.isfinite(q[0]) and np.isfinite(q[1]) and np.isfinite(qd[0]) and np.isfinite(qd[1])
@@ -422,13 +431,13 @@ def kernel(off: tuple = (), *, stats: bool = False, parallel: bool = False):
 def run(p: Problem, steps: int, *, t0: float = 0.0, off: tuple = (), stats: bool = False,
         parallel: bool = False) -> np.ndarray:
     """``steps`` control steps of every robot of ``p`` (its ``q``, ``qd``, ``thc``, ``om`` advanced
-    in place); returns the record ``(B, 2, steps, 2)`` (q, e). ``p.stats`` (``(B, 10)`` float64) is
-    made when first asked for."""
+    in place); returns the record ``(B, 2, steps, 2)`` (q, e). ``p.stats`` (``(B, 12)`` float64, see
+    :func:`add_stats`) is made when first asked for; ``p.ran (B,)`` holds the steps each robot ran."""
     B = p.q.shape[0]
     rec = np.zeros((B, 2, steps, N), p.q.dtype)
     if not hasattr(p, "stats"):
-        p.stats = np.zeros((B, 10))
-    ran = np.zeros(B, np.int64)
+        p.stats = np.zeros((B, 12))
+    ran = p.ran = np.zeros(B, np.int64)
     kernel(off, stats=stats, parallel=parallel)(
         steps, float(t0), p.cp64, float(p.dt),
         (p.cen, p.slo, p.wid, p.is_sig, p.xs), (p.gains, p.bias, p.P1, p.ri), (p.plant, p.dK, p.dkt),

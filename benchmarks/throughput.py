@@ -16,6 +16,8 @@ Usage::
     python benchmarks/throughput.py --baselines           # PD, PID, computed torque, Slotine-Li against the fuzzy controller
     python benchmarks/throughput.py --roofline            # fraction of the machine's float32 matmul rate reached
     python benchmarks/throughput.py --law-cost --engines numba --batches 256 --threads 1   # share of a step that is the law
+    python benchmarks/throughput.py --reference --threads 1   # against benchmarks/reference_kernel.py, with the targets
+    python benchmarks/throughput.py --latency             # ControlStep µs per call, float32 and float64, with the targets
     python benchmarks/throughput.py --device cuda --batches 1 4096 65536 1000000   # fused + compile
 
 Engines are names of ``neurofuzzy.sim.engines.ENGINES``.
@@ -28,6 +30,16 @@ recording only the first: the median ratio over seven back-to-back pairs of runs
 ``--stats-cost`` compares the same way a run with the per-period step statistics
 (``stats_period``, one period of the trajectory) with one without; ``--law-cost`` a run
 without the adaptation law (``adapt=False``: torque and plant only) with one with it.
+
+``--reference`` times, alternating round after round at each B (best of ``--rounds``, each run
+sized to about ``--seconds``, the best of two kept), the reference kernel
+(``benchmarks/reference_kernel.py``: same math, fast-math, records q and e; one thread per robot
+slice, ``min(threads, B)`` threads), the engine with ``record=("q", "e")`` and the engine with its
+full record, on the same problem, and prints their robot-steps/s, the ratios and whether each
+meets its target (``REFERENCE_TARGETS``). ``--latency`` prints ``ControlStep``'s median and 99th
+percentile µs per call in float32 and float64 against ``LATENCY_TARGETS``. Both headers name the
+CPU model (``/proc/cpuinfo``), whether it has AVX-512, numba's vector width, the threads and the
+load average.
 
 ``--json`` prints one line as the last output:
 ``{"numpy_loop_steps_per_s": …, "batched": {"<B>": {"robot_steps_per_s": …, "us_per_step": …}},
@@ -376,6 +388,135 @@ def run_roofline(args):
                           "one_rule_fraction": one}))
 
 
+#: The reference comparison's targets: the engine's robot-steps/s over the reference kernel's.
+REFERENCE_TARGETS = {"q_e": 1.0, "full": 0.85}
+
+
+def cpu_model() -> str:
+    """The CPU's model name (the first ``model name`` of ``/proc/cpuinfo``) and whether it has
+    AVX-512 (the ``avx512f`` flag)."""
+    name, avx512 = None, False
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name") and name is None:
+                    name = line.split(":", 1)[1].strip()
+                elif line.startswith("flags"):
+                    avx512 = avx512 or "avx512f" in line.split()
+    except OSError:
+        pass
+    return f"{name or platform.processor() or platform.machine()}, AVX-512 {'yes' if avx512 else 'no'}"
+
+
+def _sized(run_steps, target_s: float, most: int) -> int:
+    """Steps per timed run: about ``target_s`` from the cost of one more step (runs of 5 and 25)."""
+    t = time.perf_counter()
+    run_steps(5)
+    t5 = time.perf_counter() - t
+    t = time.perf_counter()
+    run_steps(25)
+    t25 = time.perf_counter() - t
+    per_step = max((t25 - t5) / 20, t25 / 25 / 100)
+    return max(5, min(most, int(target_s / per_step)))
+
+
+def _reference_runner(B, dtype, threads):
+    """``run(steps) -> seconds`` of the reference kernel on the benchmark's problem for B robots."""
+    import numba
+    import reference_kernel as ref
+
+    robot, ctrl, traj, q0, qd0 = build(B, 2, dtype, "cpu")
+    p = ref.problem_from(robot, ctrl, traj, q0, qd0)
+    nt = min(threads, B)
+    clock = {"t": 0.0}
+
+    def run(steps):
+        if nt > 1:
+            numba.set_num_threads(nt)
+        t = time.perf_counter()
+        ref.run(p, steps, t0=clock["t"], parallel=nt > 1)
+        clock["t"] += steps * 1e-3
+        return time.perf_counter() - t
+    return run
+
+
+def _engine_runner(B, dtype, record):
+    """``run(steps) -> seconds`` of ``simulate(..., engine="numba", record=record)``, resuming each time."""
+    robot, ctrl, traj, q0, qd0 = build(B, 2, dtype, "cpu")
+    state = {"kw": dict(q0=q0, qd0=qd0, t0=0.0)}
+
+    def run(steps):
+        kw = state["kw"]
+        t = time.perf_counter()
+        res = simulate(robot, ctrl, traj, t_end=kw["t0"] + steps * 1e-3, engine="numba", record=record, **kw)
+        sec = time.perf_counter() - t
+        assert not bool(res.diverged.any()), "benchmark run diverged"
+        state["kw"] = res.resume_kwargs()
+        return sec
+    return run
+
+
+def run_reference(args):
+    """The engine against ``benchmarks/reference_kernel.py``: robot-steps/s of the reference, of the
+    engine with ``record=("q", "e")`` and with full recording, alternating in one run (best of
+    ``--rounds``), and their ratios against the targets."""
+    dtype = {"float32": torch.float32, "float64": torch.float64}[args.dtype]
+    threads = torch.get_num_threads()
+    kinds = (("reference", None), ("q_e", ("q", "e")), ("full", None))
+    print(f"CPU: {cpu_model()}; numba vectors: {vector_width.describe()}; threads={threads}; dtype={args.dtype}; "
+          f"load average before the run {os.getloadavg()[0]:.2f}  ")
+    best = {}
+    for B in args.batches:
+        runners = {k: (_reference_runner(B, dtype, threads) if k == "reference" else _engine_runner(B, dtype, rec))
+                   for k, rec in kinds}
+        for r in runners.values():
+            r(2)  # compiles (or loads) the kernels
+        steps = {k: _sized(r, args.seconds, args.steps) for k, r in runners.items()}
+        for _ in range(args.rounds):
+            for k, r in runners.items():  # alternating, round after round
+                rate = B * steps[k] / min(r(steps[k]) for _ in range(2))
+                best[B, k] = max(best.get((B, k), 0.0), rate)
+        print(f"B={B:>5}: " + "  ".join(f"{k} {best[B, k]:.3g}" for k, _ in kinds) + " robot-steps/s", flush=True)
+    print(f"\nload average after the run {os.getloadavg()[0]:.2f}; targets: record=(\"q\", \"e\") ≥ "
+          f"{REFERENCE_TARGETS['q_e']:.2f}× the reference, full recording ≥ {REFERENCE_TARGETS['full']:.2f}×\n")
+    print("| B | reference robot-steps/s | engine, record=(q, e) | engine, full record | (q, e) / reference "
+          "| target met | full / reference | target met |")
+    print("|---:|---:|---:|---:|---:|---|---:|---|")
+    out = {}
+    for B in args.batches:
+        r0 = best[B, "reference"]
+        ratio = {k: best[B, k] / r0 for k in REFERENCE_TARGETS}
+        met = {k: "met" if ratio[k] >= REFERENCE_TARGETS[k] else "not met" for k in REFERENCE_TARGETS}
+        out[str(B)] = {"reference": r0, "q_e": best[B, "q_e"], "full": best[B, "full"], "ratios": ratio}
+        print(f"| {B} | {r0:.3g} | {best[B, 'q_e']:.3g} | {best[B, 'full']:.3g} | {ratio['q_e']:.2f} | {met['q_e']} "
+              f"| {ratio['full']:.2f} | {met['full']} |")
+    if args.json:
+        print(json.dumps({"reference": out, "threads": threads, "dtype": args.dtype, "cpu": cpu_model()}))
+
+
+#: ``ControlStep``'s latency targets (µs per call, B = 1, the paper controller).
+LATENCY_TARGETS = {"median_us": 10.0, "p99_us": 30.0}
+
+
+def run_latency(args):
+    """``ControlStep`` latency (B = 1, the paper controller, torque and one adaptation step a call)
+    in float32 and float64: median, 99th percentile and maximum µs per call against the targets."""
+    print(f"CPU: {cpu_model()}; numba vectors: {vector_width.describe()}; threads={torch.get_num_threads()}; "
+          f"load average before the run {os.getloadavg()[0]:.2f}  ")
+    rows = {name: control_step_latency(dtype) for name, dtype in (("float32", torch.float32),
+                                                                 ("float64", torch.float64))}
+    print(f"load average after the run {os.getloadavg()[0]:.2f}; targets: median ≤ "
+          f"{LATENCY_TARGETS['median_us']:.0f} µs, 99th percentile ≤ {LATENCY_TARGETS['p99_us']:.0f} µs\n")
+    print("| dtype | calls | median µs | target met | 99th percentile µs | target met | max µs | outside the dead-zone |")
+    print("|---|---:|---:|---|---:|---|---:|---:|")
+    for name, r in rows.items():
+        met = {k: "met" if r[k] <= v else "not met" for k, v in LATENCY_TARGETS.items()}
+        print(f"| {name} | {r['calls']} | {r['median_us']:.1f} | {met['median_us']} | {r['p99_us']:.1f} | "
+              f"{met['p99_us']} | {r['max_us']:.1f} | {100 * r['outside_dead_zone']:.0f} % |")
+    if args.json:
+        print(json.dumps({"control_step": rows}))
+
+
 def _positive_int(text: str) -> int:
     try:
         v = int(text)
@@ -429,6 +570,11 @@ def main(argv=None):
     p.add_argument("--law-cost", action="store_true",
                    help="compare runs with the adaptation law (adapt=True) with runs without it (adapt=False)")
     p.add_argument("--no-control-step", action="store_true", help="skip the ControlStep latency line")
+    p.add_argument("--latency", action="store_true",
+                   help="ControlStep latency in float32 and float64 (median, 99th percentile) with the targets")
+    p.add_argument("--reference", action="store_true",
+                   help="the numba engine (record=(q, e) and full) against benchmarks/reference_kernel.py, with "
+                        "the targets (default batches 1 16 256 4096)")
     args = p.parse_args(argv)
     if args.stats_cost and args.law_cost:
         p.error("--stats-cost and --law-cost are one comparison each: give one of them")
@@ -441,6 +587,8 @@ def main(argv=None):
         args.engines = ["numba", "fused", "compile"] if args.compile or not args.quick else ["numba", "fused"]
         if args.device.startswith("cuda"):  # the CPU kernels
             args.engines = [e for e in args.engines if e != "numba"]
+    if args.batches is None and args.reference:
+        args.batches = [1, 16, 256, 4096]
     if args.batches is None:
         if args.device.startswith("cuda"):
             args.batches = [1, 16, 256, 4096, 16384, 65536, 262144, 1000000]
@@ -448,7 +596,11 @@ def main(argv=None):
             args.batches = [1, 16, 256, 4096]
         else:
             args.batches = [1, 16, 256, 4096, 16384]
-    if args.scaling:
+    if args.latency:
+        run_latency(args)
+    elif args.reference:
+        run_reference(args)
+    elif args.scaling:
         run_scaling(args)
     elif args.baselines:
         run_baselines(args)
