@@ -154,7 +154,9 @@ def reference_at(t, amp, omg, pha, off, rf):
 @njit(inline="always", **_OPTS)
 def fire(x, cen, slo, wid, is_sig, mu, head, tail, g, one):
     """ĝ (eqs. 8–9): each input's four labels normalised by their sum, then the grid of rule
-    ``j = ((l1 L + l2) L + l3) L + l4`` as the outer product of the (q1, q2) and (q̇1, q̇2) halves."""
+    ``j = ((l1 L + l2) L + l3) L + l4`` as the outer product of the (q1, q2) and (q̇1, q̇2) halves.
+    No guard for a zero label sum: the paper's four labels sum to more than 0.5 at every x (the
+    sigmoids tend to 1 on their sides), so the package's ``norm_eps`` test never fires for them."""
     for a in range(2 * N):
         s = x.dtype.type(0)
         for l in range(L):
@@ -393,13 +395,13 @@ def _robot(b, S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst):
 def _serial(S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst, ran):
     """Every robot in turn on the calling thread."""
     for b in range(state[0].shape[0]):
-        ran[b] = robot_steps(b, S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst)
+        ran[b] = robot_steps(b, S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst)  # noqa: F821 - see kernel()
 
 
 def _parallel(S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst, ran):
     """The robots spread over numba's threads."""
     for b in prange(state[0].shape[0]):
-        ran[b] = robot_steps(b, S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst)
+        ran[b] = robot_steps(b, S, t0, cp, dt, lab, ctl, plantc, trj, state, out, cst)  # noqa: F821 - see kernel()
 
 
 _made: dict = {}

@@ -66,3 +66,9 @@ def test_the_reference_kernel_runs_the_engines_problem_to_1e_9_in_q_float64():
         assert np.abs(rec[:, 1].transpose(1, 0, 2) - e).max() <= 1e-9 * scale
         theta = ctrl.numba_spec().arrays["theta_c"].detach().numpy()
         assert np.abs(p.thc - theta).max() <= 1e-9 * np.abs(theta).max()
+
+
+@pytest.mark.parametrize("args, what", [(["--robots", "0"], "--robots"), (["--rounds", "0"], "--rounds"),
+                                        (["--seconds", "inf"], "--seconds")])
+def test_the_stage_cost_benchmark_refuses_non_positive_settings_in_one_line(args, what):
+    assert_refused_in_one_line(SCRIPT.parent / "stage_cost.py", args, what)
