@@ -416,7 +416,7 @@ def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
     return s_gg
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _pass_row(row, a, bb, hp, g, m, upd):
     """One row: its pending step ``a x + b ĝ_prev`` (``upd``), then ``(row·ĝ, |row|²)``."""
     if not upd:
@@ -431,7 +431,7 @@ def _pass_row(row, a, bb, hp, g, m, upd):
     return dg, sq
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _pass_diag(row, p, r, bb, hp, g, m, upd):
     """ω_ii: its pending symmetric step (:func:`_mix` with ``y = x``), then ``(row·ĝ, |row|²)``."""
     if not upd:
@@ -447,7 +447,7 @@ def _pass_diag(row, p, r, bb, hp, g, m, upd):
     return dg, sq
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _pass_pair(x, y, cx, cy, hp, g, m, upd):
     """ω_ik and ω_ki (i < k): their pending symmetric step, each reading the other's old
     value (coefficients ``cx``, ``cy: (3,)``), then ``(x·ĝ, |x|², y·ĝ, |y|², x·y)``."""
@@ -472,7 +472,7 @@ def _pass_pair(x, y, cx, cy, hp, g, m, upd):
     return dx, sx, dy, sy, xy
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _dot_sq(row, g, m):
     """``(row·ĝ, |row|²)`` in one pass."""
     z = g.dtype.type(0)
@@ -484,7 +484,7 @@ def _dot_sq(row, g, m):
     return dg, sq
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _dot(a, b, m):
     z = a.dtype.type(0)
     for j in range(m):
@@ -492,7 +492,7 @@ def _dot(a, b, m):
     return z
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def theta_pass(thc, om, hp, g, n, m, sym, upd, cf, Gc, Gw, Sc, Sw, X):
     """Any n, either law: each row of θ read once, for its pending step (``upd``) and its
     two dot products (``·ĝ``, ``|·|²``); with the symmetric law (25) the ω pairs are read
