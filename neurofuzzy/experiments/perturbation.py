@@ -3,8 +3,10 @@
 The evaluation's ``--perturb REL`` reruns every adaptive entry with θ(0) changed by ``REL``
 (relative, e.g. ``1e-12``: a few units of float64 rounding) and reports how much each metric
 moves (:func:`neurofuzzy.experiments.results.perturbation_row`). A metric that moves by far
-more than ``REL`` is amplifying rounding: its value can differ between CPUs whose vectorised
-sums round differently.
+more than ``REL`` is amplifying rounding: any rounding-level change of the run (another order
+of operations, float32's CPU-dependent sums) can move it as much. (Float64 runs of the numba
+engine give the same bits on every CPU; the perturbation says how far from a knife edge each
+figure is, not how the CPU changes it.)
 
 **The perturbation.** Every entry ``θ_k`` of an element's adapted parameters becomes
 ``θ_k (1 + REL σ_k)`` with signs ``σ_k = ±1`` drawn for that element from its seed
