@@ -57,7 +57,7 @@ INTS = ("kind", "n", "L", "m", "k0", "nsteps", "rec_every", "T_rec", "nsub", "in
         "ctrl_batched", "alpha_live", "adapt", "symmetric", "model_kind", "model_paper", "model_batched",
         "stats", "meas", "delay", "j0", "sat", "umax_batched", "rec_fields", "rec_diag")
 DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap", "rcond", "norm_eps", "tiny",
-        "lam", "kd", "gamma", "zero", "half", "one", "two", "six", "nan")
+        "lam", "kd", "zero", "half", "one", "two", "six", "nan")
 (I_KIND, I_N, I_L, I_M, I_K0, I_NSTEPS, I_REC_EVERY, I_T_REC, I_NSUB, I_INTEGRATOR, I_PLANT_KIND,
  I_PAPER, I_PLANT_BATCHED, I_DIST, I_NORMALIZE, I_TNORM_MIN, I_PROD_SUMS, I_LABELS_BATCHED,
  I_CTRL_BATCHED, I_ALPHA_LIVE, I_ADAPT, I_SYMMETRIC, I_MODEL_KIND, I_MODEL_PAPER, I_MODEL_BATCHED) = range(INTS.index("stats"))
@@ -69,7 +69,7 @@ I_STATS, I_MEAS, I_DELAY, I_J0, I_SAT, I_UMAX_BATCHED, I_REC_FIELDS, I_REC_DIAG 
 #: ``iv[I_REC_FIELDS]`` for every field of ``base.RECORD``.
 ALL_FIELDS = (1 << 7) - 1
 (D_DT, D_CP, D_Q_LIMIT, D_QD_LIMIT, D_D0_SQ, D_RADIUS, D_EPS_STAR, D_CAP, D_RCOND, D_NORM_EPS, D_TINY,
- D_LAM, D_KD, D_GAMMA, D_ZERO, D_HALF, D_ONE, D_TWO, D_SIX, D_NAN) = range(len(DBLS))
+ D_LAM, D_KD, D_ZERO, D_HALF, D_ONE, D_TWO, D_SIX, D_NAN) = range(len(DBLS))
 N_DBLS = len(DBLS)
 
 #: Controller kinds (``iv[I_KIND]``).
