@@ -162,7 +162,7 @@ def perturbation_table(scenario: str, metrics: dict) -> str:
     lines = [f"**{scenario}, θ(0) perturbed by {first['rel']:g} (relative)** — per metric, the largest relative "
              f"change over the seeds, and (in parentheses) the seeds that changed by more than "
              f"{100 * first['unstable_above']:g} %: a figure that moves far more than {first['rel']:g} amplifies "
-             "rounding and may differ between CPUs", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+             "rounding: any rounding-level change of the run moves it as much", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, row in rows.items():
         pr, S = row["perturbation"], row["seeds"]
         cells = [label] + ["<br>".join("—" if m is None or math.isnan(m) else f"{_fmt(m, '.1e')} ({o}/{S})"
