@@ -19,6 +19,8 @@ import sys
 import numpy as np
 import pytest
 
+from tests.test_vector_width import DOT_ASM
+
 PROBE = r"""
 import json, sys
 import numpy as np, torch
@@ -36,18 +38,7 @@ q0 = torch.tensor([[-1.5, -1.2]] * 3, dtype=F64)
 res = nf.simulate(arm, c, nf.PaperTrajectory(dtype=F64), q0, torch.zeros_like(q0), t_end=0.3, engine="numba")
 np.savez(sys.argv[1], q=res.q.contiguous().numpy(), u=res.u.contiguous().numpy(), theta=c.theta.numpy(),
          projecting=res.diagnostics["projecting"].contiguous().numpy())
-
-@numba.njit(fastmath=True)
-def dot(a, b):
-    s = np.float32(0)
-    for i in range(a.shape[0]):
-        s += a[i] * b[i]
-    return s
-
-x = np.ones(1024, np.float32)
-dot(x, x)
-asm = next(iter(dot.inspect_asm().values()))
-print(json.dumps({"wide": "ymm" in asm or "zmm" in asm, "zmm": "zmm" in asm}))
+""" + DOT_ASM + """print(json.dumps({"wide": "ymm" in asm or "zmm" in asm, "zmm": "zmm" in asm}))
 """
 NUMBA_VARS = ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME", "NUMBA_DISABLE_JIT", "NUMBA_OPT")
 

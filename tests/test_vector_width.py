@@ -11,16 +11,8 @@ import pytest
 
 from neurofuzzy.sim.engines.vector_width import features_with_512_bit_vectors
 
-PROBE = """
-import json, sys
-import neurofuzzy
-from neurofuzzy.sim.engines import jit, vector_width
-import numba, numpy as np
-from numba.core import config
-at_import = config.CPU_FEATURES
-{before}
-jit.load("noise")
-
+#: A float32 fast-math dot product compiled in the probe's process; ``asm`` is its machine code.
+DOT_ASM = """
 @numba.njit(fastmath=True)
 def dot(a, b):
     s = np.float32(0)
@@ -30,7 +22,18 @@ def dot(a, b):
 
 x = np.ones(1024, np.float32)
 dot(x, x)
-zmm = "zmm" in next(iter(dot.inspect_asm().values()))
+asm = next(iter(dot.inspect_asm().values()))
+"""
+PROBE = """
+import json, sys
+import neurofuzzy
+from neurofuzzy.sim.engines import jit, vector_width
+import numba, numpy as np
+from numba.core import config
+at_import = config.CPU_FEATURES
+{before}
+jit.load("noise")
+""" + DOT_ASM.replace("{", "{{").replace("}", "}}") + """zmm = "zmm" in asm
 print(json.dumps({{"in_use": vector_width.in_use(), "config": config.CPU_FEATURES, "zmm": zmm,
                   "at_import": at_import}}))
 """
