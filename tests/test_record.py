@@ -54,3 +54,10 @@ def test_a_bad_record_names_what_is_allowed(bad, says):
     with pytest.raises(ConfigError, match="record") as err:
         _run("eager", bad)
     assert says in str(err.value) and ", ".join(RECORDABLE) in str(err.value)
+
+
+def test_the_kernels_field_count_is_the_records():
+    """The numba kernel's bit mask of recordable fields covers exactly ``base.RECORD``."""
+    from neurofuzzy.sim.engines import jit
+
+    assert jit.load("kernels").N_FIELDS == len(RECORD)

@@ -66,8 +66,9 @@ DBLS = ("dt", "cp", "q_limit", "qd_limit", "d0_sq", "radius", "eps_star", "cap",
 #: mask of ``base.RECORD``'s fields (bit j: field j, each in the record's next row) and the law's
 #: diagnostics on.
 I_STATS, I_MEAS, I_DELAY, I_J0, I_SAT, I_UMAX_BATCHED, I_REC_FIELDS, I_REC_DIAG = range(INTS.index("stats"), len(INTS))
-#: ``iv[I_REC_FIELDS]`` for every field of ``base.RECORD``.
-ALL_FIELDS = (1 << 7) - 1
+#: The recordable fields (``base.RECORD``: q, q̇, q_d, q̇_d, u, e, ė), and ``iv[I_REC_FIELDS]`` for all of them.
+N_FIELDS = 7
+ALL_FIELDS = (1 << N_FIELDS) - 1
 (D_DT, D_CP, D_Q_LIMIT, D_QD_LIMIT, D_D0_SQ, D_RADIUS, D_EPS_STAR, D_CAP, D_RCOND, D_NORM_EPS, D_TINY,
  D_LAM, D_KD, D_ZERO, D_HALF, D_ONE, D_TWO, D_SIX, D_NAN) = range(len(DBLS))
 N_DBLS = len(DBLS)
@@ -1081,7 +1082,7 @@ def _record(rec, b, at, n, q, qd, rf, u, fields):
     """Sample ``at`` of robot ``b`` into the robot-major record ``(B, F, T, n)``: the fields of
     ``base.RECORD`` whose bit is set in ``fields``, in that order (``F`` of them)."""
     o = 0
-    for j in range(7):
+    for j in range(N_FIELDS):
         if (fields >> j) & 1:
             for i in range(n):
                 rec[b, o, at, i] = _field(j, i, q, qd, rf, u)
