@@ -1287,8 +1287,12 @@ def _make_segment(n, L, exact):
     """The drivers of one (joints, labels, exact): :func:`robot_segment` (float32) or
     :func:`robot_segment_exact` (float64, ``exact``) is compiled with ``n, L`` as constants, so
     the loops over joints and labels unroll. Their arguments after ``iv, dv`` are
-    :func:`robot_segment`'s groups ``state, tables, plantc, ctl, stats, loop``."""
-    segment = robot_segment_exact if exact else robot_segment
+    :func:`robot_segment`'s groups ``state, tables, plantc, ctl, stats, loop``.
+
+    The drivers close over ``n, L, exact`` only (numbers): numba keys a closure's disk cache by
+    the closed-over values, and a closed-over compiled function pickles differently in every
+    process, so that every new process would compile the drivers again. ``exact`` is a constant
+    of each driver: numba compiles only the branch it selects."""
 
     @njit(parallel=True, **_DRIVER)
     def run_parallel(b0, b1, iv, dv, state, tables, plantc, ctl, stats, loop):
@@ -1296,14 +1300,20 @@ def _make_segment(n, L, exact):
         nw = work_len(n, iv[I_M], L, iv[I_KIND], iv[I_ALPHA_LIVE])
         for b in prange(b0, b1):
             work = (np.empty(nw, state[0].dtype), np.empty(n, np.int64))
-            segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            if exact:
+                robot_segment_exact(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            else:
+                robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
 
     @njit(**_DRIVER)
     def run_serial(b0, b1, iv, dv, state, tables, plantc, ctl, stats, loop):
         """:func:`robot_segment` for robots ``b0 .. b1 − 1`` on the calling thread."""
         work = (np.empty(work_len(n, iv[I_M], L, iv[I_KIND], iv[I_ALPHA_LIVE]), state[0].dtype), np.empty(n, np.int64))
         for b in range(b0, b1):
-            segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            if exact:
+                robot_segment_exact(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            else:
+                robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
 
     @njit(**_DRIVER)
     def run_packed(dv, tab, q_in, qd_in, q_ref, qd_ref, qdd_ref):
@@ -1328,7 +1338,10 @@ def _make_segment(n, L, exact):
             return bad
         iv = view1(tab, S_IV, tab)
         for b in range(B):
-            segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            if exact:
+                robot_segment_exact(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
+            else:
+                robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work)
             if reason[b] == DIV_NONFINITE_TORQUE:  # a singular gain: u = NaN, as on_singular="nan"
                 for i in range(n):
                     rec[b, 4, 0, i] = dv[D_NAN]

@@ -1,0 +1,49 @@
+"""A new process loads the numba engine's compiled code from numba's disk cache instead of
+compiling it again: every kernel of a run, the drivers that numba makes per (joints, labels,
+dtype) included, is found in the cache by the second process that runs the same variant.
+
+numba keys a function's cache entry by its code and, for a closure, by the values it closes
+over; the drivers close over numbers only, so that key is the same in every process."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.waiting import HANG_GUARD_S
+
+PROBE = r"""
+import json
+import numpy as np, torch
+import neurofuzzy as nf
+from neurofuzzy.sim.engines import kernels
+
+F64 = torch.float64
+c = nf.AdaptiveFuzzyController(2, batch_shape=(2,), dtype=F64, validate=False)
+q0 = torch.tensor([[-1.5, -1.2]] * 2, dtype=F64)
+nf.simulate(nf.TwoLinkArm(dtype=F64), c, nf.PaperTrajectory(dtype=F64), q0, torch.zeros_like(q0), t_end=0.01,
+            engine="numba")
+run_parallel, run_serial, run_packed = kernels.segment_kernels(2, 4, np.float64)
+used = [d for d in (run_parallel, run_serial) if d.signatures]
+print(json.dumps({"used": len(used), "misses": sum(sum(d.stats.cache_misses.values()) for d in used),
+                  "hits": sum(sum(d.stats.cache_hits.values()) for d in used)}))
+"""
+
+
+def _run() -> dict:
+    proc = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
+                          timeout=HANG_GUARD_S)  # the timeout guards a hang only
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_a_second_process_loads_the_compiled_drivers_from_the_disk_cache():
+    """After one process has run a variant (compiling it, or loading it if the suite already had),
+    the next process runs the same variant without compiling any of its drivers."""
+    first = _run()
+    assert first["used"] >= 1
+    second = _run()
+    assert second["used"] == first["used"]
+    assert second["misses"] == 0, second
+    assert second["hits"] >= 1, second
