@@ -11,6 +11,12 @@ rows held at once; it is an estimate, meant to refuse what cannot fit (a typo su
 ``batch=100000000``), not to budget a run to the last megabyte. Where the available memory
 cannot be read, nothing is refused.
 
+The estimate is made on the CPU whatever the run's device (its one-element controller is
+small, and a tensor's bytes do not depend on where it lives), so checking a CUDA run allocates
+nothing on the device; only :func:`device_free_bytes` asks the device. That CUDA branch is
+tested with a stub of ``torch.cuda.mem_get_info`` and ``torch.cuda.is_available``
+(``tests/test_sizes_cuda.py``), not on a GPU.
+
 Shape symbols: ``B`` elements, ``n`` joints, ``S`` least-squares samples, ``m`` rules.
 """
 from __future__ import annotations
@@ -24,7 +30,7 @@ from ..errors import ConfigError
 from ..experiments import scenarios as ex
 from ..experiments.config import ExperimentConfig
 
-__all__ = ["available_bytes", "check_fits", "run_bytes", "check_run", "check_tune", "human"]
+__all__ = ["available_bytes", "device_free_bytes", "check_fits", "run_bytes", "check_run", "check_tune", "human"]
 
 #: Per element and control step the simulation keeps this many n-vectors of state and scratch.
 STATE_VECTORS = 64
@@ -35,11 +41,17 @@ RECORD_FIELDS = 7
 SAMPLE_COPIES = 4
 
 
+def device_free_bytes(device: torch.device) -> int:
+    """Free memory of the CUDA ``device`` now (the first of ``torch.cuda.mem_get_info``'s ``(free, total)``)."""
+    free, _total = torch.cuda.mem_get_info(device)
+    return int(free)
+
+
 def available_bytes(device: torch.device | None = None) -> int | None:
-    """Memory a new allocation can get now: on a CUDA ``device`` its free memory; else ``MemAvailable``
-    (Linux), else free physical pages, else None."""
+    """Memory a new allocation can get now: on a CUDA ``device`` its free memory (:func:`device_free_bytes`);
+    else ``MemAvailable`` (Linux), else free physical pages, else None."""
     if device is not None and device.type == "cuda":
-        return int(torch.cuda.mem_get_info(device)[0])
+        return device_free_bytes(device)
     try:
         with open("/proc/meminfo") as f:
             for line in f:
@@ -66,9 +78,10 @@ def check_fits(need: int, what: str, device: torch.device | None = None) -> None
     """Raise ``ConfigError`` when ``need`` bytes exceed :func:`available_bytes` (``what`` names the sizes)."""
     have = available_bytes(device)
     if have is not None and need > have:
-        where = f" on {device}" if device is not None and device.type == "cuda" else ""
+        cuda = device is not None and device.type == "cuda"
+        where, instead = (f" on {device}", " or run on the CPU (device=cpu)") if cuda else ("", "")
         raise ConfigError(f"{what} needs about {human(need)} of memory{where}, but {human(have)} is available: "
-                          f"choose smaller sizes")
+                          f"choose smaller sizes{instead}")
 
 
 def _tensor_bytes(module: torch.nn.Module) -> int:
@@ -76,9 +89,9 @@ def _tensor_bytes(module: torch.nn.Module) -> int:
 
 
 def _small(cfg: ExperimentConfig) -> ExperimentConfig:
-    """``cfg`` with one element per variant and few least-squares samples (cheap to build)."""
+    """``cfg`` with one element per variant and few least-squares samples, on the CPU (cheap to build)."""
     data = cfg.to_dict()
-    data.update(batch=1, trajectory_samples=min(cfg.trajectory_samples, 32), region_samples=min(cfg.region_samples, 64))
+    data.update(device="cpu", batch=1, trajectory_samples=min(cfg.trajectory_samples, 32), region_samples=min(cfg.region_samples, 64))
     return ExperimentConfig.from_dict(data)
 
 
