@@ -11,12 +11,33 @@ it, and only when a :class:`RayBackend` is made. Where to run is a spec string (
 If Ray is already initialised in this process (a notebook, a test session), that session
 is used as it is and left running.
 
-Joining a cluster is bounded: before ``ray.init`` the address is probed (:func:`probe`: a TCP
-connection and a gRPC greeting, the protocol of Ray's GCS and client servers), and an address
-where nothing answers within ``connect_timeout`` (:data:`CONNECT_TIMEOUT_S`, 10 s) is one
-``ConfigError`` line instead of a wait without end. The probe leaves signals alone, so SIGTERM
-or Ctrl-C end the process while it waits. Every node must have the same ``neurofuzzy`` and torch
-installed; the numba kernels are compiled (and cached) on each node on first use.
+Joining a cluster is bounded, in two steps, each one ``ConfigError`` line when its time is up:
+
+1. the address is probed (:func:`probe`: a TCP connection and a gRPC greeting, the protocol of
+   Ray's GCS and client servers); nothing answering within ``connect_timeout``
+   (:data:`CONNECT_TIMEOUT_S`, 10 s) is refused at once;
+2. ``ray.init`` itself, with a first read of the cluster's resources, runs in a watched thread
+   (:func:`join`) and is given up after ``join_timeout`` (:data:`JOIN_TIMEOUT_S`, 60 s): an address that greets like gRPC but is not a
+   working Ray cluster, or a GCS that stops answering mid-join, otherwise keeps ``ray.init``
+   retrying without end (its GCS client reconnects every few seconds, and the Ray Client of
+   ``ray://`` waits in silence).
+
+Why a watched thread and not Ray's own settings: Ray's GCS timeouts
+(``gcs_rpc_server_reconnect_timeout_s``, ``gcs_server_request_timeout_seconds``, as ``RAY_…``
+environment variables or ``_system_config``) bound single requests or reconnects of Ray's C++
+clients, not the whole of ``ray.init``, whose Python side loops over them (node lookup, cluster
+id); ``ray.init`` refuses ``_system_config`` when it joins a cluster (it is for one being
+started); the Ray Client path of ``ray://`` has other settings again; and where a reconnect limit is reached the
+C++ client ends the process with a crash report, not an exception. A deadline on the call as a
+whole covers every path and every Ray version. A ``ray.init`` that is given up keeps running in
+its (daemon) thread until the process exits, which the command lines do at once (exit 2); in a
+long-lived process, Ray cannot be joined again after that.
+
+Neither step touches signals (``ray.init`` in a thread other than the main one leaves SIGTERM
+alone too), so SIGTERM ends the process while it waits, killed by the signal itself (status
+143 in a shell, as for a SIGTERM at the end of a chunk), and Ctrl-C is the usual ``interrupted``
+line and 130. Every node must have the same ``neurofuzzy`` and torch installed; the numba
+kernels are compiled (and cached) on each node on first use.
 
 Each task needs one CPU (Ray runs its workers with one torch thread), so ``workers`` is the
 cluster's CPU count and :class:`~neurofuzzy.sim.sweep.Sweep` makes that many shards per job by
@@ -33,13 +54,15 @@ import contextlib
 import logging
 import os
 import socket
+import threading
 import time
 from typing import Callable, Sequence
 
 from ..errors import ConfigError
 from .sweep import Sweep, TaskFailed
 
-__all__ = ["RayBackend", "INSTALL", "parse_spec", "open_sweep", "sweep_for", "probe", "CONNECT_TIMEOUT_S"]
+__all__ = ["RayBackend", "INSTALL", "parse_spec", "open_sweep", "sweep_for", "probe", "join", "CONNECT_TIMEOUT_S",
+           "JOIN_TIMEOUT_S"]
 
 #: What to install for ``--ray``.
 INSTALL = 'pip install -e ".[distributed]"  (or: pip install "ray>=2.9")'
@@ -56,6 +79,8 @@ def _ray():
 
 #: Seconds an address may take to answer the connection probe (:func:`probe`).
 CONNECT_TIMEOUT_S = 10.0
+#: Seconds ``ray.init`` may take to join a cluster whose address answered the probe (:func:`join`).
+JOIN_TIMEOUT_S = 60.0
 #: The HTTP/2 connection preface and an empty SETTINGS frame: a gRPC server answers with its SETTINGS.
 _GRPC_HELLO = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
 
@@ -87,6 +112,51 @@ def probe(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
         raise ConfigError(f"--ray {address}: no Ray cluster answers at {where[0]}:{where[1]} within {timeout:g} s "
                           f"({why}); start one there (ray start --head) or give another address, or --ray local[:N]"
                           ) from None
+
+
+class _NoThreadWarning(logging.Filter):
+    """Drops Ray's warning that a ``ray.init`` outside the main thread sets no SIGTERM handler (:func:`join`
+    wants exactly that)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "SIGTERM handler is not set" not in record.getMessage()
+
+
+def join(ray, address: str, timeout: float | None = None, **kw) -> dict:
+    """``ray.init(address=address, **kw)`` and a first read of the cluster (its resources, returned), given
+    up with a ``ConfigError`` after ``timeout`` s (default :data:`JOIN_TIMEOUT_S`); an error of either is
+    raised as it is.
+
+    The call runs in a daemon thread that the caller's thread waits on (see the module docstring for
+    why): SIGTERM (its default action, left as it was) and Ctrl-C (``KeyboardInterrupt`` in the waiting
+    thread) both end that wait.
+    """
+    timeout = JOIN_TIMEOUT_S if timeout is None else float(timeout)
+    outcome: list = []
+
+    def init() -> None:
+        try:
+            ray.init(address=address, **kw)
+            outcome.append(ray.cluster_resources())
+        except BaseException as err:  # handed to the waiting thread
+            outcome.append(err)
+
+    quiet = _NoThreadWarning()
+    worker_log = logging.getLogger("ray._private.worker")
+    worker_log.addFilter(quiet)
+    try:
+        thread = threading.Thread(target=init, name=f"ray.init {address}", daemon=True)
+        thread.start()
+        thread.join(timeout)
+    finally:
+        worker_log.removeFilter(quiet)
+    if thread.is_alive():
+        raise ConfigError(f"--ray {address}: the address answers, but ray.init did not join a Ray cluster there "
+                          f"within {timeout:g} s; give the port of a running Ray head (its GCS port, or its client "
+                          f"server port for ray://), or --ray local[:N]")
+    if isinstance(outcome[0], BaseException):
+        raise outcome[0]
+    return outcome[0]
 
 
 def parse_spec(spec: str) -> tuple[str | None, int | None]:
@@ -148,6 +218,8 @@ class RayBackend:
         max_retries: Ray retries of a task whose worker died.
         interval: seconds between progress reports of a task (and polls of the driver).
         connect_timeout: seconds an address may take to answer (:func:`probe`) before joining it.
+        join_timeout: seconds ``ray.init`` may take to join that address (:func:`join`; default
+            :data:`JOIN_TIMEOUT_S`, read when the backend is made).
 
     Use it as a context manager (or call :meth:`close`): a Ray it started is shut down.
     """
@@ -155,26 +227,30 @@ class RayBackend:
     remote = True
 
     def __init__(self, spec: str = "local", *, max_retries: int = 3, interval: float = 0.5,
-                 connect_timeout: float = CONNECT_TIMEOUT_S):
+                 connect_timeout: float = CONNECT_TIMEOUT_S, join_timeout: float | None = None):
         address, num_cpus = parse_spec(spec)
         ray = _ray()
         self.owner = not ray.is_initialized()
         if self.owner and address is not None:
             probe(address, connect_timeout)
+        resources = None
         if self.owner:
             kw = dict(include_dashboard=False, logging_level=logging.WARNING)
             try:
                 if address is None:  # "local" starts a new Ray here even where RAY_ADDRESS is set
                     ray.init(address="local", num_cpus=num_cpus or os.cpu_count(), **kw)
                 else:
-                    ray.init(address=address, **kw)
+                    resources = join(ray, address, join_timeout, **kw)
+            except ConfigError:
+                raise
             except (ConnectionError, RuntimeError, ValueError) as err:
                 raise ConfigError(f"--ray {spec}: could not start or join Ray: {' '.join(str(err).split())}") from None
         self.ray = ray
         self.spec = spec
         self.max_retries = int(max_retries)
         self.interval = float(interval)
-        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        resources = ray.cluster_resources() if resources is None else resources
+        self.workers = max(1, int(resources.get("CPU", 1)))
         self._task = ray.remote(_task).options(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)
 
     def run(self, fn: Callable, tasks: Sequence, report: Callable[[int, int], None] | None = None) -> list:
