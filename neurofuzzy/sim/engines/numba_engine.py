@@ -76,7 +76,6 @@ recorded samples, ``S`` control periods in a segment.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import math
 
 import numba
@@ -99,7 +98,7 @@ __all__ = ["NumbaEngine", "KernelCall", "DIAGNOSTICS", "controller_unsupported_r
 
 #: Control periods per kernel call: at most SEGMENT, and about SEGMENT_ROBOT_STEPS robot-steps
 #: (a second or two here), since Ctrl-C and progress are seen only between calls.
-SEGMENT = 1000
+SEGMENT = 4096
 SEGMENT_ROBOT_STEPS = 4_000_000
 MIN_ROBOTS_PER_THREAD = 32  # below this a second thread costs more than it brings
 DIAGNOSTICS = ("in_dead_zone", "projecting", "s_norm", "theta_norm")  # the adaptive law's, (T, B)
@@ -556,17 +555,12 @@ class NumbaEngine(Engine):
             if fire_due(p.pending, t_py, cp, p.robot):
                 for _, call in calls:
                     call.set_robot(p.robot)
-            # Start times of this segment's steps: up to seg_len, none at or past a due event. The
-            # times accumulate cp one step at a time, as the other engines do.
-            seg = list(itertools.accumulate(itertools.repeat(cp, min(seg_len, p.n_steps - k)), initial=t_py))
-            if p.pending:  # stop before the first later step an event is due at (it starts the next segment)
-                seg = seg[:next((i for i in range(1, len(seg)) if p.pending[0][0] <= seg[i] + cp / 2),
-                                len(seg) - 1) + 1]
-            t_py = seg.pop()
-            times.extend(seg[(-k) % p.record_every::p.record_every])  # steps with (k + i) % record_every == 0
+            seg = segment_times(t_py, cp, min(seg_len, p.n_steps - k), p.pending[0][0] if p.pending else None)
+            t_py, seg = float(seg[-1]), seg[:-1]
+            times.append(seg[(-k) % p.record_every::p.record_every])  # steps with (k + i) % record_every == 0
             ref, sint = self._tables(p, seg, calls[0][1].stages)
             if stats is not None:
-                pidx = (period_index(torch.tensor(seg, dtype=torch.float64), p.stats_period) - stats.first).numpy()
+                pidx = (period_index(torch.from_numpy(seg), p.stats_period) - stats.first).numpy()
             for (s, call), nt in zip(calls, threads):
                 iv, dv = call.iv_dv(k0=k, nsteps=len(seg), rec_every=p.record_every, T_rec=T, **loop_ints)
                 state = tuple(x[s] for x in views[0])
@@ -593,16 +587,18 @@ class NumbaEngine(Engine):
                 dead_zone=sc[:, K.SC_DEAD_ZONE], e_sq=sf[:, K.SF_E_SQ], e_max=sf[:, K.SF_E_MAX], u_sq=sf[:, K.SF_U_SQ],
                 u_peak=sf[:, K.SF_U_PEAK], theta_max=sf[:, K.SF_THETA], saturated=si[:, K.SI_SATURATED],
                 projecting=si[:, K.SI_PROJECTING], rescaled=si[:, K.SI_RESCALED])
+        times = torch.from_numpy(np.concatenate(times or [np.zeros(0)])).reshape(T)
         return finish(p, fields, times, q, qd, frozen, reason, step_of, t_py, diagnostics, stats,
                       line if m is not None else None)
 
     @staticmethod
-    def _tables(p: Problem, times: list[float], stages: int) -> tuple[np.ndarray, np.ndarray]:
+    def _tables(p: Problem, times: np.ndarray, stages: int) -> tuple[np.ndarray, np.ndarray]:
         """Reference ``(S, 3, n)`` and the sines of the plant's stage times ``(S, n_sub, stages)``
-        (torch on one thread: see :func:`one_torch_thread`)."""
+        from the steps' start times ``times (S,)`` float64 (torch on one thread: see
+        :func:`one_torch_thread`)."""
         dtype, S, n = p.dtype, len(times), p.n
         with one_torch_thread():
-            t = torch.tensor(times, dtype=torch.float64)
+            t = torch.from_numpy(times)
             if isinstance(p.trajectory, (SinusoidTrajectory, QuinticTrajectory)):  # documented to take a vector of times
                 ref = torch.stack([x.to(dtype).expand(S, n) for x in p.trajectory(t.to(dtype))], 1)
             else:  # any other callable is called per step with a 0-dim time, as the torch engines do
@@ -614,6 +610,22 @@ class NumbaEngine(Engine):
             st = [tj] if stages == 1 else [tj, tj + h, tj + p.dt]
             sint = torch.sin(torch.stack(st, -1)).contiguous()
         return ref.numpy(), sint.numpy()
+
+
+def segment_times(t0: float, cp: float, steps: int, due: float | None) -> np.ndarray:
+    """The start times of a segment's control steps, then the next segment's start: ``(S + 1,)``
+    float64, from ``t0`` adding ``cp`` one step at a time (``np.add.accumulate`` adds in order, as
+    the other engines' Python loop does: the same bits). At most ``steps`` steps, and none at or
+    past an event due at time ``due`` (``None``: none pending): the first later step it is due at
+    (``due ≤ t + cp / 2``, as :func:`~.base.fire_due`) starts the next segment."""
+    inc = np.full(steps + 1, cp, dtype=np.float64)
+    inc[0] = t0
+    seg = np.add.accumulate(inc)
+    if due is not None:
+        hits = np.flatnonzero(due <= seg[1:] + cp / 2)
+        if hits.size:
+            seg = seg[:hits[0] + 2]
+    return seg
 
 
 def written_by_kernel(c) -> list[torch.Tensor]:
