@@ -11,10 +11,12 @@ steps, and splits each engine call into
 - the set-up: a one-step ``simulate`` call (problem checks, the kernel arguments, the result),
 
 as ns per robot-step (the set-up in µs per call). Each run resumes where the last one stopped.
+``--control-step`` splits a ``ControlStep`` call instead (:func:`control_step_split`).
 
 Usage::
 
     python benchmarks/overhead_split.py --batches 1 16 256 --robot-steps 320000 --rounds 5
+    python benchmarks/overhead_split.py --control-step
 """
 from __future__ import annotations
 
@@ -95,15 +97,49 @@ def split(B: int, steps: int, rounds: int, clock: Clock) -> dict:
     return best
 
 
+def control_step_split(calls: int) -> dict:
+    """Median µs of a ``ControlStep`` call (B = 1, float32, the paper controller) and of its parts
+    timed alone: the compiled kernel with its arguments ready, the check of the controller's
+    version counters, the copy of the torque out and the version bump of the adapted tensors."""
+    from neurofuzzy.sim.control_step import ControlStep
+
+    _, ctrl, _, _, _ = throughput.build(1, 2, torch.float32, "cpu")
+    step = ControlStep(ctrl)
+    q, r = torch.full((1, 2), 0.3), torch.zeros(2)  # off the reference: the law runs
+    args = (q, q.clone(), r, r.clone(), r.clone())
+    step(*args)  # compiles (or loads) the kernel
+    ptrs = [x.data_ptr() for x in args]
+    parts = {"whole call": lambda: step(*args), "kernel": lambda: step._kernel(*step._args, *ptrs),
+             "version check": step._signature, "torque copy": lambda: torch.from_numpy(step._u.copy()),
+             "version bump": lambda: torch.autograd.graph.increment_version(step._written)}
+    times = {k: [] for k in parts}
+    for _ in range(calls):  # the parts alternate call by call
+        for k, f in parts.items():
+            t = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t)
+    return {k: 1e6 * sorted(v)[len(v) // 2] for k, v in times.items()}
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--batches", nargs="+", type=int, default=[1, 16, 256])
     p.add_argument("--robot-steps", type=int, default=320000,
                    help="robot-steps per timed run (control steps: this over B, at least 100; default 320000)")
     p.add_argument("--rounds", type=int, default=5)
+    p.add_argument("--control-step", action="store_true",
+                   help="instead: the median µs of a ControlStep call and of its parts (20000 calls)")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     torch.set_grad_enabled(False)
+    if args.control_step:
+        print(f"CPU: {throughput.cpu_model()}; one thread; float32; B = 1; load average before "
+              f"{os.getloadavg()[0]:.2f}  ")
+        split_us = control_step_split(20000)
+        print(f"load average after {os.getloadavg()[0]:.2f}\n\n| part | median µs |\n|---|---:|")
+        for k, v in split_us.items():
+            print(f"| {k} | {v:.2f} |")
+        return
     clock = Clock()
     clock.wrap(numba_engine.KernelCall, "run")
     clock.wrap(numba_engine.NumbaEngine, "_tables")
