@@ -123,10 +123,10 @@ def control_step_split(calls: int) -> dict:
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--batches", nargs="+", type=int, default=[1, 16, 256])
-    p.add_argument("--robot-steps", type=int, default=320000,
+    p.add_argument("--batches", nargs="+", type=throughput._positive_int, default=[1, 16, 256])
+    p.add_argument("--robot-steps", type=throughput._positive_int, default=320000,
                    help="robot-steps per timed run (control steps: this over B, at least 100; default 320000)")
-    p.add_argument("--rounds", type=int, default=5)
+    p.add_argument("--rounds", type=throughput._positive_int, default=5)
     p.add_argument("--control-step", action="store_true",
                    help="instead: the median µs of a ControlStep call and of its parts (20000 calls)")
     args = p.parse_args(argv)
