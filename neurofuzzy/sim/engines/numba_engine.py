@@ -97,7 +97,10 @@ K = LazyModule("kernels")  # the numba kernels, loaded when a run first needs th
 __all__ = ["NumbaEngine", "KernelCall", "DIAGNOSTICS", "controller_unsupported_reason"]
 
 #: Control periods per kernel call: at most SEGMENT, and about SEGMENT_ROBOT_STEPS robot-steps
-#: (a second or two here), since Ctrl-C and progress are seen only between calls.
+#: (a second or two here), since Ctrl-C and progress are seen only between calls. Each segment
+#: costs a fixed share of Python and torch work (the trajectory's evaluation, the kernel's
+#: argument unboxing) that long segments spread over more steps at small B
+#: (``benchmarks/overhead_split.py`` shows the split); results do not depend on the length.
 SEGMENT = 4096
 SEGMENT_ROBOT_STEPS = 4_000_000
 MIN_ROBOTS_PER_THREAD = 32  # below this a second thread costs more than it brings
