@@ -721,8 +721,9 @@ def _law_commit(n, m, sym, alpha_live, keep, smin, al, ft, wk, wm, cf):
 def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, ff, active, diag, wk, wm, cf):
     """One discrete step of the law (21)–(25) with the discrete projection rescale, in closed
     form over the dot products (``θ̇_i = R_i⁻¹ w s_i − coef_i θ_i`` is rank-one in the rules).
-    When ``active`` and the stepped θ is finite, α is updated in place and the step of θ_c and
-    ω is left in ``cf`` for the next pass over θ (:func:`theta_pass`); returns whether it was.
+    When ``active``, outside the dead-zone and the stepped θ is finite, α is updated in place and
+    the step of θ_c and ω is left in ``cf`` for the next pass over θ (:func:`theta_pass`); returns
+    whether it was.
     ``diag``: in_dead_zone, projecting, |s|, max_i |θ_i|; ``wk: (WORK_ROWS, n)``,
     ``wm: (5, n, 2 + n)`` work rows (``wk[W_D_M]``, ``wk[W_SCALE]`` and ``wk[W_THETA]`` hold
     each joint's ``d_M``, rescale factor and ``|θ_i|`` afterwards)."""
@@ -731,6 +732,10 @@ def adaptive_law(n, m, iv, dv, P1, ri, al, u, ft, e, Gc, Gw, Sc, Sw, X, Aa, gg, 
     ss, inside = _law_theta_c(n, iv, dv, P1, ri, u, e, Gc, Gw, Sc, Sw, Aa, gg, ff, wk, wm)
     _law_omega(n, sym, dv, Gw, Sw, X, gg, wk, wm)
     keep, smin = _law_rescale(n, dv, active, wk)
+    # Inside the dead-zone the step is the identity (θ̇ = 0: a = 1, b = 0, no projection, a
+    # rescale of 1): it is not applied, so the next pass over θ only reads. (Applied, it would
+    # write every entry back unchanged, but for an ω entry of −0.0, which it turned into +0.0.)
+    keep = keep and not inside
     _law_commit(n, m, sym, iv[I_ALPHA_LIVE], keep, smin, al, ft, wk, wm, cf)
     tmax = zero
     proj = False
