@@ -17,7 +17,8 @@ from neurofuzzy import TSKRegressor  # noqa: E402
 EXPECTED = {"check_supervised_y_2d": "predictions agree to ~1e-14 absolute, not bit for bit, near 0"}
 
 
-@parametrize_with_checks([TSKRegressor(epochs=15, n_rules=5)], expected_failed_checks=lambda e: EXPECTED)
+@parametrize_with_checks([TSKRegressor(epochs=15, n_rules=5), TSKRegressor(epochs=15, n_rules=5, n_models=2)],
+                         expected_failed_checks=lambda e: EXPECTED)
 def test_sklearn_estimator_checks(estimator, check):
     check(estimator)
 
@@ -103,3 +104,54 @@ def test_random_state_takes_what_scikit_learn_takes():
     assert TSKRegressor(random_state=None, **kw).fit(X, y).predict(X).shape == (60,)
     with pytest.raises(neurofuzzy.ConfigError, match="random_state must be"):
         TSKRegressor(random_state="seven", **kw).fit(X, y)
+
+
+@pytest.mark.parametrize("kw", [{}, {"method": "adam", "lr": 0.05}, {"premise": "jang", "ridge": 1e-6}])
+def test_each_model_of_a_batch_equals_the_model_fitted_alone(kw):
+    """n_models=B fits B seeds in one batched model; model k (its predictions, its parameters, its
+    one-model estimator) equals TSKRegressor(random_state=seed + k) fitted alone, to 1e-10 in float64,
+    for hybrid learning with either premise step and for full-batch Adam."""
+    X, y = make_friedman1(150, n_features=6, noise=0.5, random_state=5)
+    est = TSKRegressor(n_rules=4, epochs=12, random_state=11, n_models=3, **kw).fit(X, y)
+    assert est.seeds_ == [11, 12, 13] and est.model_.batch_shape == (3,)
+    every = est.predict_all(X)
+    assert every.shape == (3, 150)
+    for k in range(3):
+        alone = TSKRegressor(n_rules=4, epochs=12, random_state=11 + k, **kw).fit(X, y)
+        np.testing.assert_allclose(every[k], alone.predict(X), rtol=0, atol=1e-10)
+        sub = est.sub_estimator(k)
+        assert sub.n_models == 1 and sub.random_state == 11 + k and sub.model_.batch_shape == ()
+        for (name, a), b in zip(sub.model_.state_dict().items(), alone.model_.state_dict().values()):
+            np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=0, atol=1e-10, err_msg=name)
+        np.testing.assert_allclose(sub.predict(X), alone.predict(X), rtol=0, atol=1e-10)
+    assert not np.allclose(every[0], every[1])  # the seeds differ
+
+
+def test_a_batch_predicts_the_mean_of_its_models_and_keeps_the_output_shape():
+    """predict (and so score) is the mean of predict_all over the models; 2-D targets keep their outputs
+    axis; partial_fit starts a batch of the same seeds."""
+    X, y = make_friedman1(120, n_features=5, random_state=6)
+    est = TSKRegressor(n_rules=3, epochs=5, n_models=4).fit(X, y)
+    np.testing.assert_allclose(est.predict(X), est.predict_all(X).mean(0), rtol=0, atol=1e-12)
+    assert est.fit(X, np.c_[y, -y]).predict_all(X).shape == (4, 120, 2)
+    assert est.predict(X).shape == (120, 2)
+    online = TSKRegressor(n_rules=3, n_models=2, random_state=3).partial_fit(X, y)
+    assert online.seeds_ == [3, 4] and online.predict_all(X).shape == (2, 120)
+
+
+@pytest.mark.parametrize("kw, what", [({"n_models": 0}, "n_models must be a positive integer"),
+                                      ({"n_models": 2.0}, "n_models must be a positive integer"),
+                                      ({"n_models": 2, "n_iter_no_change": 3}, "early stopping"),
+                                      ({"n_models": 2, "method": "adam", "batch_size": 8}, "mini-batches")])
+def test_batch_settings_that_cannot_hold_are_refused_with_the_reason(kw, what):
+    X, y = make_friedman1(40, n_features=5, random_state=0)
+    with pytest.raises(neurofuzzy.ConfigError, match=what):
+        TSKRegressor(n_rules=3, epochs=2, **kw).fit(X, y)
+
+
+def test_sub_estimator_refuses_an_index_outside_the_batch():
+    X, y = make_friedman1(40, n_features=5, random_state=0)
+    est = TSKRegressor(n_rules=3, epochs=2, n_models=2).fit(X, y)
+    assert est.sub_estimator(-1).random_state == 1
+    with pytest.raises(neurofuzzy.ConfigError, match="range"):
+        est.sub_estimator(2)

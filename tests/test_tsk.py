@@ -3,6 +3,7 @@ import pytest
 import torch
 from torch.autograd import gradcheck
 
+from neurofuzzy.errors import ConfigError
 from neurofuzzy.fuzzy import functional as Fn
 from neurofuzzy.fuzzy.membership import Gaussian, GeneralizedBell, Triangular
 from neurofuzzy.fuzzy.tsk import (Antecedent, ClusterRules, Consequent, GridRules, RuleBaseTooLargeError, RuleList,
@@ -329,3 +330,31 @@ def test_bad_configuration_errors():
         RuleList([[0.5, 1.0]])
     with pytest.raises(ValueError, match="order must be"):
         Consequent(2, 1, 3, order=2)
+
+
+def test_stacked_models_compute_each_model_and_unstack_to_copies_of_them():
+    """stack_models puts unbatched models into one batch whose model k outputs model k's values
+    exactly; unstack_model(k) gives back model k's state bitwise; mismatched structures or
+    scaling are refused."""
+    from neurofuzzy.fuzzy.tsk import stack_models, unstack_model
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(80, 3, generator=g, dtype=torch.float64)
+    y = x.sum(1)
+    models = [tsk_from_data(x, y, rules="cluster", num_rules=4, seed=s) for s in range(3)]
+    batch = stack_models(models)
+    assert batch.batch_shape == (3,) and batch.config.batch_shape == (3,)
+    with torch.no_grad():
+        out = batch(x)
+        for k, m in enumerate(models):
+            assert torch.equal(out[:, k], m(x))
+    for k, m in enumerate(models):
+        one = unstack_model(batch, k)
+        assert one.batch_shape == () and all(torch.equal(a, b) for a, b in
+                                             zip(one.state_dict().values(), m.state_dict().values()))
+    with pytest.raises(ConfigError, match="structure differs"):
+        stack_models([models[0], tsk_from_data(x, y, rules="cluster", num_rules=5)])
+    with pytest.raises(ConfigError, match="cannot be shared"):
+        stack_models([models[0], tsk_from_data(x[:40], y[:40], rules="cluster", num_rules=4)])
+    with pytest.raises(ConfigError, match="range"):
+        unstack_model(batch, 3)

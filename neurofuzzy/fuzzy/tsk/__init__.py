@@ -6,7 +6,7 @@
   (:mod:`.init`, :mod:`.clustering`), training (:mod:`.training`), guards
   (:mod:`.guards`), interpretability (:mod:`.interpret`), save/load (:mod:`.io`), MATLAB
   ``.fis`` files (:mod:`.fis`), the GCV penalty (:mod:`.ridge`), online least squares
-  (:mod:`.online`);
+  (:mod:`.online`), single models stacked into one batch and taken out (:mod:`.batching`);
 - the scikit-learn estimators ``TSKRegressor`` (:mod:`.estimator`) and ``TSKClassifier``
   (:mod:`.classifier`), which need scikit-learn, loaded on first access.
 
@@ -14,6 +14,7 @@ Shape symbols: ``N`` samples, ``d`` inputs, ``L`` labels, ``R`` rules, ``o`` out
 ``B`` independent models (``batch_shape``).
 """
 from .antecedent import Antecedent, Firing
+from .batching import stack_models, unstack_model
 from .clustering import fuzzy_cmeans, kmeans
 from .consequents import Consequent
 from .fis import load_fis, save_fis
@@ -43,7 +44,8 @@ __all__ = [
     "RuleBaseTooLargeError", "RuleList", "TSK", "TSKClassifier", "TSKConfig", "TSKRegressor", "ZeroFiringWarning",
     "build_tsk", "check_rule_memory", "controller_rules_as_text", "fit_adam", "fit_hybrid", "fuzzy_cmeans",
     "jang_step_factor", "kmeans", "least_squares_", "load_fis", "load_model", "models_per_chunk",
-    "plot_memberships", "plot_surface", "rmse", "rules_as_text", "save_fis", "save_model", "tsk_from_data",
+    "plot_memberships", "plot_surface", "rmse", "rules_as_text", "save_fis", "save_model", "stack_models",
+    "tsk_from_data", "unstack_model",
 ]
 
 

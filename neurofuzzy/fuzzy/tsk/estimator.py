@@ -39,6 +39,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without scikit-l
     raise ImportError("neurofuzzy.TSKRegressor needs scikit-learn: pip install 'neurofuzzy[sklearn]'") from exc
 
 from ...errors import ConfigError
+from .batching import stack_models, unstack_model
 from .guards import warn_zero_firing
 from .model import tsk_from_data
 from .online import RecursiveLeastSquares
@@ -148,7 +149,7 @@ class TSKEstimatorBase(BaseEstimator):
         x = self._tensor(X)
         with torch.no_grad():
             f = self.model_.fire(x)
-            warn_zero_firing(int(f.no_rule.sum()), len(X), x.dtype)
+            warn_zero_firing(int(f.no_rule.sum()), len(X) * math.prod(self.model_.batch_shape), x.dtype)
             return self.model_(x).numpy()
 
 
@@ -174,10 +175,24 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         dtype: ``"float64"`` or ``"float32"``.
         n_iter_no_change, validation_fraction, tol: early stopping (module docstring; off by default).
         forgetting: ``partial_fit``'s recursive least-squares forgetting factor in ``(0, 1]``.
+        n_models: how many models to fit at once, one batch of ``batch_shape = (n_models,)``
+            (the seeds' grid below; 1, the default: one model).
 
     Attributes:
-        model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK`; history_: its :class:`~neurofuzzy.fuzzy.tsk.History`;
-        n_iter_: epochs run; ``n_features_in_``: ``d``.
+        model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK` (``batch_shape = (n_models,)`` when
+        ``n_models > 1``); history_: its :class:`~neurofuzzy.fuzzy.tsk.History`; n_iter_: epochs run;
+        seeds_: the seed of each model; ``n_features_in_``: ``d``.
+
+    A grid of seeds in one batch: with ``n_models = B`` model ``k`` is initialised with seed
+    ``seeds_[k] = fit_seed(random_state) + k`` (its own k-means draw) and all ``B`` are trained
+    together in one batched model (:func:`~neurofuzzy.fuzzy.tsk.batching.stack_models`); each
+    equals the model ``TSKRegressor(random_state=seeds_[k])`` fits alone, with the other settings
+    equal (to rounding, about 1e-14 in float64). ``predict`` and ``score`` answer for the ensemble,
+    the mean of the models' outputs; :meth:`predict_all` gives each model's, and
+    :meth:`sub_estimator` returns model ``k`` as a fitted one-model estimator. Only the seed
+    varies inside a batch: the other settings fix the tensors' shapes or the optimiser, so a grid
+    over them is several fits (``GridSearchCV``). Early stopping (each model would hold out its
+    own samples) and Adam mini-batches (each model its own batch order) need ``n_models=1``.
 
     Examples:
         >>> rng = np.random.default_rng(0)
@@ -191,7 +206,7 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
     def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, spread=False,
                  tnorm="product", firing="auto", method="hybrid", epochs=100, lr=0.01, batch_size=None,
                  ridge="gcv", cluster="kmeans", random_state=0, dtype="float64", premise="adam",
-                 n_iter_no_change=None, validation_fraction=0.1, tol=1e-4, forgetting=1.0):
+                 n_iter_no_change=None, validation_fraction=0.1, tol=1e-4, forgetting=1.0, n_models=1):
         self.rules = rules
         self.n_rules = n_rules
         self.n_labels = n_labels
@@ -213,12 +228,33 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         self.validation_fraction = validation_fraction
         self.tol = tol
         self.forgetting = forgetting
+        self.n_models = n_models
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
         tags.target_tags.multi_output = True
         tags.target_tags.single_output = True
         return tags
+
+    def _seeds(self) -> list:
+        """``seeds_``: ``n_models`` consecutive seeds from ``random_state`` (class docstring)."""
+        n = self.n_models
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ConfigError(f"n_models must be a positive integer, got {n!r}")
+        if n > 1 and self.n_iter_no_change is not None:
+            raise ConfigError(f"early stopping (n_iter_no_change={self.n_iter_no_change!r}) needs n_models=1: "
+                              f"each model would hold out its own samples; fit the seeds one by one")
+        if n > 1 and self.method == "adam" and self.batch_size is not None:
+            raise ConfigError(f"Adam mini-batches (batch_size={self.batch_size!r}) need n_models=1: each model "
+                              f"draws its own batch order; use batch_size=None or fit the seeds one by one")
+        seed = fit_seed(self.random_state)
+        return [seed + k for k in range(int(n))]
+
+    def _build_models(self, x: torch.Tensor, yt: torch.Tensor):
+        """One model per seed of ``seeds_`` (:meth:`_build`), stacked when there are several."""
+        if len(self.seeds_) == 1:
+            return self._build(x, yt, self.seeds_[0])
+        return stack_models([self._build(x, yt, s) for s in self.seeds_])
 
     def fit(self, X, y):
         self._check_settings()
@@ -231,9 +267,10 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
                               f"parameter with Adam)")
         X, y = validate_data(self, X, y, y_numeric=True, multi_output=True, dtype=_DT[self.dtype][1])
         self._y_1d = y.ndim == 1
-        seed = fit_seed(self.random_state)
+        self.seeds_ = self._seeds()
+        seed = self.seeds_[0]
         x, yt, xv, yv = self._split(self._tensor(X), self._tensor(y).reshape(len(X), -1), seed)
-        self.model_ = self._build(x, yt, seed)
+        self.model_ = self._build_models(x, yt)
         kw = {"epochs": int(self.epochs), "lr": float(self.lr), "x_val": xv, "y_val": yv, "callback": self._stopper()}
         if self.method == "hybrid":
             self.history_ = fit_hybrid(self.model_, x, yt, premise=self.premise, ridge=check_ridge(self.ridge), **kw)
@@ -261,12 +298,35 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         x, yt = self._tensor(X), self._tensor(y).reshape(len(X), -1)
         if not started:
             self._y_1d = y.ndim == 1
-            self.model_ = self._build(x, yt, fit_seed(self.random_state))
+            self.seeds_ = self._seeds()
+            self.model_ = self._build_models(x, yt)
         if yt.shape[1] != self.model_.o:
             raise ConfigError(f"partial_fit got {yt.shape[1]} outputs, the model has {self.model_.o}")
         self._online_update(x, yt)
         return self
 
+    def predict_all(self, X):
+        """Each model's prediction. Shape: ``(n_models, N)``, or ``(n_models, N, o)`` for 2-D ``y``."""
+        y = self._outputs(X)  # (N, o), or (N, B, o) for a batch
+        y = y.reshape(len(y), -1, y.shape[-1]).transpose(1, 0, 2)  # (B, N, o)
+        return y[..., 0] if self._y_1d else y
+
     def predict(self, X):
-        y = self._outputs(X)
-        return y[:, 0] if self._y_1d else y
+        """The prediction (the mean of the models' when ``n_models > 1``). Shape: ``(N,)`` or ``(N, o)``."""
+        return self.predict_all(X).mean(0)
+
+    def sub_estimator(self, k: int) -> "TSKRegressor":
+        """Model ``k`` of the batch as a fitted one-model estimator (``n_models=1``, ``random_state=seeds_[k]``).
+
+        Its ``history_`` is the batch's (per-model records have a model axis).
+        """
+        check_is_fitted(self, "model_")
+        B = len(self.seeds_)
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not -B <= k < B:
+            raise ConfigError(f"model index must be an integer in range(-{B}, {B}), got {k!r}")
+        est = copy.deepcopy(self).set_params(n_models=1, random_state=self.seeds_[k])
+        if B > 1:
+            est.model_ = unstack_model(self.model_, int(k))
+        est.seeds_ = [self.seeds_[k]]
+        est.rls_ = None
+        return est
