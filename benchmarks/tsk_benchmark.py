@@ -36,7 +36,10 @@ Tasks (each printed as a markdown table; the last line of output is one JSON obj
    d = 10 and 20, noise σ = 0 and 1; per seed 1000 samples drawn with that seed,
    the first 750 train and the last 250 test; ``TSKRegressor()``,
    ``GradientBoostingRegressor()`` and the training mean (``DummyRegressor()``),
-   each at its library's defaults with ``random_state`` = the seed. Median and 95 %
+   each at its library's defaults with ``random_state`` = the seed; beside them
+   ``TSKRegressor(n_rules=10)`` (the default t-norm, a fixed rule count) and
+   ``TSKRegressor(n_rules=10, tnorm="product")`` (the product t-norm as well), which
+   separate the two defaults' effects. Median and 95 %
    interval (2.5th-97.5th percentile over the seeds) of the test RMSE and of the
    fit time.
 6. **Defaults against scikit-learn and highFIS (classification).** iris, wine,
@@ -316,6 +319,9 @@ def default_regressors(seed: int) -> dict:
     from neurofuzzy import TSKRegressor
 
     return {"neurofuzzy TSKRegressor()": TSKRegressor(random_state=seed),
+            "neurofuzzy TSKRegressor(n_rules=10)": TSKRegressor(n_rules=10, random_state=seed),
+            "neurofuzzy TSKRegressor(n_rules=10, tnorm='product')": TSKRegressor(n_rules=10, tnorm="product",
+                                                                                random_state=seed),
             "GradientBoostingRegressor()": GradientBoostingRegressor(random_state=seed),
             "training mean (DummyRegressor())": DummyRegressor()}
 
@@ -324,7 +330,8 @@ def task_friedman_defaults(seeds: int) -> dict:
     from sklearn.datasets import make_friedman1
 
     print(f"\n**Friedman #1 at defaults** (per seed 1000 samples drawn with the seed, 750 train / 250 test; "
-          f"every model at its library's defaults; {seeds} seeds; median [2.5th, 97.5th percentile])\n")
+          f"every model at its library's defaults but the two TSK rows that name their settings; {seeds} seeds; "
+          f"median [2.5th, 97.5th percentile])\n")
     print("| d | noise σ | model | test RMSE | fit s |")
     print("|---:|---:|---|---:|---:|")
     out = {}

@@ -17,7 +17,8 @@ from neurofuzzy import TSKRegressor  # noqa: E402
 EXPECTED = {"check_supervised_y_2d": "predictions agree to ~1e-14 absolute, not bit for bit, near 0"}
 
 
-@parametrize_with_checks([TSKRegressor(epochs=15, n_rules=5), TSKRegressor(epochs=15, n_rules=5, n_models=2)],
+@parametrize_with_checks([TSKRegressor(epochs=15, n_rules=5), TSKRegressor(epochs=15, n_rules=5, n_models=2),
+                          TSKRegressor(epochs=3)],
                          expected_failed_checks=lambda e: EXPECTED)
 def test_sklearn_estimator_checks(estimator, check):
     check(estimator)
@@ -52,7 +53,7 @@ def test_jangs_premise_step_is_the_toolkits_and_records_its_step_size():
     X, y = make_friedman1(120, n_features=5, random_state=2)
     est = TSKRegressor(n_rules=4, epochs=8, lr=0.05, premise="jang", ridge=1e-9).fit(X, y)
     x, yt = torch.tensor(X), torch.tensor(y).reshape(-1, 1)
-    model = tsk_from_data(x, yt, rules="cluster", num_rules=4, membership="gaussian", tnorm="product",
+    model = tsk_from_data(x, yt, rules="cluster", num_rules=4, membership="gaussian", tnorm="geometric",
                           firing="auto", order=1, spread=False, cluster="kmeans", seed=0)
     hist = fit_hybrid(model, x, yt, epochs=8, lr=0.05, premise="jang", ridge=1e-9)
     with torch.no_grad():
@@ -81,7 +82,7 @@ def test_the_default_penalty_is_chosen_by_gcv():
     est = TSKRegressor(n_rules=6, epochs=4).fit(X, y)
     assert est.get_params()["ridge"] == "gcv"
     x, yt = torch.tensor(X), torch.tensor(y).reshape(-1, 1)
-    model = tsk_from_data(x, yt, rules="cluster", num_rules=6, seed=0)
+    model = tsk_from_data(x, yt, rules="cluster", num_rules=6, tnorm="geometric", seed=0)
     fit_hybrid(model, x, yt, epochs=4, ridge="gcv")
     with torch.no_grad():
         assert torch.equal(est.model_(x), model(x))
@@ -155,3 +156,51 @@ def test_sub_estimator_refuses_an_index_outside_the_batch():
     assert est.sub_estimator(-1).random_state == 1
     with pytest.raises(neurofuzzy.ConfigError, match="range"):
         est.sub_estimator(2)
+
+
+def test_auto_rule_count_is_the_best_hold_out_count_refitted_on_all_samples():
+    """n_rules="auto" (the default): the counts tried are RULE_CANDIDATES in order, stopping after
+    RULE_PATIENCE in a row not below the best; n_rules_ is the one of least hold-out RMSE; the model is
+    TSKRegressor(n_rules=n_rules_) fitted on all samples; each hold-out RMSE is that of the count fitted
+    on the samples outside the seeded hold-out. Checked over three seeds."""
+    import torch
+
+    from neurofuzzy.fuzzy.tsk.estimator import RULE_CANDIDATES, RULE_PATIENCE, RULE_SEARCH_FRACTION
+
+    X, y = make_friedman1(160, n_features=5, noise=0.5, random_state=4)
+    for seed in range(3):
+        est = TSKRegressor(epochs=6, random_state=seed).fit(X, y)
+        tried = list(est.rule_scores_)
+        assert tried == list(RULE_CANDIDATES[:len(tried)]) and est.get_params()["n_rules"] == "auto"
+        assert est.n_rules_ == min(tried, key=est.rule_scores_.get)
+        best = [est.rule_scores_[c] for c in tried]
+        running = [min(best[:i + 1]) for i in range(len(best))]
+        after = [b >= r for b, r in zip(best[1:], running[:-1])]
+        if len(tried) < len(RULE_CANDIDATES):
+            assert after[-RULE_PATIENCE:] == [True] * RULE_PATIENCE
+        alone = TSKRegressor(epochs=6, random_state=seed, n_rules=est.n_rules_).fit(X, y)
+        np.testing.assert_array_equal(est.predict(X), alone.predict(X))
+        n_val = int(round(RULE_SEARCH_FRACTION * len(X)))
+        perm = torch.randperm(len(X), generator=torch.Generator().manual_seed(seed)).numpy()
+        count = tried[-1]
+        part = TSKRegressor(epochs=6, random_state=seed, n_rules=count).fit(X[perm[n_val:]], y[perm[n_val:]])
+        err = np.sqrt(np.mean((part.predict(X[perm[:n_val]]) - y[perm[:n_val]]) ** 2))
+        assert err == pytest.approx(est.rule_scores_[count], rel=1e-12)
+
+
+def test_auto_rule_count_is_shared_by_a_batch_and_fixed_online():
+    """With n_models > 1 the counts are compared on the batch's mean prediction and every model uses the
+    chosen count (sub_estimator(k) equals the lone fit with n_rules=n_rules_); partial_fit, which trains
+    no premises to compare, uses ONLINE_RULES; a grid reports its own rule count."""
+    from neurofuzzy.fuzzy.tsk.estimator import ONLINE_RULES
+
+    X, y = make_friedman1(120, n_features=5, random_state=8)
+    est = TSKRegressor(epochs=4, n_models=2, random_state=2).fit(X, y)
+    assert est.model_.num_rules == est.n_rules_ and est.rule_scores_
+    alone = TSKRegressor(epochs=4, random_state=3, n_rules=est.n_rules_).fit(X, y)
+    np.testing.assert_allclose(est.sub_estimator(1).predict(X), alone.predict(X), rtol=0, atol=1e-10)
+    assert TSKRegressor().partial_fit(X, y).n_rules_ == ONLINE_RULES
+    grid = TSKRegressor(rules="grid", n_labels=2, epochs=2).fit(X, y)
+    assert grid.n_rules_ == 2 ** 5 and grid.rule_scores_ == {}
+    with pytest.raises(neurofuzzy.ConfigError, match="n_rules must be a positive integer or 'auto'"):
+        TSKRegressor(n_rules="many", epochs=2).fit(X, y)

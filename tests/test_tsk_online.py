@@ -65,7 +65,7 @@ def test_partial_fit_builds_from_the_first_batch_then_streams_least_squares():
     est = TSKRegressor(rules="grid", n_labels=3, ridge=1e-6)
     for s in range(0, 300, 50):
         est.partial_fit(X[s:s + 50], Y[s:s + 50])
-    ref = tsk_from_data(x[:50], y[:50, :1], num_labels=3)
+    ref = tsk_from_data(x[:50], y[:50, :1], num_labels=3, tnorm="geometric")
     least_squares_(ref, x, y[:, :1], ridge=1e-6)
     np.testing.assert_allclose(est.predict(X), ref.predict(X)[:, 0], rtol=1e-9, atol=1e-9)
     fitted = TSKRegressor(n_rules=5, epochs=5).fit(X, Y)

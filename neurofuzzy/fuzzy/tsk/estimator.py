@@ -27,25 +27,35 @@ from __future__ import annotations
 
 import copy
 import math
+import warnings
 
 import numpy as np
 import torch
 
 try:
-    from sklearn.base import BaseEstimator, RegressorMixin
+    from sklearn.base import BaseEstimator, RegressorMixin, clone
     from sklearn.utils import check_random_state
     from sklearn.utils.validation import check_is_fitted, validate_data
 except ImportError as exc:  # pragma: no cover - exercised only without scikit-learn
     raise ImportError("neurofuzzy.TSKRegressor needs scikit-learn: pip install 'neurofuzzy[sklearn]'") from exc
 
-from ...errors import ConfigError
+from ...errors import ConfigError, OverparameterizedWarning
 from .batching import stack_models, unstack_model
 from .guards import warn_zero_firing
 from .model import tsk_from_data
 from .online import RecursiveLeastSquares
 from .training import PREMISE_STEPS, check_batch_size, check_ridge, fit_adam, fit_hybrid
 
-__all__ = ["TSKRegressor", "fit_seed"]
+__all__ = ["RULE_CANDIDATES", "RULE_PATIENCE", "RULE_SEARCH_FRACTION", "ONLINE_RULES", "TSKRegressor", "fit_seed"]
+
+#: Rule counts ``n_rules="auto"`` tries, in this order (class docstring of :class:`TSKRegressor`).
+RULE_CANDIDATES = (2, 3, 5, 8, 13, 20)
+#: ``n_rules="auto"`` stops after this many counts in a row that are not below the best so far.
+RULE_PATIENCE = 2
+#: The share of the training samples ``n_rules="auto"`` holds out to compare the counts.
+RULE_SEARCH_FRACTION = 0.2
+#: The cluster rule count of ``n_rules="auto"`` in ``partial_fit`` (no training run to compare counts on).
+ONLINE_RULES = 10
 
 _DT = {"float32": (torch.float32, np.float32), "float64": (torch.float64, np.float64)}
 
@@ -121,9 +131,12 @@ class TSKEstimatorBase(BaseEstimator):
     def _tensor(self, X) -> torch.Tensor:
         return torch.tensor(np.asarray(X), dtype=_DT[self.dtype][0])  # a copy: X may be read-only
 
-    def _build(self, x: torch.Tensor, yt: torch.Tensor, seed: int, standardize_targets: bool = True):
-        """The initial model on ``x``, ``yt (N, o)`` (cluster rules capped at the sample count)."""
-        kw = {"num_rules": min(int(self.n_rules), len(x))} if self.rules == "cluster" else {}
+    def _build(self, x: torch.Tensor, yt: torch.Tensor, seed: int, standardize_targets: bool = True,
+               n_rules=None):
+        """The initial model on ``x``, ``yt (N, o)`` with ``n_rules`` (default ``self.n_rules``) cluster
+        rules, capped at the sample count."""
+        n_rules = self.n_rules if n_rules is None else n_rules
+        kw = {"num_rules": min(int(n_rules), len(x))} if self.rules == "cluster" else {}
         return tsk_from_data(x, yt, rules=self.rules, num_labels=int(self.n_labels), membership=self.membership,
                              tnorm=self.tnorm, firing=self.firing, order=int(self.order),
                              spread=bool(getattr(self, "spread", False)), cluster=self.cluster, seed=seed,
@@ -158,10 +171,12 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
 
     Args:
         rules: ``"cluster"`` (``n_rules`` rules by ``cluster``) or ``"grid"`` (``n_labels**d`` rules).
-        n_rules: rules of a cluster rule base; n_labels: labels per input of a grid.
+        n_rules: rules of a cluster rule base, a positive int or ``"auto"`` (the default: chosen on a
+            hold-out of the training samples, below); n_labels: labels per input of a grid.
         membership: family name (:data:`neurofuzzy.fuzzy.tsk.init.DATA_FAMILIES`).
         order: consequent order, 0 or 1; spread: add eq. (12)'s spread-credit term.
-        tnorm: ``"product"``, ``"min"`` or ``"geometric"`` (HTSK); firing: ``"linear"``, ``"log"``, ``"auto"``.
+        tnorm: ``"geometric"`` (the default: the geometric mean of the degrees, HTSK), ``"product"`` or
+            ``"min"``; firing: ``"linear"``, ``"log"``, ``"auto"``.
         method: ``"hybrid"`` (least squares + a premise step) or ``"adam"`` (Adam on every parameter).
         premise: the hybrid method's premise step, ``"adam"`` (Adam, step ``lr``) or ``"jang"``
             (Jang's normalised steepest descent with his step-size rules, initial step ``lr``; the
@@ -181,7 +196,24 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
     Attributes:
         model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK` (``batch_shape = (n_models,)`` when
         ``n_models > 1``); history_: its :class:`~neurofuzzy.fuzzy.tsk.History`; n_iter_: epochs run;
-        seeds_: the seed of each model; ``n_features_in_``: ``d``.
+        seeds_: the seed of each model; n_rules_: the rule count (cluster rules before the cap at the
+        sample count; a grid's ``n_labels**d``); rule_scores_: the hold-out RMSE
+        of each count tried by ``n_rules="auto"`` (empty otherwise); ``n_features_in_``: ``d``.
+
+    Defaults for many inputs. With the product t-norm a cluster rule's firing is
+    ``exp(-Σ_k (z_k - c_k)² / 2σ_k²)``, a sum of ``d`` terms, so as ``d`` grows the normalised
+    firing of the nearest rule tends to 1 and the model to a hard partition by distances that the
+    uninformative inputs dominate (Cui, Wu & Xu, 2021, "Curse of dimensionality for TSK fuzzy
+    neural networks"); the geometric mean (HTSK, their remedy) divides that sum by ``d``, so the
+    rules overlap alike at any ``d``: it is the default t-norm. The rule count is a model-size
+    choice the least squares' GCV cannot make (it does not see the trained premises), so
+    ``n_rules="auto"`` makes it by validation: a seeded :data:`RULE_SEARCH_FRACTION` of the
+    training samples is held out, models of :data:`RULE_CANDIDATES` rules (all other settings
+    equal) are fitted on the rest in that order until :data:`RULE_PATIENCE` counts in a row have a
+    hold-out RMSE not below the best so far (the curve over the counts is not always U-shaped at
+    small counts), the best count is kept, and the model is refitted on all samples with it
+    (several times the cost of one fit: docs/tsk.md gives the times). ``partial_fit`` has no training run to compare on and
+    uses :data:`ONLINE_RULES`.
 
     A grid of seeds in one batch: with ``n_models = B`` model ``k`` is initialised with seed
     ``seeds_[k] = fit_seed(random_state) + k`` (its own k-means draw) and all ``B`` are trained
@@ -203,8 +235,8 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         ((3,), True)
     """
 
-    def __init__(self, rules="cluster", n_rules=10, n_labels=2, membership="gaussian", order=1, spread=False,
-                 tnorm="product", firing="auto", method="hybrid", epochs=100, lr=0.01, batch_size=None,
+    def __init__(self, rules="cluster", n_rules="auto", n_labels=2, membership="gaussian", order=1, spread=False,
+                 tnorm="geometric", firing="auto", method="hybrid", epochs=100, lr=0.01, batch_size=None,
                  ridge="gcv", cluster="kmeans", random_state=0, dtype="float64", premise="adam",
                  n_iter_no_change=None, validation_fraction=0.1, tol=1e-4, forgetting=1.0, n_models=1):
         self.rules = rules
@@ -251,10 +283,44 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         return [seed + k for k in range(int(n))]
 
     def _build_models(self, x: torch.Tensor, yt: torch.Tensor):
-        """One model per seed of ``seeds_`` (:meth:`_build`), stacked when there are several."""
-        if len(self.seeds_) == 1:
-            return self._build(x, yt, self.seeds_[0])
-        return stack_models([self._build(x, yt, s) for s in self.seeds_])
+        """One model per seed of ``seeds_`` with ``n_rules_`` rules (:meth:`_build`), stacked when several."""
+        models = [self._build(x, yt, s, n_rules=self.n_rules_) for s in self.seeds_]
+        if self.n_rules_ is None:  # a grid: its rules
+            self.n_rules_ = models[0].num_rules
+        return models[0] if len(models) == 1 else stack_models(models)
+
+    def _rule_count(self, X, y, online: bool = False):
+        """``(n_rules_, rule_scores_)``: the count given, or the hold-out ladder's (class docstring)."""
+        n = self.n_rules
+        if isinstance(n, str) and n == "auto":
+            if self.rules != "cluster":
+                return None, {}
+            return (ONLINE_RULES, {}) if online else self._search_rules(X, y)
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ConfigError(f"n_rules must be a positive integer or 'auto', got {n!r}")
+        return int(n), {}
+
+    def _search_rules(self, X, y):
+        """The ``n_rules="auto"`` ladder: ``(best count, {count: hold-out RMSE})``."""
+        n_val = max(1, int(round(RULE_SEARCH_FRACTION * len(X))))
+        if len(X) - n_val < RULE_CANDIDATES[0]:
+            return RULE_CANDIDATES[0], {}
+        perm = torch.randperm(len(X), generator=torch.Generator().manual_seed(self.seeds_[0])).numpy()
+        fit_idx, val_idx = perm[n_val:], perm[:n_val]
+        scores, best, worse = {}, RULE_CANDIDATES[0], 0
+        for count in (c for c in RULE_CANDIDATES if c <= len(fit_idx)):
+            cand = clone(self).set_params(n_rules=count, random_state=self.seeds_[0])
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", OverparameterizedWarning)
+                pred = cand.fit(X[fit_idx], y[fit_idx]).predict(X[val_idx])
+            scores[count] = float(np.sqrt(np.mean((pred - y[val_idx]) ** 2)))
+            if count == best or scores[count] < scores[best]:
+                best, worse = count, 0
+            else:
+                worse += 1
+                if worse == RULE_PATIENCE:
+                    break
+        return best, scores
 
     def fit(self, X, y):
         self._check_settings()
@@ -269,6 +335,7 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         self._y_1d = y.ndim == 1
         self.seeds_ = self._seeds()
         seed = self.seeds_[0]
+        self.n_rules_, self.rule_scores_ = self._rule_count(X, y)
         x, yt, xv, yv = self._split(self._tensor(X), self._tensor(y).reshape(len(X), -1), seed)
         self.model_ = self._build_models(x, yt)
         kw = {"epochs": int(self.epochs), "lr": float(self.lr), "x_val": xv, "y_val": yv, "callback": self._stopper()}
@@ -299,6 +366,7 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         if not started:
             self._y_1d = y.ndim == 1
             self.seeds_ = self._seeds()
+            self.n_rules_, self.rule_scores_ = self._rule_count(X, y, online=True)
             self.model_ = self._build_models(x, yt)
         if yt.shape[1] != self.model_.o:
             raise ConfigError(f"partial_fit got {yt.shape[1]} outputs, the model has {self.model_.o}")
@@ -316,7 +384,8 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         return self.predict_all(X).mean(0)
 
     def sub_estimator(self, k: int) -> "TSKRegressor":
-        """Model ``k`` of the batch as a fitted one-model estimator (``n_models=1``, ``random_state=seeds_[k]``).
+        """Model ``k`` of the batch as a fitted one-model estimator (``n_models=1``, ``random_state=seeds_[k]``,
+        ``n_rules=n_rules_``).
 
         Its ``history_`` is the batch's (per-model records have a model axis).
         """
@@ -324,7 +393,7 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
         B = len(self.seeds_)
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not -B <= k < B:
             raise ConfigError(f"model index must be an integer in range(-{B}, {B}), got {k!r}")
-        est = copy.deepcopy(self).set_params(n_models=1, random_state=self.seeds_[k])
+        est = copy.deepcopy(self).set_params(n_models=1, random_state=self.seeds_[k], n_rules=self.n_rules_)
         if B > 1:
             est.model_ = unstack_model(self.model_, int(k))
         est.seeds_ = [self.seeds_[k]]
