@@ -11,8 +11,10 @@ raises an ``ImportError`` that says so.
 Decisions: inputs and targets are standardised inside the model (labels live
 on standardised inputs); the regressor's consequent penalty is chosen by
 generalised cross-validation unless ``ridge`` is given (the toolkit's functions
-keep a fixed 1e-9); the rule count of cluster rules is capped at the
-number of samples; ``y`` of shape ``(N,)`` predicts ``(N,)``, ``(N, o)``
+keep a fixed 1e-9); the regressor's t-norm defaults to the geometric mean (HTSK)
+and its rule count to a choice on a hold-out of the training samples, and it fits
+several seeds in one batch with ``n_models`` (:class:`TSKRegressor`); the rule
+count of cluster rules is capped at the number of samples; ``y`` of shape ``(N,)`` predicts ``(N,)``, ``(N, o)``
 predicts ``(N, o)``; ``random_state`` follows scikit-learn (:func:`fit_seed`).
 
 Early stopping (both estimators), as in scikit-learn's gradient boosting: off by
