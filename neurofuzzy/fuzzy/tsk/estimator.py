@@ -197,9 +197,9 @@ class TSKRegressor(RegressorMixin, TSKEstimatorBase):
 
     Attributes:
         model_: the fitted :class:`~neurofuzzy.fuzzy.tsk.TSK` (``batch_shape = (n_models,)`` when
-        ``n_models > 1``); history_: its :class:`~neurofuzzy.fuzzy.tsk.History`; n_iter_: epochs run;
-        seeds_: the seed of each model; n_rules_: the rule count (cluster rules before the cap at the
-        sample count; a grid's ``n_labels**d``); rule_scores_: the hold-out RMSE
+        ``n_models > 1``); ``history_``: its :class:`~neurofuzzy.fuzzy.tsk.History`; ``n_iter_``: epochs
+        run; ``seeds_``: the seed of each model; ``n_rules_``: the rule count (cluster rules before the
+        cap at the sample count; a grid's ``n_labels**d``); ``rule_scores_``: the hold-out RMSE
         of each count tried by ``n_rules="auto"`` (empty otherwise); ``n_features_in_``: ``d``.
 
     Defaults for many inputs. With the product t-norm a cluster rule's firing is
