@@ -137,6 +137,21 @@ def test_results_writer_fills_the_readme_headline_and_the_results_page(tmp_path)
     assert "**paper**" in full and "**physical**" in full and "--update-readme README.md" in full
 
 
+def test_headline_table_has_a_row_for_every_controller_of_any_headline_scenario():
+    """A controller that only some headline scenarios ran (the tuned presets of payload) gets its own
+    row, with a dash in the columns of the scenarios without it."""
+    from neurofuzzy.experiments.report.tables import headline_table
+
+    def scenario(*labels):
+        row = {"seeds": 4, "summary": {"rms_last_period": [{"median": 0.5}, {"median": 0.25}]}}
+        return {"metrics": {label: row for label in labels}}
+
+    table = headline_table({"physical": scenario("a", "b"), "payload": scenario("a", "b", "c (tuned)")})
+    rows = [line for line in table.splitlines() if line.startswith("| ") and "controller" not in line]
+    assert [r.split(" | ")[0] for r in rows] == ["| a", "| b", "| c (tuned)"]
+    assert rows[2] == "| c (tuned) | — | 5.00e-01, 2.50e-01 |"
+
+
 def test_results_writer_refuses_a_file_without_markers(tmp_path):
     """A file with neither pair of markers is refused with a ConfigError naming both."""
     from neurofuzzy.errors import ConfigError

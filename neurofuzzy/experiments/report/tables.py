@@ -242,15 +242,16 @@ def _theorem_table(scenario: str, theorem: dict) -> str:
 
 
 def headline_table(results: dict) -> str:
-    """The controllers of the first :data:`HEADLINE_SCENARIOS` scenario of ``results``, one column
-    per headline scenario present: the median over the seeds of the last-period RMS error per
-    joint (``—`` where a scenario has no such controller). Empty when no headline scenario ran."""
+    """Every controller of the :data:`HEADLINE_SCENARIOS` scenarios of ``results`` (in the order
+    they first appear: the tuned presets of ``payload`` and ``montecarlo`` included), one column per
+    headline scenario present: the median over the seeds of the last-period RMS error per joint
+    (``—`` where a scenario has no such controller). Empty when no headline scenario ran."""
     names = [s for s in HEADLINE_SCENARIOS if s in results]
     if not names:
         return ""
     head = ["controller"] + [f"`{s}`: median RMS e, last period (rad)" for s in names]
     lines = ["| " + " | ".join(head) + " |", "|---|" + "---|" * len(names)]
-    for label in results[names[0]]["metrics"]:
+    for label in dict.fromkeys(label for s in names for label in results[s]["metrics"]):
         cells = [label]
         for s in names:
             row = results[s]["metrics"].get(label)
