@@ -68,6 +68,7 @@ def run_at(preference: str | None, torch_kernels: str | None, out) -> dict:
 AVX2 = "+avx2" in host_features().split(",")
 
 
+@pytest.mark.slow  # each probe is a process of its own, compiling for its CPU features
 @pytest.mark.skipif(not AVX2, reason="the widths compared need AVX2 (256-bit vectors)")
 def test_float64_runs_are_bitwise_the_same_at_every_vector_width(tmp_path):
     widths = {"default": (None, None), "128-bit": ("-avx", "default")}
