@@ -21,6 +21,8 @@ from neurofuzzy.sim.simulation import Divergence
 from tests.test_engines import FIELDS, assert_runs_close, both, initial_state, make_controller
 
 F64 = torch.float64
+#: The tests that need a kernel variant of their own (three joints): about a minute to compile from a cold cache.
+N3 = pytest.mark.slow
 
 
 def run(engine, c, robot=None, t_end=0.1, B=2, traj=None, **kw):
@@ -182,6 +184,7 @@ def test_nan_propagates_as_in_the_fused_clamps():
     torch.testing.assert_close(n.diagnostics["theta_norm"], f.diagnostics["theta_norm"])
 
 
+@pytest.mark.slow  # compiles the numba kernel variant of one label per input (about a minute from a cold cache)
 def test_one_label_per_input_matches_eager():
     c = AdaptiveFuzzyController(2, batch_shape=(2,), dtype=F64, validate=False, d0=1e-4,
                                 membership=Gaussian(4, centres=[0.0], widths=[1.0], dtype=F64))
@@ -196,7 +199,7 @@ def _sampled_chain(n, B):
     return robot.sample_uncertain(B, generator=torch.Generator().manual_seed(2))
 
 
-@pytest.mark.parametrize("n, symmetric", [(2, True), (3, True), (3, False)])
+@pytest.mark.parametrize("n, symmetric", [(2, True), pytest.param(3, True, marks=N3), pytest.param(3, False, marks=N3)])
 def test_planar_chains_match_eager_with_projection(n, symmetric, monkeypatch):
     """The chain dynamics and the n-joint law (n × n solve with σ_min/σ_max, the symmetric
     ω update) against the eager loop, on sampled robots, with the projection active.
@@ -308,7 +311,7 @@ def test_every_baseline_matches_eager_in_one_bank(preset, integrator):
     assert not torch.equal(bb.members[6].a_hat, bank.members[6].a_hat)
 
 
-@pytest.mark.parametrize("n", [2, 3])  # n = 2 special-cased in the kernels, n = 3 the code of every larger n
+@pytest.mark.parametrize("n", [2, pytest.param(3, marks=N3)])  # n = 2 special-cased in the kernels, n = 3 the code of every larger n
 def test_chains_with_friction_under_every_baseline_but_slotine_li_match_eager(n):
     robot = PlanarArm(n, masses=[1.0 + 0.3 * i for i in range(n)], lengths=[0.9 - 0.1 * i for i in range(n)],
                       armature=[1.0] * n, dtype=F64,
@@ -329,6 +332,7 @@ def test_chains_with_friction_under_every_baseline_but_slotine_li_match_eager(n)
     torch.testing.assert_close(bb.members[1].integral, ba.members[1].integral, rtol=1e-10, atol=1e-14)
 
 
+@N3
 def test_adaptive_controller_on_a_chain_with_friction_matches_eager():
     n, B = 3, 2
     robot = make_robot("planar3", dtype=F64)
