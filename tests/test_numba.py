@@ -230,6 +230,7 @@ def test_planar_chains_match_eager_with_projection(n, symmetric, monkeypatch):
     assert_identical(runs[1], (cut, ce))
 
 
+@N3
 def test_the_conditioning_test_of_a_large_nearly_singular_gain_matches_svdvals():
     """σ_min/σ_max of D = bias (ω = 0) with entries near 1e100: a nearly rank-1 upper block, so
     σ_min/σ_max ≈ 2.5e-11 < rcond. The one-sided Jacobi must not overflow (al·be) and call
