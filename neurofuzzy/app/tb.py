@@ -59,7 +59,9 @@ def open_writer(logdir, purge_step: int | None = None):
     )
 
     Path(logdir).mkdir(parents=True, exist_ok=True)
-    return SummaryWriter(log_dir=str(logdir), purge_step=purge_step, flush_secs=30)
+    # max_queue: a run logs a few thousand scalars per chunk, and with torch's default queue of 10
+    # each add_scalar waited for the writer thread (about 1 s of a training run's 9 s here)
+    return SummaryWriter(log_dir=str(logdir), purge_step=purge_step, flush_secs=30, max_queue=1000)
 
 
 def lyapunov_tracking(e: torch.Tensor, ed: torch.Tensor, P: torch.Tensor) -> torch.Tensor:
