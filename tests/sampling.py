@@ -2,8 +2,8 @@
 
 The sweeps over every write boundary (``tests/test_fault_sweep.py``) and over every shard count
 (``tests/test_sweep.py``) take several minutes each; by default they run a fixed, spread-out
-subset of their cases (the first and last case and evenly spaced ones between), so the README's
-test command stays short and still fails when a boundary or a cut of a kind it samples breaks.
+subset of their cases (the first and last case and evenly spaced ones between), so that the
+slow tests stay a few minutes and still fail when a boundary or a cut of a kind they sample breaks.
 ``NEUROFUZZY_TEST_EXHAUSTIVE=1`` runs every case.
 """
 from __future__ import annotations
