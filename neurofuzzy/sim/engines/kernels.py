@@ -1144,15 +1144,15 @@ def _plant_advance(pk, kplant, paper, plantc, n, how, vec, u, sint, s, ws, dv, b
 
 
 @njit(**_INLINE)
-def _flush_pending(n, m, sym, th, hp, mats, small):
-    """The segment's last step of θ (its dot products are not needed)."""
+def _flush_pending(n, m, sym, pend, th, hp, mats, small):
+    """The segment's last step of θ (its dot products are not needed; ``pend`` is true)."""
     thc, om = th[0], th[2]
     Gc, Sc = small[4], small[5]
     cf, Gw, Sw, X = mats[9], mats[4], mats[5], mats[6]
     if n == 2 and sym:
         theta_pass_two(thc, om, hp, hp, m, True, cf, Gc, Gw, Sc, Sw, X)
     else:
-        theta_pass(thc, om, hp, hp, n, m, sym, True, cf, Gc, Gw, Sc, Sw, X)
+        theta_pass(thc, om, hp, hp, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
 
 
 def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, work):
@@ -1192,7 +1192,10 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
     stats_on, meas, sat_on, rec_diag = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0, iv[I_REC_DIAG] != 0
     umax_b, mk = umax[b if iv[I_UMAX_BATCHED] else 0], model[b if iv[I_MODEL_BATCHED] else 0]
     alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
-    pend = False  # a step of θ_c, ω left in cf by the law (made with ĝ = hp)
+    # a step of θ_c, ω left in cf by the law (made with ĝ = hp); False as a run-time bool: numba
+    # types a call while it is still inferring, and a literal False here (or True below) made it
+    # compile theta_pass and its row passes once more for each literal
+    pend = nsteps < 0
     for s in range(nsteps):
         k = k0 + s
         rf = ref[s]  # (3, n): q_d, q̇_d, q̈_d
@@ -1230,7 +1233,7 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
         if new > 0:
             fz, reason, step_of = True, new, k
     if pend:
-        _flush_pending(n, m, sym, th, hp, mats, small)
+        _flush_pending(n, m, sym, pend, th, hp, mats, small)
     for i in range(n):
         q_all[b, i], qd_all[b, i] = q[i], qd[i]
     frozen_all[b] = 1 if fz else 0
