@@ -23,9 +23,13 @@ from tests.waiting import HANG_GUARD_S, wait_until
 ROOT = Path(__file__).resolve().parent.parent
 #: An empty HTTP/2 SETTINGS frame: what a gRPC server says first, and all this one ever says.
 SETTINGS = b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
-#: The command line in a child, with the join timeout set (the test hands it in as argv[1]).
+#: The command line in a child, with the join timeout set (the test hands it in as argv[1]) and Ctrl-C
+#: raising ``KeyboardInterrupt`` as Python sets it up when started from a terminal: a test run started
+#: in the background of a non-interactive shell hands its children SIGINT ignored, and Python then
+#: keeps it ignored (the command line then rightly ignores Ctrl-C too).
 EVAL_WITH_JOIN_TIMEOUT = """
-import sys
+import signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal (a background job inherits SIG_IGN)
 import neurofuzzy.sim.sweep_ray as sweep_ray
 sweep_ray.JOIN_TIMEOUT_S = float(sys.argv[1])
 from neurofuzzy.app.cli import eval_main
