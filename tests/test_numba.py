@@ -205,7 +205,8 @@ def test_planar_chains_match_eager_with_projection(n, symmetric, monkeypatch):
     ω update) against the eager loop, on sampled robots, with the projection active.
     The paper's four labels (256 rules for n = 2, 4096 for n = 3). The kernels special-case
     n = 2 only, so n = 3 runs the code every larger chain runs; each (n, labels) is a kernel
-    compiled for the suite (~35 s on CI), and these two are the ones other tests compile too.
+    compiled for the suite (about a minute from a cold cache: the n = 3 cases are slow-marked),
+    and these two are the ones other tests compile too.
     The same run cut into 3-step segments (the law's last step of each is applied at its end,
     not by the next step's pass) is bitwise the same."""
     B = 3

@@ -59,8 +59,8 @@ def open_writer(logdir, purge_step: int | None = None):
     )
 
     Path(logdir).mkdir(parents=True, exist_ok=True)
-    # max_queue: a run logs a few thousand scalars per chunk, and with torch's default queue of 10
-    # each add_scalar waited for the writer thread (about 1 s of a training run's 9 s here)
+    # max_queue: a run logs a few thousand scalars per chunk; with torch's default queue of 10,
+    # each add_scalar waited for the writer thread to write the one before
     return SummaryWriter(log_dir=str(logdir), purge_step=purge_step, flush_secs=30, max_queue=1000)
 
 
