@@ -1145,7 +1145,10 @@ def _plant_advance(pk, kplant, paper, plantc, n, how, vec, u, sint, s, ws, dv, b
 
 @njit(**_INLINE)
 def _flush_pending(n, m, sym, pend, th, hp, mats, small):
-    """The segment's last step of θ (its dot products are not needed; ``pend`` is true)."""
+    """The segment's last step of θ (its dot products are not needed). ``pend`` is true, and a
+    run-time bool, as :func:`robot_segment`'s starting ``False`` is: numba types a call while it is
+    still inferring its arguments, and a literal ``True`` or ``False`` made it compile
+    :func:`theta_pass` and its row passes once more for each literal."""
     thc, om = th[0], th[2]
     Gc, Sc = small[4], small[5]
     cf, Gw, Sw, X = mats[9], mats[4], mats[5], mats[6]
@@ -1192,10 +1195,7 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
     stats_on, meas, sat_on, rec_diag = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0, iv[I_REC_DIAG] != 0
     umax_b, mk = umax[b if iv[I_UMAX_BATCHED] else 0], model[b if iv[I_MODEL_BATCHED] else 0]
     alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
-    # a step of θ_c, ω left in cf by the law (made with ĝ = hp); False as a run-time bool: numba
-    # types a call while it is still inferring, and a literal False here (or True below) made it
-    # compile theta_pass and its row passes once more for each literal
-    pend = nsteps < 0
+    pend = nsteps < 0  # a step of θ_c, ω left in cf by the law (with ĝ = hp); False, not a literal (see below)
     for s in range(nsteps):
         k = k0 + s
         rf = ref[s]  # (3, n): q_d, q̇_d, q̈_d
