@@ -87,6 +87,37 @@ def _file_lock(path: Path):
 
 _one_process_compiles_each_variant()
 
+#: The dtypes of the kernel variant most of the suite runs on: the paper's (two joints, four labels
+#: per input). Under pytest-xdist worker ``gw<i>`` compiles the one of dtype ``i`` before its first
+#: test (:func:`_compile_side_by_side`).
+SHARED_DTYPES = ("float64", "float32")
+#: A session with tests from at least this many files is taken for a run of the whole suite (or of
+#: its quick or slow part), which runs on both.
+WHOLE_SUITE_FILES = 10
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compile_side_by_side(request):
+    """From a cold cache the first tests of every worker need the same kernel: one worker
+    compiles it and the others wait for its lock, then all of them need the next one. In a run of
+    the whole suite on several workers, worker ``i`` first runs the paper setup for a few steps
+    in ``SHARED_DTYPES[i]`` on the numba engine (compiling its serial driver and all it calls),
+    so the two compile side by side; from a warm cache that loads them from disk. A smaller
+    selection compiles what it needs as it goes."""
+    worker, count = os.environ.get("PYTEST_XDIST_WORKER", ""), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    index = int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else -1
+    files = {item.path for item in request.session.items}
+    if count < 2 or not 0 <= index < len(SHARED_DTYPES) or len(files) < WHOLE_SUITE_FILES:
+        return
+    import torch
+
+    import neurofuzzy as nf
+
+    dtype = getattr(torch, SHARED_DTYPES[index])
+    q0 = torch.zeros(2, 2, dtype=dtype)
+    nf.simulate(nf.TwoLinkArm(dtype=dtype), nf.AdaptiveFuzzyController(2, batch_shape=(2,), dtype=dtype, validate=False),
+                nf.PaperTrajectory(dtype=dtype), q0, q0, t_end=0.002, engine="numba")
+
 
 class _CompileLog:
     """Every outermost numba compilation (a kernel and all it calls) with its seconds and test."""
