@@ -12,7 +12,7 @@ import os
 
 EXHAUSTIVE = os.environ.get("NEUROFUZZY_TEST_EXHAUSTIVE") == "1"
 #: Cases a sampled sweep keeps at most.
-SAMPLED_CASES = 8
+SAMPLED_CASES = 6
 
 
 def spread(cases: list, keep: int = SAMPLED_CASES) -> list:
