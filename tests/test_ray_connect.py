@@ -81,6 +81,43 @@ def test_join_gives_up_a_ray_init_that_does_not_return_with_one_line_naming_the_
                               "cluster there within 0.05 s;") and "--ray local[:N]" in message
 
 
+#: A child waiting in ``join`` on a ``ray.init`` that never returns, whose SIGINT is handed to another
+#: thread (as the kernel may hand a process's signal to any of its threads, Ray's gRPC threads among
+#: them): that thread sends it to itself once the main thread waits; exit 130 on ``KeyboardInterrupt``.
+SIGINT_ON_ANOTHER_THREAD = """
+import signal, sys, threading, time
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal (a background job inherits SIG_IGN)
+from neurofuzzy.sim.sweep_ray import join
+
+class Stuck:
+    def init(self, **kw):
+        threading.Event().wait()
+
+main = threading.main_thread().ident
+
+def poke():
+    while sys._current_frames()[main].f_code.co_name != "_wait_for_tstate_lock":  # the main thread waits
+        time.sleep(0.001)
+    signal.pthread_kill(threading.get_ident(), signal.SIGINT)  # Python's handler runs here, not in the main thread
+
+threading.Thread(target=poke, daemon=True).start()
+try:
+    join(Stuck(), "10.0.0.1:6379", float(sys.argv[1]))
+except KeyboardInterrupt:
+    sys.exit(130)
+"""
+
+
+@pytest.mark.slow
+def test_ctrl_c_handed_to_another_thread_ends_the_wait():
+    """A SIGINT whose handler ran on a thread other than the main one (which only marks it for the main
+    thread) still ends ``join``'s wait with ``KeyboardInterrupt``: the join timeout is twice the hang
+    guard, so a wait that only the timeout ends fails the test by the guard."""
+    proc = subprocess.run([sys.executable, "-c", SIGINT_ON_ANOTHER_THREAD, str(2 * HANG_GUARD_S)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=HANG_GUARD_S)  # a hang guard only
+    assert proc.returncode == 130, proc.stderr
+
+
 def test_join_leaves_the_sigterm_disposition_as_it_was():
     """The wait installs no SIGTERM handler, so SIGTERM keeps its action while ``ray.init`` is pending."""
     before = signal.getsignal(signal.SIGTERM)

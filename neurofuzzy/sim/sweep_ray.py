@@ -36,7 +36,10 @@ long-lived process, Ray cannot be joined again after that.
 Neither step touches signals (``ray.init`` in a thread other than the main one leaves SIGTERM
 alone too), so SIGTERM ends the process while it waits, killed by the signal itself (status
 143 in a shell, as for a SIGTERM at the end of a chunk), and Ctrl-C is the usual ``interrupted``
-line and 130. Every node must have the same ``neurofuzzy`` and torch installed; the numba
+line and 130. The watching thread waits in slices of :data:`WAIT_SLICE_S`: the kernel may hand a
+SIGINT to any of the process's threads (Ray's gRPC threads among them), and Python's handler then
+only marks it, for the main thread to act on when it next runs Python code; a single long wait
+would not end before the join timeout. Every node must have the same ``neurofuzzy`` and torch installed; the numba
 kernels are compiled (and cached) on each node on first use.
 
 Each task needs one CPU (Ray runs its workers with one torch thread), so ``workers`` is the
@@ -81,6 +84,8 @@ def _ray():
 CONNECT_TIMEOUT_S = 10.0
 #: Seconds ``ray.init`` may take to join a cluster whose address answered the probe (:func:`join`).
 JOIN_TIMEOUT_S = 60.0
+#: Seconds between two looks of :func:`join`'s waiting thread at the signals marked for it.
+WAIT_SLICE_S = 0.1
 #: The HTTP/2 connection preface and an empty SETTINGS frame: a gRPC server answers with its SETTINGS.
 _GRPC_HELLO = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
 
@@ -129,7 +134,7 @@ def join(ray, address: str, timeout: float | None = None, **kw) -> dict:
 
     The call runs in a daemon thread that the caller's thread waits on (see the module docstring for
     why): SIGTERM (its default action, left as it was) and Ctrl-C (``KeyboardInterrupt`` in the waiting
-    thread) both end that wait.
+    thread, within :data:`WAIT_SLICE_S` s whichever thread the signal was handed to) both end that wait.
     """
     timeout = JOIN_TIMEOUT_S if timeout is None else float(timeout)
     outcome: list = []
@@ -147,7 +152,9 @@ def join(ray, address: str, timeout: float | None = None, **kw) -> dict:
     try:
         thread = threading.Thread(target=init, name=f"ray.init {address}", daemon=True)
         thread.start()
-        thread.join(timeout)
+        deadline = time.monotonic() + timeout
+        while thread.is_alive() and (left := deadline - time.monotonic()) > 0:
+            thread.join(min(left, WAIT_SLICE_S))  # a SIGINT another thread took is acted on between slices
     finally:
         worker_log.removeFilter(quiet)
     if thread.is_alive():
