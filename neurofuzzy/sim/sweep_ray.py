@@ -39,8 +39,8 @@ alone too), so SIGTERM ends the process while it waits, killed by the signal its
 line and 130. The watching thread waits in slices of :data:`WAIT_SLICE_S`: the kernel may hand a
 SIGINT to any of the process's threads (Ray's gRPC threads among them), and Python's handler then
 only marks it, for the main thread to act on when it next runs Python code; a single long wait
-would not end before the join timeout. Every node must have the same ``neurofuzzy`` and torch installed; the numba
-kernels are compiled (and cached) on each node on first use.
+would not end before the join timeout. Every node must have the same ``neurofuzzy`` and torch
+installed; the numba kernels are compiled (and cached) on each node on first use.
 
 Each task needs one CPU (Ray runs its workers with one torch thread), so ``workers`` is the
 cluster's CPU count and :class:`~neurofuzzy.sim.sweep.Sweep` makes that many shards per job by
