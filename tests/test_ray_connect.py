@@ -96,7 +96,7 @@ class Stuck:
 main = threading.main_thread().ident
 
 def poke():
-    while sys._current_frames()[main].f_code.co_name != "_wait_for_tstate_lock":  # the main thread waits
+    while sys._current_frames()[main].f_code.co_filename != threading.__file__:  # the main thread waits in join
         time.sleep(0.001)
     signal.pthread_kill(threading.get_ident(), signal.SIGINT)  # Python's handler runs here, not in the main thread
 
