@@ -95,8 +95,14 @@ class Stuck:
 
 main = threading.main_thread().ident
 
+def in_thread_join():
+    frame = sys._current_frames()[main]
+    while frame is not None and (frame.f_code.co_name, frame.f_code.co_filename) != ("join", threading.__file__):
+        frame = frame.f_back
+    return frame is not None
+
 def poke():
-    while sys._current_frames()[main].f_code.co_filename != threading.__file__:  # the main thread waits in join
+    while not in_thread_join():  # the main thread waits for the ray.init thread
         time.sleep(0.001)
     signal.pthread_kill(threading.get_ident(), signal.SIGINT)  # Python's handler runs here, not in the main thread
 
