@@ -1195,7 +1195,7 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
     stats_on, meas, sat_on, rec_diag = iv[I_STATS] != 0, iv[I_MEAS] != 0, iv[I_SAT] != 0, iv[I_REC_DIAG] != 0
     umax_b, mk = umax[b if iv[I_UMAX_BATCHED] else 0], model[b if iv[I_MODEL_BATCHED] else 0]
     alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
-    pend = nsteps < 0  # a step of θ_c, ω left in cf by the law (with ĝ = hp); False, not a literal (see below)
+    pend = nsteps < 0  # a step of θ_c, ω left in cf by the law (with ĝ = hp); False, not a literal (see _flush_pending)
     for s in range(nsteps):
         k = k0 + s
         rf = ref[s]  # (3, n): q_d, q̇_d, q̈_d
