@@ -372,12 +372,16 @@ def _mix(x, y, p, r, b, gj):
 
 
 @njit(**_INLINE)
-def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
-    """n = 2, symmetric law (25): the pending step of θ (``upd``), then the 14 dot products
-    ``θ_c·ĝ``, ``ω_ik·ĝ``, ``|θ_c|²``, ``|ω_ik|²``, ``ω_12·ω_21`` and ``ĝ·ĝ``, in one pass with
-    14 accumulators (LLVM vectorises it; θ of one robot, 6 KiB in float32, sits in L1).
-    Inlined; each call passes ``upd`` as a constant, so neither loop has a branch (a branch
-    in the loop cost 5 to 8 % of a float64 step). Returns ĝ·ĝ."""
+def theta_pass_two(thc, om, hp, g, m, upd, norms, cf, Gc, Gw, Sc, Sw, X):
+    """n = 2, symmetric law (25): the pending step of θ (``upd``) with the 7 products with ĝ
+    (``θ_c·ĝ``, ``ω_ik·ĝ``, ``ĝ·ĝ``) in one loop, then, with ``norms``, the 7 squared norms and
+    cross product (``|θ_c|²``, ``|ω_ik|²``, ``ω_12·ω_21``) in a second loop over the same rows
+    (θ of one robot, 6 KiB in float32, sits in L1). Without ``norms`` they are left as they are:
+    the caller passes ``norms`` whenever θ changed since they were last made. Two loops of 7
+    accumulators fit the 16 vector registers of AVX2 (one loop of 14 spilled them to the stack,
+    a third of a step there). Each sum runs over the rules in order, as one loop would.
+    Inlined; each call passes ``upd`` as a constant, so neither loop has a branch (a branch in
+    the loop cost 5 to 8 % of a float64 step). Returns ĝ·ĝ."""
     A0, b0, A1, b1 = cf[0, 0, 0], cf[0, 0, 1], cf[0, 1, 0], cf[0, 1, 1]
     P00, R00, B00 = cf[1, 0, 0], cf[1, 0, 1], cf[1, 0, 2]
     P01, R01, B01 = cf[1, 1, 0], cf[1, 1, 1], cf[1, 1, 2]
@@ -385,7 +389,6 @@ def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
     P11, R11, B11 = cf[2, 1, 0], cf[2, 1, 1], cf[2, 1, 2]
     z = g.dtype.type(0)
     gc0, gc1, g00, g01, g10, g11, s_gg = z, z, z, z, z, z, z
-    sc0, sc1, s00, s01, s10, s11, x01 = z, z, z, z, z, z, z
     for j in range(m):
         a0, a1, b00, b01, b10, b11 = thc[0, j], thc[1, j], om[0, 0, j], om[0, 1, j], om[1, 0, j], om[1, 1, j]
         if upd:
@@ -402,6 +405,21 @@ def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
         g10 += b10 * gj
         g11 += b11 * gj
         s_gg += gj * gj
+    Gc[0], Gc[1] = gc0, gc1
+    Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
+    if norms:
+        _norms_two(thc, om, m, Sc, Sw, X)
+    return s_gg
+
+
+@njit(**_INLINE)
+def _norms_two(thc, om, m, Sc, Sw, X):
+    """n = 2: ``|θ_c,i|²``, ``|ω_ik|²`` and ``X = ω_12·ω_21`` (symmetric in ``X``'s corners, its
+    diagonal ``|ω_ii|²``), 7 accumulators over the rules in order."""
+    z = Sc.dtype.type(0)
+    sc0, sc1, s00, s01, s10, s11, x01 = z, z, z, z, z, z, z
+    for j in range(m):
+        a0, a1, b00, b01, b10, b11 = thc[0, j], thc[1, j], om[0, 0, j], om[0, 1, j], om[1, 0, j], om[1, 1, j]
         sc0 += a0 * a0
         sc1 += a1 * a1
         s00 += b00 * b00
@@ -409,12 +427,9 @@ def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw, Sc, Sw, X):
         s10 += b10 * b10
         s11 += b11 * b11
         x01 += b01 * b10
-    Gc[0], Gc[1] = gc0, gc1
-    Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
     Sc[0], Sc[1] = sc0, sc1
     Sw[0, 0], Sw[0, 1], Sw[1, 0], Sw[1, 1] = s00, s01, s10, s11
     X[0, 0], X[1, 1], X[0, 1], X[1, 0] = s00, s11, x01, x01
-    return s_gg
 
 
 @njit(**_JIT)
@@ -957,9 +972,12 @@ def _row_scalars(kind, cb, dv, dvr, kgain):
 
 
 @njit(**_INLINE)
-def _fuzzy_torque(n, m, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, rules, adapt, sym, pend, alpha_live):
+def _fuzzy_torque(n, m, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, rules, adapt, sym, pend, norms,
+                  alpha_live):
     """Layers 1–4 (eqs. 8–12) of the adaptive controller: ĝ, the dot products (with the
-    law's pending step of θ when ``pend``), ``u = D⁻¹(F + h)`` into ``small``'s ``u``.
+    law's pending step of θ when ``pend``), ``u = D⁻¹(F + h)`` into ``small``'s ``u``. ``norms``:
+    θ's squared norms are made afresh (n = 2, symmetric law: else they are kept from the last
+    step, θ being unchanged since; the other laws make them every step).
     ``lab = (cen, slo, wid, is_sig)`` this robot's labels, ``cons = (xs, gains, bias, u)``,
     ``th = (thc, al, om)``. Returns ``(ĝ·ĝ, |f̃|²)`` for the law."""
     d, zero = 2 * n, dv[D_ZERO]
@@ -978,10 +996,10 @@ def _fuzzy_torque(n, m, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, rule
     if not adapt:
         dots_fixed(thc, om, g, n, m, Gc, Gw)
     elif n == 2 and sym:  # upd a constant in each call, so each inlined loop has no branch
-        if pend:
-            gg = theta_pass_two(thc, om, hp, g, m, True, cf, Gc, Gw, Sc, Sw, X)
-        else:
-            gg = theta_pass_two(thc, om, hp, g, m, False, cf, Gc, Gw, Sc, Sw, X)
+        if pend:  # θ is stepped: its norms afresh
+            gg = theta_pass_two(thc, om, hp, g, m, True, pend, cf, Gc, Gw, Sc, Sw, X)
+        else:  # α's part is added to Sc below, every step
+            gg = theta_pass_two(thc, om, hp, g, m, False, norms or alpha_live, cf, Gc, Gw, Sc, Sw, X)
     else:
         gg = theta_pass(thc, om, hp, g, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
     if alpha_live:  # f̃ = √(ĝ(1 − ĝ)) into ft, for the law too
@@ -1153,7 +1171,7 @@ def _flush_pending(n, m, sym, pend, th, hp, mats, small):
     Gc, Sc = small[4], small[5]
     cf, Gw, Sw, X = mats[9], mats[4], mats[5], mats[6]
     if n == 2 and sym:
-        theta_pass_two(thc, om, hp, hp, m, True, cf, Gc, Gw, Sc, Sw, X)
+        theta_pass_two(thc, om, hp, hp, m, True, not pend, cf, Gc, Gw, Sc, Sw, X)  # no norms
     else:
         theta_pass(thc, om, hp, hp, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
 
@@ -1196,6 +1214,7 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
     umax_b, mk = umax[b if iv[I_UMAX_BATCHED] else 0], model[b if iv[I_MODEL_BATCHED] else 0]
     alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
     pend = nsteps < 0  # a step of θ_c, ω left in cf by the law (with ĝ = hp); False, not a literal (see _flush_pending)
+    fresh = not pend  # θ's norms are not yet made (see theta_pass_two)
     for s in range(nsteps):
         k = k0 + s
         rf = ref[s]  # (3, n): q_d, q̇_d, q̈_d
@@ -1207,8 +1226,8 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
         gg = ff = zero
         if kind == ADAPTIVE:
             gg, ff = _fuzzy_torque(n, m, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, (g, hp, ft, stage),
-                                   adapt, sym, pend, alpha_live)
-            pend = False
+                                   adapt, sym, pend, fresh, alpha_live)
+            pend = fresh = False
         else:
             _baseline_torque(kind, n, iv, dv, cb, qc, qdc, rf, kgain, integ, mk, a_hat, ws, small, mats[10], u)
         bad_u, active = _guard_torque(n, fz, sat_on, umax_b, u, sat, zero)
