@@ -1197,9 +1197,8 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
     adapt, sym, zero, cp, j0, delay = iv[I_ADAPT] != 0, iv[I_SYMMETRIC] != 0, dv[D_ZERO], dv[D_CP], iv[I_J0], iv[I_DELAY]
     how = (iv[I_INTEGRATOR], iv[I_DIST], iv[I_NSUB], dv[D_DT], dv[D_Q_LIMIT], dv[D_QD_LIMIT])  # the plant's
     w[:], wi[:] = zero, 0  # every robot starts from zeros
-    sat = wi[:n]
     vec, small, ws, mats, rules = _carve(w, n, m, L, kind, iv[I_ALPHA_LIVE])
-    q, qd, u = vec[0], vec[1], vec[2]
+    q, qd, u, sat = vec[0], vec[1], vec[2], wi[:n]
     g, hp, ft, stage = rules
     for i in range(n):
         q[i], qd[i] = q_all[b, i], qd_all[b, i]
