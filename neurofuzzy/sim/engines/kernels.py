@@ -378,8 +378,8 @@ def theta_pass_two(thc, om, hp, g, m, upd, norms, cf, Gc, Gw, Sc, Sw, X):
     cross product (``|θ_c|²``, ``|ω_ik|²``, ``ω_12·ω_21``) in a second loop over the same rows
     (θ of one robot, 6 KiB in float32, sits in L1). Without ``norms`` they are left as they are:
     the caller passes ``norms`` whenever θ changed since they were last made. Two loops of 7
-    accumulators fit the 16 vector registers of AVX2 (one loop of 14 spilled them to the stack,
-    a third of a step there). Each sum runs over the rules in order, as one loop would.
+    accumulators fit the 16 vector registers of AVX2 (in one loop of 14, LLVM kept seven of them
+    on the stack, stored and reloaded every iteration). Each sum runs over the rules in order, as one loop would.
     Inlined; each call passes ``upd`` as a constant, so neither loop has a branch (a branch in
     the loop cost 5 to 8 % of a float64 step). Returns ĝ·ĝ."""
     A0, b0, A1, b1 = cf[0, 0, 0], cf[0, 0, 1], cf[0, 1, 0], cf[0, 1, 1]
