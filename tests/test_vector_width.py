@@ -89,3 +89,23 @@ def test_a_feature_string_set_in_numbas_config_wins():
 def test_numba_code_compiled_before_the_first_load_keeps_numbas_generator_and_setting():
     got = probe(before="@numba.njit\ndef f(x):\n    return x\nf(1)")
     assert got == {"in_use": False, "config": None, "zmm": False, "at_import": None}
+
+
+class _Target:
+    """A stand-in for numba's CPU target whose code generator reports ``features``."""
+
+    def __init__(self, features):
+        codegen = type("Codegen", (), {"magic_tuple": lambda self: ("x86_64-unknown-linux-gnu", "cpu", features)})()
+        self.target_context = type("Context", (), {"codegen": lambda self: codegen})()
+
+
+@pytest.mark.parametrize("features, expected", [
+    ("+avx,+avx2,+avx512f,+fma", True),
+    ("+avx,+avx2,+avx512f,-prefer-256-bit", True),  # the preferred width does not matter
+    ("+avx,+avx2,-avx512f,+fma", False),
+    ("+avx,+avx2,+avx512fp16,+fma", False),  # another feature that begins alike
+    ("", False),  # NUMBA_CPU_NAME=generic
+])
+def test_the_kernels_see_avx512_exactly_when_the_code_generator_compiles_for_it(features, expected):
+    from neurofuzzy.sim.engines.vector_width import avx512_target
+    assert avx512_target(_Target(features)) is expected

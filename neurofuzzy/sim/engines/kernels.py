@@ -30,6 +30,7 @@ import numpy as np
 from numba import carray, njit, prange, types
 from numba.extending import intrinsic
 
+from . import vector_width
 from .noise import measure_robot
 
 # Floating-point semantics. float32 kernels may reassociate and contract (``_FM``: the loops
@@ -51,6 +52,9 @@ _EXACT = dict(_JIT, fastmath=False)
 _FAST = dict(_JIT, fastmath=_FM)
 _DRIVER = dict(cache=True, fastmath=_FM, error_model="numpy", boundscheck=False, nogil=True)  # allocates
 _INLINE = dict(_JIT, inline="always")  # the per-step pieces: one function, no argument marshalling
+#: Whether the kernels compile for an AVX-512 processor; :func:`firing`'s rule grid is shaped by it
+#: (a compile-time constant: one machine code per processor, as numba's cache keeps them).
+_AVX512 = vector_width.avx512_target()
 
 INTS = ("kind", "n", "L", "m", "k0", "nsteps", "rec_every", "T_rec", "nsub", "integrator", "plant_kind",
         "paper", "plant_batched", "dist", "normalize", "tnorm_min", "prod_sums", "labels_batched",
@@ -320,10 +324,13 @@ def firing(x, cen, slo, wid, is_sig, d, L, m, normalize, tmin, prod_sums, norm_e
     else:
         head, tail = stage[0], stage[1]
         nh = grid_product(mu, 0, d // 2, L, tmin, head)
-        grid_product(mu, d // 2, d, L, tmin, tail)
-        # the second half's length from m = L**d, known at run time only: when it was known at compile
-        # time, LLVM unrolled the inner loop and vectorised the outer one with scatter stores (5 % of a step)
-        nt = m // nh
+        nt = grid_product(mu, d // 2, d, L, tmin, tail)  # L**(d − d//2): a compile-time constant
+        # Both lengths known at compile time, LLVM unrolls the inner loop and vectorises the outer one:
+        # with shuffles on AVX2 (a step about 10 % faster there than with the run-time length, whose
+        # unrolled short inner loops each had their own overlap checks; docs/performance.md), with
+        # scatter stores on AVX-512 (5 % of a step slower there): on AVX-512 it comes from m at run time.
+        if _AVX512:
+            nt = m // nh
         if tmin:
             for i in range(nh):
                 hi = head[i]

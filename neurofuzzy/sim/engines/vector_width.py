@@ -69,6 +69,15 @@ def in_use(target=None) -> bool:
     return _FLAG in features.split(",")
 
 
+def avx512_target(target=None) -> bool:
+    """Whether numba's CPU code generator compiles for a processor with AVX-512 (``+avx512f`` in
+    its features, whatever the preferred vector width). Makes the generator if it does not exist
+    yet (``target``: numba's CPU target, by default the global one)."""
+    if target is None:
+        from numba.core.registry import cpu_target as target
+    return "+avx512f" in target.target_context.codegen().magic_tuple()[2].split(",")
+
+
 def describe() -> str:
     """One phrase for benchmark headers: which vector width numba's code generator prefers."""
     return "512-bit preferred" if in_use() else "LLVM's default width"
