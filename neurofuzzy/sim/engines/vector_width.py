@@ -10,8 +10,8 @@ instructions, AMD's) were not measured. Numba compiles for the host's feature st
 ``numba.config.CPU_FEATURES`` when that is set (from ``NUMBA_CPU_FEATURES`` or
 ``.numba_config.yaml``); :func:`prefer_512_bit_vectors` sets it to the host's features plus
 ``-prefer-256-bit`` before numba makes its CPU code generator, which it does once per process,
-at the first ``@njit`` function defined. ``neurofuzzy/__init__.py`` calls it before any of the
-package's modules is imported.
+at the first ``@njit`` function defined. :func:`.jit.load` calls it just before the package's
+first numba module is defined (never at import).
 
 The choice is the process's, not only neurofuzzy's: other numba code compiled in the same
 process gets the same preference. It is left alone
