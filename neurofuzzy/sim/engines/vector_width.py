@@ -63,19 +63,21 @@ def prefer_512_bit_vectors() -> bool:
 def in_use(target=None) -> bool:
     """Whether numba's CPU code generator compiles with 512-bit vectors preferred. Makes the
     generator if it does not exist yet (``target``: numba's CPU target, by default the global one)."""
-    if target is None:
-        from numba.core.registry import cpu_target as target
-    features = target.target_context.codegen().magic_tuple()[2]
-    return _FLAG in features.split(",")
+    return _FLAG in _features(target)
 
 
 def avx512_target(target=None) -> bool:
     """Whether numba's CPU code generator compiles for a processor with AVX-512 (``+avx512f`` in
     its features, whatever the preferred vector width). Makes the generator if it does not exist
     yet (``target``: numba's CPU target, by default the global one)."""
+    return "+avx512f" in _features(target)
+
+
+def _features(target) -> list[str]:
+    """The features numba's CPU code generator compiles for (made if it does not exist yet)."""
     if target is None:
         from numba.core.registry import cpu_target as target
-    return "+avx512f" in target.target_context.codegen().magic_tuple()[2].split(",")
+    return target.target_context.codegen().magic_tuple()[2].split(",")
 
 
 def describe() -> str:
