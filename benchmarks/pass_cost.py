@@ -2,8 +2,8 @@
 the compute roofline.
 
 The pass is the kernel's own :func:`neurofuzzy.sim.engines.kernels.theta_pass_two` (the law's pending
-step of θ with the 7 products with ĝ, then the 7 squared norms: two reads of each row), called
-with its step on, as a step after one outside the dead-zone is. It runs over the θ of ``R`` robots
+step of θ with the 7 products with ĝ) and ``norms_two`` (the 7 squared norms: two reads of each
+row), called with its step on, as a step after one outside the dead-zone is. It runs over the θ of ``R`` robots
 in turn, each 6 KiB with its ĝ rows (2 KiB): with ``R = 1`` θ stays in the L1 data cache, as in the kernel's robot-major layout
 (one robot through a whole segment); with ``R = 16`` (96 KiB) it comes from L2, as it would in a
 layout with the 16 robots of a float32 vector side by side. Buffers are 64-byte aligned, as the
@@ -55,7 +55,9 @@ _FAST32 = dict(K._JIT, fastmath=K._FM)
 
 @njit(**_FAST32)
 def _one(thc, om, hp, g, cf, Gc, Gw, Sc, Sw, X):
-    return K.theta_pass_two(thc, om, hp, g, M, True, True, cf, Gc, Gw, Sc, Sw, X)
+    gg = K.theta_pass_two(thc, om, hp, g, M, True, cf, Gc, Gw)
+    K.norms_two(thc, om, M, Sc, Sw, X)
+    return gg
 
 
 @njit(**_FAST32)

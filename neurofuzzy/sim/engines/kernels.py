@@ -379,16 +379,15 @@ def _mix(x, y, p, r, b, gj):
 
 
 @njit(**_INLINE)
-def theta_pass_two(thc, om, hp, g, m, upd, norms, cf, Gc, Gw, Sc, Sw, X):
+def theta_pass_two(thc, om, hp, g, m, upd, cf, Gc, Gw):
     """n = 2, symmetric law (25): the pending step of θ (``upd``) with the 7 products with ĝ
-    (``θ_c·ĝ``, ``ω_ik·ĝ``, ``ĝ·ĝ``) in one loop, then, with ``norms``, the 7 squared norms and
-    cross product (``|θ_c|²``, ``|ω_ik|²``, ``ω_12·ω_21``) in a second loop over the same rows
-    (θ of one robot, 6 KiB in float32, sits in L1). Without ``norms`` they are left as they are:
-    the caller passes ``norms`` whenever θ changed since they were last made. Two loops of 7
-    accumulators fit the 16 vector registers of AVX2 (in one loop of 14, LLVM kept seven of them
-    on the stack, stored and reloaded every iteration). Each sum runs over the rules in order, as one loop would.
-    Inlined; each call passes ``upd`` as a constant, so neither loop has a branch (a branch in
-    the loop cost 5 to 8 % of a float64 step). Returns ĝ·ĝ."""
+    (``θ_c·ĝ``, ``ω_ik·ĝ``, ``ĝ·ĝ``) in one loop; θ's squared norms are :func:`norms_two`'s,
+    a second loop over the same rows (θ of one robot, 6 KiB in float32, sits in L1), which the
+    caller runs whenever θ changed since they were last made. Two loops of 7 accumulators fit
+    the 16 vector registers of AVX2 (in one loop of 14, LLVM kept seven of them on the stack,
+    stored and reloaded every iteration). Each sum runs over the rules in order, as one loop
+    would. Inlined; each call passes ``upd`` as a constant, so the loop has no branch (a branch
+    in the loop cost 5 to 8 % of a float64 step). Returns ĝ·ĝ."""
     A0, b0, A1, b1 = cf[0, 0, 0], cf[0, 0, 1], cf[0, 1, 0], cf[0, 1, 1]
     P00, R00, B00 = cf[1, 0, 0], cf[1, 0, 1], cf[1, 0, 2]
     P01, R01, B01 = cf[1, 1, 0], cf[1, 1, 1], cf[1, 1, 2]
@@ -414,13 +413,11 @@ def theta_pass_two(thc, om, hp, g, m, upd, norms, cf, Gc, Gw, Sc, Sw, X):
         s_gg += gj * gj
     Gc[0], Gc[1] = gc0, gc1
     Gw[0, 0], Gw[0, 1], Gw[1, 0], Gw[1, 1] = g00, g01, g10, g11
-    if norms:
-        _norms_two(thc, om, m, Sc, Sw, X)
     return s_gg
 
 
 @njit(**_INLINE)
-def _norms_two(thc, om, m, Sc, Sw, X):
+def norms_two(thc, om, m, Sc, Sw, X):
     """n = 2: ``|θ_c,i|²``, ``|ω_ik|²`` and ``X = ω_12·ω_21`` (symmetric in ``X``'s corners, its
     diagonal ``|ω_ii|²``), 7 accumulators over the rules in order."""
     z = Sc.dtype.type(0)
@@ -1003,10 +1000,12 @@ def _fuzzy_torque(n, m, L, iv, dv, qc, qdc, rf, lab, cons, th, small, mats, rule
     if not adapt:
         dots_fixed(thc, om, g, n, m, Gc, Gw)
     elif n == 2 and sym:  # upd a constant in each call, so each inlined loop has no branch
-        if pend:  # θ is stepped: its norms afresh
-            gg = theta_pass_two(thc, om, hp, g, m, True, pend, cf, Gc, Gw, Sc, Sw, X)
-        else:  # α's part is added to Sc below, every step
-            gg = theta_pass_two(thc, om, hp, g, m, False, norms or alpha_live, cf, Gc, Gw, Sc, Sw, X)
+        if pend:
+            gg = theta_pass_two(thc, om, hp, g, m, True, cf, Gc, Gw)
+        else:
+            gg = theta_pass_two(thc, om, hp, g, m, False, cf, Gc, Gw)
+        if pend or norms or alpha_live:  # θ stepped, or not yet measured; α's part is added to Sc below
+            norms_two(thc, om, m, Sc, Sw, X)
     else:
         gg = theta_pass(thc, om, hp, g, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
     if alpha_live:  # f̃ = √(ĝ(1 − ĝ)) into ft, for the law too
@@ -1178,7 +1177,7 @@ def _flush_pending(n, m, sym, pend, th, hp, mats, small):
     Gc, Sc = small[4], small[5]
     cf, Gw, Sw, X = mats[9], mats[4], mats[5], mats[6]
     if n == 2 and sym:
-        theta_pass_two(thc, om, hp, hp, m, True, not pend, cf, Gc, Gw, Sc, Sw, X)  # no norms
+        theta_pass_two(thc, om, hp, hp, m, True, cf, Gc, Gw)
     else:
         theta_pass(thc, om, hp, hp, n, m, sym, pend, cf, Gc, Gw, Sc, Sw, X)
 
@@ -1220,7 +1219,7 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
     umax_b, mk = umax[b if iv[I_UMAX_BATCHED] else 0], model[b if iv[I_MODEL_BATCHED] else 0]
     alpha_live = kind == ADAPTIVE and iv[I_ALPHA_LIVE] != 0
     pend = nsteps < 0  # a step of θ_c, ω left in cf by the law (with ĝ = hp); False, not a literal (see _flush_pending)
-    fresh = not pend  # θ's norms are not yet made (see theta_pass_two)
+    fresh = not pend  # θ's norms are not yet made (see norms_two)
     for s in range(nsteps):
         k = k0 + s
         rf = ref[s]  # (3, n): q_d, q̇_d, q̈_d
