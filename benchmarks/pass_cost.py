@@ -5,8 +5,9 @@ The pass is the kernel's own :func:`neurofuzzy.sim.engines.kernels.theta_pass_tw
 pending step of θ with the 7 products with ĝ) and ``norms_two`` (the 7 squared norms: two reads of
 each row), called with its step on, as a step after one outside the dead-zone is. It runs over the
 θ of ``R`` robots in turn, each 6 KiB with its ĝ rows (2 KiB): with ``R = 1`` θ stays in the L1
-data cache, as in the kernel's robot-major layout (one robot through a whole segment); with ``R = 16`` (96 KiB) it comes from L2, as it would in a
-layout with the 16 robots of a float32 vector side by side. Buffers are 64-byte aligned, as the
+data cache, as in the kernel's robot-major layout (one robot through a whole segment); with
+``R = 16`` (96 KiB) it comes from L2, as it would in a layout with the 16 robots of a float32
+vector side by side. Buffers are 64-byte aligned, as the
 controller's tensors are. ``theta_pass_two`` is an always-inlined function without a fast-math
 setting of its own (it takes its caller's); it is called here from functions compiled with the
 float32 kernel's fast-math flags (``kernels._FM``: reassociation, contraction, no signed zeros),
