@@ -87,6 +87,26 @@ def _file_lock(path: Path):
 
 _one_process_compiles_each_variant()
 
+
+def _share_the_cores() -> None:
+    """Under pytest-xdist each worker runs torch's intra-op pool on its share of the cores
+    (``os.cpu_count() // PYTEST_XDIST_WORKER_COUNT``, at least 1). With a pool as wide as the
+    machine in every worker, each parallel region waits for threads whose cores the other
+    workers hold: a hybrid TSK fit took 48 s instead of 16 s with the other core busy. Results
+    do not depend on it (the engines give the same bits on any thread split); a test about
+    threads sets its own count. The tests' subprocesses get the same share (``OMP_NUM_THREADS``,
+    unless it is set)."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
+    if workers > 1:
+        import torch
+
+        share = max(1, (os.cpu_count() or 1) // workers)
+        torch.set_num_threads(share)
+        os.environ.setdefault("OMP_NUM_THREADS", str(share))  # the tests' subprocesses (CLI runs) too
+
+
+_share_the_cores()
+
 #: The dtypes of the kernel variant most of the suite runs on: the paper's (two joints, four labels
 #: per input). Under pytest-xdist worker ``gw<i>`` compiles the one of dtype ``i`` before its first
 #: test (:func:`_compile_side_by_side`).
