@@ -29,6 +29,12 @@ __all__ = ["ControlStep"]
 _NAMES = ("q", "qd", "q_ref", "qd_ref", "qdd_ref")
 
 
+def _ready(x, shape: torch.Size, dtype: torch.dtype) -> bool:
+    """Whether ``x`` goes to the kernel as it is: a plain CPU tensor of ``shape`` and ``dtype``,
+    C-contiguous (torch's dtypes are singletons: ``is`` compares them)."""
+    return type(x) is torch.Tensor and x.dtype is dtype and x.shape == shape and x.is_cpu and x.is_contiguous()
+
+
 class ControlStep:
     """``u = controller(q, q̇, reference)`` and one step of the controller's state, in one call.
 
@@ -114,16 +120,10 @@ class ControlStep:
         return [x._version for x in self._watched]  # noqa: SLF001 - autograd's in-place counters
 
     def __call__(self, q, qd, q_ref, qd_ref, qdd_ref, active: torch.Tensor | None = None) -> torch.Tensor:
-        args = (q, qd, q_ref, qd_ref, qdd_ref)
-        dtype = self.dtype
-        ptrs = []
-        for x, shape in zip(args, self._shapes):  # attribute checks only: no tensor op
-            if not isinstance(x, torch.Tensor) or x.shape != shape or x.dtype != dtype or not x.is_cpu:
-                self._refuse(args)
-            ptrs.append(x.data_ptr() if x.is_contiguous() else None)
-        if None in ptrs:  # the kernel reads C-contiguous inputs: copies of the others
-            args = tuple(x.contiguous() for x in args)
-            ptrs = [x.data_ptr() for x in args]
+        dtype, S, R = self.dtype, self._state_shape, self._ref_shape
+        if not (_ready(q, S, dtype) and _ready(qd, S, dtype) and _ready(q_ref, R, dtype) and _ready(qd_ref, R, dtype)
+                and _ready(qdd_ref, R, dtype)):  # attribute checks only: the common case passes them
+            q, qd, q_ref, qd_ref, qdd_ref = self._prepared(q, qd, q_ref, qd_ref, qdd_ref)
         if active is not None and (not isinstance(active, torch.Tensor) or active.shape != (self.B,)
                                    or active.dtype != torch.bool):
             got = f"{tuple(active.shape)} {active.dtype}" if isinstance(active, torch.Tensor) else type(active).__name__
@@ -132,16 +132,25 @@ class ControlStep:
             self._setup()
         if active is not None:
             self._frozen[:] = ~active.cpu().numpy()
-        refused = self._kernel(*self._args, *ptrs)
+        refused = self._kernel(*self._args, q.data_ptr(), qd.data_ptr(), q_ref.data_ptr(), qd_ref.data_ptr(),
+                               qdd_ref.data_ptr())
         if active is not None:
             self._frozen[:] = 0
         if refused:
-            for name, x in zip(_NAMES, args):  # refused: nothing changed
+            for name, x in zip(_NAMES, (q, qd, q_ref, qd_ref, qdd_ref)):  # refused: nothing changed
                 check_finite(name, x)
         u = torch.from_numpy(self._u.copy())  # NaN in the rows whose gain D was singular (the kernel's record)
         if self._written:
             torch.autograd.graph.increment_version(self._written)  # one bump each
         return u
+
+    def _prepared(self, *args) -> tuple:
+        """The inputs as the kernel reads them (C-contiguous copies of strided ones, a subclass
+        such as a ``Parameter`` as it is), or ``ShapeError`` naming the one that is wrong."""
+        for x, shape in zip(args, self._shapes):
+            if not isinstance(x, torch.Tensor) or x.shape != shape or x.dtype != self.dtype or not x.is_cpu:
+                self._refuse(args)
+        return tuple(x.contiguous() for x in args)
 
     def _refuse(self, args) -> None:
         for name, x, shape in zip(_NAMES, args, self._shapes):
