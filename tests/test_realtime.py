@@ -105,6 +105,25 @@ def test_changes_from_outside_are_seen_and_u_is_a_new_tensor():
     assert torch.equal(u1, kept) and not torch.allclose(u2, u1)
 
 
+def test_diagnostics_are_new_tensors_that_later_calls_leave_alone():
+    """``step.diagnostics`` after one call keeps that call's values while the law runs on."""
+    c = make_controller(1)
+    step = ControlStep(c)
+    traj = PaperTrajectory(dtype=F64)
+    q, qd = torch.tensor([[0.4, -0.6]], dtype=F64), torch.tensor([[0.3, 0.0]], dtype=F64)
+    ref = traj(torch.tensor(0.0, dtype=F64))
+    step(q, qd, ref.q, ref.qd, ref.qdd)
+    first = step.diagnostics
+    kept = {k: v.clone() for k, v in first.items()}
+    assert first["in_dead_zone"].dtype == torch.bool and first["s_norm"].dtype == F64
+    for k in range(1, 20):
+        ref = traj(torch.tensor(k * 1e-3, dtype=F64))
+        step(q + 0.01 * k, qd, ref.q, ref.qd, ref.qdd)
+    later = step.diagnostics
+    assert not torch.equal(later["theta_norm"], kept["theta_norm"])  # θ moved: the values changed
+    assert all(torch.equal(first[k], kept[k]) for k in kept)
+
+
 def test_a_refused_call_changes_nothing_and_the_next_call_is_clean():
     c = make_controller(2, d0=0.05, radius=470.0)
     twin = copy.deepcopy(c)

@@ -108,7 +108,7 @@ class ControlStep:
         self._args, self._views = self.call.packed(self.B)
         self._kernel = self.call.kernels[2]  # kernels.run_packed
         self._u = self._views["rec"][:, RECORD.index("u"), 0]  # (B, n) view of the record
-        self._diag = torch.from_numpy(self._views["diag"])[:, :, 0]  # (B, 4)
+        self._diag = self._views["diag"][:, :, 0]  # (B, 4)
         self._frozen = self._views["frozen"]  # (B,) uint8: a frozen row gets u = 0 and keeps its state
         self._written = self.call.written() if self._adapt else []
         # the kernel reads copies of everything but the tensors it updates in place: a change of
@@ -168,5 +168,5 @@ class ControlStep:
         ``theta_norm``: ``(B,)`` each (empty without adaptation or for a baseline)."""
         if not self._adapt or self.call.ints["kind"] != 0:
             return {}
-        d = self._diag
-        return {k: (d[:, j] != 0) if j < 2 else d[:, j].clone() for j, k in enumerate(DIAGNOSTICS)}
+        d = self._diag  # (B, 4) NumPy view of the record: NumPy copies cost a third of torch ops here
+        return {k: torch.from_numpy(d[:, j] != 0 if j < 2 else d[:, j].copy()) for j, k in enumerate(DIAGNOSTICS)}
