@@ -11,12 +11,15 @@ steps, and splits each engine call into
 - the set-up: a one-step ``simulate`` call (problem checks, the kernel arguments, the result),
 
 as ns per robot-step (the set-up in µs per call). Each run resumes where the last one stopped.
-``--control-step`` splits a ``ControlStep`` call instead (:func:`control_step_split`).
+``--control-step`` splits a ``ControlStep`` call instead (:func:`control_step_split`);
+``--control-step-between`` times the call with different work between the calls
+(:func:`control_step_between`).
 
 Usage::
 
     python benchmarks/overhead_split.py --batches 1 16 256 --robot-steps 320000 --rounds 5
     python benchmarks/overhead_split.py --control-step
+    python benchmarks/overhead_split.py --control-step-between
 """
 from __future__ import annotations
 
@@ -100,7 +103,8 @@ def split(B: int, steps: int, rounds: int, clock: Clock) -> dict:
 def control_step_split(calls: int) -> dict:
     """Median µs of a ``ControlStep`` call (B = 1, float32, the paper controller) and of its parts
     timed alone: the compiled kernel with its arguments ready, the check of the controller's
-    version counters, the copy of the torque out and the version bump of the adapted tensors."""
+    version counters, the copy of the torque out and the version bump of the adapted tensors; and
+    a read of ``step.diagnostics``, which a loop may do after a call."""
     from neurofuzzy.sim.control_step import ControlStep
 
     _, ctrl, _, _, _ = throughput.build(1, 2, torch.float32, "cpu")
@@ -111,7 +115,8 @@ def control_step_split(calls: int) -> dict:
     ptrs = [x.data_ptr() for x in args]
     parts = {"whole call": lambda: step(*args), "kernel": lambda: step._kernel(*step._args, *ptrs),
              "version check": step._signature, "torque copy": lambda: torch.from_numpy(step._u.copy()),
-             "version bump": lambda: torch.autograd.graph.increment_version(step._written)}
+             "version bump": lambda: torch.autograd.graph.increment_version(step._written),
+             "reading step.diagnostics (not part of the call)": lambda: step.diagnostics}
     times = {k: [] for k in parts}
     for _ in range(calls):  # the parts alternate call by call
         for k, f in parts.items():
@@ -119,6 +124,42 @@ def control_step_split(calls: int) -> dict:
             f()
             times[k].append(time.perf_counter() - t)
     return {k: 1e6 * sorted(v)[len(v) // 2] for k, v in times.items()}
+
+
+def control_step_between(calls: int) -> dict:
+    """Median µs of a ``ControlStep`` call and of its kernel (B = 1, float32, the paper
+    controller, off the reference so that the law runs) with different work done between the
+    timed calls, the variants alternating in rounds of 1000 calls: ``{variant: (call, kernel)}``."""
+    from neurofuzzy.sim.control_step import ControlStep
+
+    _, ctrl, _, _, _ = throughput.build(1, 2, torch.float32, "cpu")
+    step = ControlStep(ctrl)
+    q, r = torch.full((1, 2), 0.3), torch.zeros(2)
+    args = (q, q.clone(), r, r.clone(), r.clone())
+    step(*args)  # compiles (or loads) the kernel
+    kernel, inside = step._kernel, []
+
+    def timed_kernel(*a):
+        t = time.perf_counter()
+        out = kernel(*a)
+        inside.append(time.perf_counter() - t)
+        return out
+
+    step._kernel = timed_kernel
+    big = torch.randn(256, 256)
+    between = {"nothing": lambda: None, "a Python loop (about 20 µs)": lambda: sum(range(300)),
+               "reading step.diagnostics": lambda: step.diagnostics, "a 256×256 matmul": lambda: big @ big}
+    times = {k: ([], []) for k in between}
+    for _ in range(calls // 1000):
+        for k, work in between.items():
+            inside.clear()
+            for _ in range(1000):
+                t = time.perf_counter()
+                step(*args)
+                times[k][0].append(time.perf_counter() - t)
+                work()
+            times[k][1].extend(inside)
+    return {k: tuple(1e6 * sorted(v)[len(v) // 2] for v in tv) for k, tv in times.items()}
 
 
 def main(argv=None) -> None:
@@ -129,9 +170,21 @@ def main(argv=None) -> None:
     p.add_argument("--rounds", type=throughput._positive_int, default=5)
     p.add_argument("--control-step", action="store_true",
                    help="instead: the median µs of a ControlStep call and of its parts (20000 calls)")
+    p.add_argument("--control-step-between", action="store_true",
+                   help="instead: the median µs of a ControlStep call and its kernel with different work between "
+                        "the calls (20000 calls each)")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     torch.set_grad_enabled(False)
+    if args.control_step_between:
+        print(f"CPU: {throughput.cpu_model()}; one thread; float32; B = 1; load average before "
+              f"{os.getloadavg()[0]:.2f}  ")
+        rows = control_step_between(20000)
+        print(f"load average after {os.getloadavg()[0]:.2f}\n\n| between the calls | call median µs | kernel median µs |"
+              "\n|---|---:|---:|")
+        for k, (call, kern) in rows.items():
+            print(f"| {k} | {call:.2f} | {kern:.2f} |")
+        return
     if args.control_step:
         print(f"CPU: {throughput.cpu_model()}; one thread; float32; B = 1; load average before "
               f"{os.getloadavg()[0]:.2f}  ")
