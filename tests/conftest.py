@@ -92,7 +92,7 @@ def _share_the_cores() -> None:
     """Under pytest-xdist each worker runs torch's intra-op pool on its share of the cores
     (``os.cpu_count() // PYTEST_XDIST_WORKER_COUNT``, at least 1). With a pool as wide as the
     machine in every worker, each parallel region waits for threads whose cores the other
-    workers hold: a hybrid TSK fit took 48 s instead of 16 s with the other core busy. Results
+    workers hold (a test of hybrid TSK fits took 48 s instead of 16 s with the other core busy). Results
     do not depend on it (the engines give the same bits on any thread split); a test about
     threads sets its own count. The tests' subprocesses get the same share (``OMP_NUM_THREADS``,
     unless it is set)."""
