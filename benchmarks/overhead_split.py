@@ -100,18 +100,25 @@ def split(B: int, steps: int, rounds: int, clock: Clock) -> dict:
     return best
 
 
+def _paper_step():
+    """A ``ControlStep`` of the paper controller (B = 1, float32) and its call's arguments, off the
+    reference so that the law runs; its kernel compiled (or loaded) by one call."""
+    from neurofuzzy.sim.control_step import ControlStep
+
+    _, ctrl, _, _, _ = throughput.build(1, 2, torch.float32, "cpu")
+    step = ControlStep(ctrl)
+    q, r = torch.full((1, 2), 0.3), torch.zeros(2)
+    args = (q, q.clone(), r, r.clone(), r.clone())
+    step(*args)
+    return step, args
+
+
 def control_step_split(calls: int) -> dict:
     """Median µs of a ``ControlStep`` call (B = 1, float32, the paper controller) and of its parts
     timed alone: the compiled kernel with its arguments ready, the check of the controller's
     version counters, the copy of the torque out and the version bump of the adapted tensors; and
     a read of ``step.diagnostics``, which a loop may do after a call."""
-    from neurofuzzy.sim.control_step import ControlStep
-
-    _, ctrl, _, _, _ = throughput.build(1, 2, torch.float32, "cpu")
-    step = ControlStep(ctrl)
-    q, r = torch.full((1, 2), 0.3), torch.zeros(2)  # off the reference: the law runs
-    args = (q, q.clone(), r, r.clone(), r.clone())
-    step(*args)  # compiles (or loads) the kernel
+    step, args = _paper_step()
     ptrs = [x.data_ptr() for x in args]
     parts = {"whole call": lambda: step(*args), "kernel": lambda: step._kernel(*step._args, *ptrs),
              "version check": step._signature, "torque copy": lambda: torch.from_numpy(step._u.copy()),
@@ -130,13 +137,7 @@ def control_step_between(calls: int) -> dict:
     """Median µs of a ``ControlStep`` call and of its kernel (B = 1, float32, the paper
     controller, off the reference so that the law runs) with different work done between the
     timed calls, the variants alternating in rounds of 1000 calls: ``{variant: (call, kernel)}``."""
-    from neurofuzzy.sim.control_step import ControlStep
-
-    _, ctrl, _, _, _ = throughput.build(1, 2, torch.float32, "cpu")
-    step = ControlStep(ctrl)
-    q, r = torch.full((1, 2), 0.3), torch.zeros(2)
-    args = (q, q.clone(), r, r.clone(), r.clone())
-    step(*args)  # compiles (or loads) the kernel
+    step, args = _paper_step()
     kernel, inside = step._kernel, []
 
     def timed_kernel(*a):
