@@ -47,11 +47,17 @@ _FM = {"reassoc", "contract", "nsz"}
 # nothing (the drivers hand it its work buffers) and every array it sees outlives the call, but
 # with counting on, each array passed to a function or viewed costs two atomic updates, about
 # 40 % of the kernel's time in a profile (``perf``: ``NRT_incref``/``NRT_decref``).
-_JIT = dict(cache=True, error_model="numpy", boundscheck=False, nogil=True, _nrt=False)  # fastmath: the caller's
+_JIT = dict(cache=True, error_model="numpy", boundscheck=False, nogil=True, _nrt=False,
+            forceinline=False)  # fastmath: the caller's; forceinline, unset, would be too
 _EXACT = dict(_JIT, fastmath=False)
 _FAST = dict(_JIT, fastmath=_FM)
 _DRIVER = dict(cache=True, fastmath=_FM, error_model="numpy", boundscheck=False, nogil=True)  # allocates
-_INLINE = dict(_JIT, inline="always")  # the per-step pieces: one function, no argument marshalling
+# The per-step pieces are compiled each on its own and carry LLVM's ``alwaysinline`` (numba's
+# ``forceinline``): LLVM inlines them into :func:`robot_segment` when it links the kernel, so the
+# kernel is one function with no argument marshalling. Numba's own inliner (``inline="always"``,
+# on its IR) gave the same function but copied each callee's IR whole at each level: 14 s of the
+# float64 kernel's 45 s cold compile (that compile and the speed of both: docs/design-notes.md).
+_INLINE = dict(_JIT, forceinline=True)
 #: Whether the kernels compile for an AVX-512 processor; :func:`firing`'s rule grid is shaped by it
 #: (a compile-time constant: one machine code per processor, as numba's cache keeps them).
 _AVX512 = vector_width.avx512_target()
@@ -1191,8 +1197,8 @@ def _robot_segment(n, L, b, iv, dv, state, tables, plantc, ctl, stats, loop, wor
     is not adapted). The law's step of θ_c and ω is applied by the next step's pass over θ and,
     for the segment's last step, at its end (see "passes over θ"): θ is up to date when it
     returns. ``nsub = 0`` (``ControlStep``): no plant. The loop's optional parts: see above.
-    The stages are inlined functions (one compiled function, no argument marshalling: a call
-    with forty array arguments cost ~6 % of a step)."""
+    The stages are functions that LLVM inlines into this one (``_INLINE``: one compiled function,
+    no argument marshalling; a call with forty array arguments cost ~6 % of a step)."""
     q_all, qd_all, frozen_all, reason_all, step_all = state
     ref, sint, rec, diag_rec = tables
     xs, cen, slo, wid, is_sig, gains, bias, P1, ri, thc_all, al_all, om_all, kgain, integ, model, a_hat = ctl
