@@ -1411,7 +1411,7 @@ def segment_kernels(n: int, L: int, dtype) -> tuple:
     ``run_parallel(b0, b1, iv, dv, …)`` runs :func:`robot_segment` for robots ``b0 .. b1 − 1``
     spread over numba's threads; ``run_serial`` on the calling thread; ``run_packed`` is
     ``ControlStep``'s entry (compiled on its first call only). Each (joints, labels, dtype) is
-    compiled on first use (numba caches it on disk: about a minute once per machine)."""
+    compiled on first use (numba caches it on disk: about half a minute once per machine)."""
     key = (int(n), int(L), np.dtype(dtype) == np.float64)
     if key not in _made:
         _made[key] = _make_segment(*key)
