@@ -7,6 +7,7 @@ are in ``tests/test_engines.py``. No timed tests.
 """
 import copy
 
+import numba
 import pytest
 import torch
 
@@ -75,12 +76,13 @@ def test_segments_threads_and_chunks_do_not_change_a_single_bit(monkeypatch):
     """Robot-major order: the kernel's segment length, the thread split and where a run is cut
     leave every result bitwise the same."""
     c = make_controller(16, d0=0.05, radius=470.0)
-    one = run("numba", c, B=16, t_end=0.3)
-    monkeypatch.setattr(numba_engine, "SEGMENT", 7)
-    monkeypatch.setattr(numba_engine, "MIN_ROBOTS_PER_THREAD", 1)  # 16 robots over 2 threads
     threads = torch.get_num_threads()
-    torch.set_num_threads(2)
     try:
+        torch.set_num_threads(1)
+        one = run("numba", c, B=16, t_end=0.3)
+        monkeypatch.setattr(numba_engine, "SEGMENT", 7)
+        monkeypatch.setattr(numba_engine, "MIN_ROBOT_STEPS_PER_THREAD", 1)  # 16 robots over 2 threads
+        torch.set_num_threads(2)
         split = run("numba", c, B=16, t_end=0.3)
     finally:
         torch.set_num_threads(threads)
@@ -415,3 +417,21 @@ def test_the_kernels_rule_grid_is_the_brute_force_grid_for_any_inputs_labels_and
         mu, g, stage = np.zeros((d, L)), np.full(L ** d, np.nan), np.zeros((2, L ** (d - 1)))
         fire(x, cen, slo, wid, is_sig, d, L, normalize, tmin, prod_sums, mu, g, stage, dv)
         np.testing.assert_allclose(g, expect, rtol=1e-12, atol=0)
+
+
+def test_robots_go_to_a_second_thread_only_when_a_segment_has_the_work_for_it():
+    """One thread per robot at most, and one per ``MIN_ROBOT_STEPS_PER_THREAD`` robot-steps of a
+    segment; never more than torch's thread count."""
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        two = min(2, numba.config.NUMBA_NUM_THREADS)
+        per = numba_engine.MIN_ROBOT_STEPS_PER_THREAD
+        assert numba_engine._threads(1, 4096) == 1
+        assert numba_engine._threads(16, 4096) == two
+        assert numba_engine._threads(16, (2 * per) // 16) == two
+        assert numba_engine._threads(16, (2 * per) // 16 - 1) == 1
+        torch.set_num_threads(1)
+        assert numba_engine._threads(4096, 4096) == 1
+    finally:
+        torch.set_num_threads(threads)

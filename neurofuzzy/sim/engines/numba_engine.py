@@ -5,8 +5,8 @@ streams each robot's adapted parameters (1536 numbers for the paper's 256 rules)
 memory several times. Robots are independent, so the loops can be swapped:
 :mod:`neurofuzzy.sim.engines.kernels` runs a whole segment of control periods for one robot
 before it moves to the next, and the robot's parameters stay in cache. Robots are spread
-over numba's threads (``prange``; at most ``torch.get_num_threads()``, and one thread per
-``MIN_ROBOTS_PER_THREAD`` robots). The kernels are compiled on first use and cached on
+over numba's threads (``prange``; at most ``torch.get_num_threads()``, one thread per robot and
+one per ``MIN_ROBOT_STEPS_PER_THREAD`` robot-steps of a segment). The kernels are compiled on first use and cached on
 disk by numba (``cache=True``; ``NUMBA_CACHE_DIR`` moves the cache).
 
 Scope (:meth:`NumbaEngine.unsupported_reason` names what is outside it):
@@ -103,7 +103,9 @@ __all__ = ["NumbaEngine", "KernelCall", "DIAGNOSTICS", "controller_unsupported_r
 #: (``benchmarks/overhead_split.py`` shows the split); results do not depend on the length.
 SEGMENT = 4096
 SEGMENT_ROBOT_STEPS = 4_000_000
-MIN_ROBOTS_PER_THREAD = 32  # below this a second thread costs more than it brings
+#: A segment's robot-steps per numba thread at least: with fewer, a second thread's share does not
+#: pay for opening the parallel region (a wash at about 50 robot-steps on the 2-core AMD EPYC).
+MIN_ROBOT_STEPS_PER_THREAD = 1024
 DIAGNOSTICS = ("in_dead_zone", "projecting", "s_norm", "theta_norm")  # the adaptive law's, (T, B)
 MAX_LABELS = 64
 #: The controller's arrays in the order of ``kernels.robot_segment``'s group ``ctl``.
@@ -484,8 +486,9 @@ class KernelCall:
         return (dv, tab), views
 
 
-def _threads(B: int) -> int:
-    return max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, B // MIN_ROBOTS_PER_THREAD))
+def _threads(B: int, steps: int) -> int:
+    """numba threads for ``B`` robots in segments of ``steps`` control steps (see the module's docstring)."""
+    return max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS, B, B * steps // MIN_ROBOT_STEPS_PER_THREAD))
 
 
 class NumbaEngine(Engine):
@@ -553,7 +556,7 @@ class NumbaEngine(Engine):
             stat_views = (_np(sf), _np(si), _np(sc))
         t_py, k, times = p.t0, 0, []
         seg_len = min(SEGMENT, max(16, SEGMENT_ROBOT_STEPS // max(B, 1)))
-        threads = [_threads(len(range(B)[s])) for s, _ in calls]
+        threads = [_threads(len(range(B)[s]), min(seg_len, p.n_steps)) for s, _ in calls]
         while k < p.n_steps:
             if fire_due(p.pending, t_py, cp, p.robot):
                 for _, call in calls:
