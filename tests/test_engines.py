@@ -190,7 +190,7 @@ def test_engine_variants_match_eager(kw, fast_engine):
         assert a[0].diagnostics == {} == b[0].diagnostics
 
 
-@pytest.mark.slow  # compiles the numba kernel variant of three joints (about a minute from a cold cache)
+@pytest.mark.slow  # compiles the numba kernel variant of three joints (about 40 s from a cold cache)
 def test_three_link_4096_rules_matches_eager(fast_engine):
     inf = float("inf")
     w = [[0.005, inf, 3000.0, 2000.0, 2000.0], [0.0025, inf, 2000.0, 3000.0, 2000.0],

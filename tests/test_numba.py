@@ -22,7 +22,7 @@ from neurofuzzy.sim.simulation import Divergence
 from tests.test_engines import FIELDS, assert_runs_close, both, initial_state, make_controller
 
 F64 = torch.float64
-#: The tests that need a kernel variant of their own (three joints): about a minute to compile from a cold cache.
+#: The tests that need a kernel variant of their own (three joints): about 40 s to compile from a cold cache.
 N3 = pytest.mark.slow
 
 
@@ -186,7 +186,7 @@ def test_nan_propagates_as_in_the_fused_clamps():
     torch.testing.assert_close(n.diagnostics["theta_norm"], f.diagnostics["theta_norm"])
 
 
-@pytest.mark.slow  # compiles the numba kernel variant of one label per input (about a minute from a cold cache)
+@pytest.mark.slow  # compiles the numba kernel variant of one label per input (about 35 s from a cold cache)
 def test_one_label_per_input_matches_eager():
     c = AdaptiveFuzzyController(2, batch_shape=(2,), dtype=F64, validate=False, d0=1e-4,
                                 membership=Gaussian(4, centres=[0.0], widths=[1.0], dtype=F64))
@@ -207,7 +207,7 @@ def test_planar_chains_match_eager_with_projection(n, symmetric, monkeypatch):
     ω update) against the eager loop, on sampled robots, with the projection active.
     The paper's four labels (256 rules for n = 2, 4096 for n = 3). The kernels special-case
     n = 2 only, so n = 3 runs the code every larger chain runs; each (n, labels) is a kernel
-    compiled for the suite (about a minute from a cold cache: the n = 3 cases are slow-marked),
+    compiled for the suite (about 40 s from a cold cache: the n = 3 cases are slow-marked),
     and these two are the ones other tests compile too.
     The same run cut into 3-step segments (the law's last step of each is applied at its end,
     not by the next step's pass) is bitwise the same."""
@@ -422,10 +422,12 @@ def test_the_kernels_rule_grid_is_the_brute_force_grid_for_any_inputs_labels_and
 def test_robots_go_to_a_second_thread_only_when_a_segment_has_the_work_for_it():
     """One thread per robot at most, and one per ``MIN_ROBOT_STEPS_PER_THREAD`` robot-steps of a
     segment; never more than torch's thread count."""
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread here")
     threads = torch.get_num_threads()
     try:
         torch.set_num_threads(2)
-        two = min(2, numba.config.NUMBA_NUM_THREADS)
+        two = 2
         per = numba_engine.MIN_ROBOT_STEPS_PER_THREAD
         assert numba_engine._threads(1, 4096) == 1
         assert numba_engine._threads(16, 4096) == two

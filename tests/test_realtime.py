@@ -166,7 +166,7 @@ def test_bad_calls_and_setups_are_refused_with_what_is_allowed():
         ControlStep(make_controller(1), control_period=0.0)
 
 
-@pytest.mark.slow  # compiles the numba kernel variant of three joints (about a minute from a cold cache)
+@pytest.mark.slow  # compiles the numba kernel variant of three joints (about 40 s from a cold cache)
 def test_three_joints_replay_an_eager_closed_loop():
     """n = 3 (4096 rules, the planar chain in the eager run, the 3 × 3 solve in the step)."""
     B, inf = 2, float("inf")

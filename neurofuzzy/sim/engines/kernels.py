@@ -47,8 +47,9 @@ _FM = {"reassoc", "contract", "nsz"}
 # nothing (the drivers hand it its work buffers) and every array it sees outlives the call, but
 # with counting on, each array passed to a function or viewed costs two atomic updates, about
 # 40 % of the kernel's time in a profile (``perf``: ``NRT_incref``/``NRT_decref``).
-_JIT = dict(cache=True, error_model="numpy", boundscheck=False, nogil=True, _nrt=False,
-            forceinline=False)  # fastmath: the caller's; forceinline, unset, would be too
+# fastmath is left unset (the caller's); forceinline is False explicitly: unset, it too would be
+# taken from an ``_INLINE`` caller.
+_JIT = dict(cache=True, error_model="numpy", boundscheck=False, nogil=True, _nrt=False, forceinline=False)
 _EXACT = dict(_JIT, fastmath=False)
 _FAST = dict(_JIT, fastmath=_FM)
 _DRIVER = dict(cache=True, fastmath=_FM, error_model="numpy", boundscheck=False, nogil=True)  # allocates
@@ -57,6 +58,9 @@ _DRIVER = dict(cache=True, fastmath=_FM, error_model="numpy", boundscheck=False,
 # kernel is one function with no argument marshalling. Numba's own inliner (``inline="always"``,
 # on its IR) gave the same function but copied each callee's IR whole at each level: 14 s of the
 # float64 kernel's 45 s cold compile (that compile and the speed of both: docs/design-notes.md).
+# Each piece is now a cached function of its own, keyed by its argument types only: the first
+# caller's fast-math setting is the one it keeps in this process and on disk, so only the kernels'
+# two compilations (and code compiled with their flags) may call them.
 _INLINE = dict(_JIT, forceinline=True)
 #: Whether the kernels compile for an AVX-512 processor; :func:`firing`'s rule grid is shaped by it
 #: (a compile-time constant: one machine code per processor, as numba's cache keeps them).

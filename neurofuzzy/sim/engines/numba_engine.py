@@ -5,9 +5,10 @@ streams each robot's adapted parameters (1536 numbers for the paper's 256 rules)
 memory several times. Robots are independent, so the loops can be swapped:
 :mod:`neurofuzzy.sim.engines.kernels` runs a whole segment of control periods for one robot
 before it moves to the next, and the robot's parameters stay in cache. Robots are spread
-over numba's threads (``prange``; at most ``torch.get_num_threads()``, one thread per robot and
-one per ``MIN_ROBOT_STEPS_PER_THREAD`` robot-steps of a segment). The kernels are compiled on first use and cached on
-disk by numba (``cache=True``; ``NUMBA_CACHE_DIR`` moves the cache).
+over numba's threads (``prange``; at most ``torch.get_num_threads()`` threads, at most one per
+robot, and at most one per ``MIN_ROBOT_STEPS_PER_THREAD`` robot-steps of a segment). The
+kernels are compiled on first use and cached on disk by numba (``cache=True``;
+``NUMBA_CACHE_DIR`` moves the cache).
 
 Scope (:meth:`NumbaEngine.unsupported_reason` names what is outside it):
 
@@ -103,8 +104,10 @@ __all__ = ["NumbaEngine", "KernelCall", "DIAGNOSTICS", "controller_unsupported_r
 #: (``benchmarks/overhead_split.py`` shows the split); results do not depend on the length.
 SEGMENT = 4096
 SEGMENT_ROBOT_STEPS = 4_000_000
-#: A segment's robot-steps per numba thread at least: with fewer, a second thread's share does not
-#: pay for opening the parallel region (a wash at about 50 robot-steps on the 2-core AMD EPYC).
+#: A segment's robot-steps (all its robots' together) per numba thread, at least. Opening the
+#: parallel region costs little (on the 2-core AMD EPYC two threads were a wash from 20 to 160
+#: robot-steps in all and gained from about 800: docs/design-notes.md); 1024 per thread leaves
+#: a margin for a second core that is busy with other work.
 MIN_ROBOT_STEPS_PER_THREAD = 1024
 DIAGNOSTICS = ("in_dead_zone", "projecting", "s_norm", "theta_norm")  # the adaptive law's, (T, B)
 MAX_LABELS = 64
@@ -556,7 +559,6 @@ class NumbaEngine(Engine):
             stat_views = (_np(sf), _np(si), _np(sc))
         t_py, k, times = p.t0, 0, []
         seg_len = min(SEGMENT, max(16, SEGMENT_ROBOT_STEPS // max(B, 1)))
-        threads = [_threads(len(range(B)[s]), min(seg_len, p.n_steps)) for s, _ in calls]
         while k < p.n_steps:
             if fire_due(p.pending, t_py, cp, p.robot):
                 for _, call in calls:
@@ -567,12 +569,13 @@ class NumbaEngine(Engine):
             ref, sint = self._tables(p, seg, calls[0][1].stages)
             if stats is not None:
                 pidx = (period_index(torch.from_numpy(seg), p.stats_period) - stats.first).numpy()
-            for (s, call), nt in zip(calls, threads):
+            for s, call in calls:
                 iv, dv = call.iv_dv(k0=k, nsteps=len(seg), rec_every=p.record_every, T_rec=T, **loop_ints)
                 state = tuple(x[s] for x in views[0])
                 st = None if stats is None else (pidx, *(x[s] for x in stat_views))
                 lp = None if not extras else (loop[0][s], loop[1], loop[2][s],
                                               loop[3][s] if umax.shape[0] > 1 else loop[3])
+                nt = _threads(len(range(B)[s]), len(seg))
                 call.run(iv, dv, state, ref, sint, views[1][s], views[2][s], nt, st, lp)
             k += len(seg)
             if p.progress is not None and k < p.n_steps:  # snapshots: the kernel updates q and frozen in place
