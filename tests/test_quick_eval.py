@@ -1,5 +1,6 @@
 """``python -m eval --quick``: every scenario's short run is a valid config, its payload change inside it."""
 import pytest
+import torch
 
 from neurofuzzy.app.evaluate import QUICK, quick_overrides
 from neurofuzzy.experiments import scenarios as ex
@@ -21,3 +22,23 @@ def test_quick_run_of_every_scenario_is_valid_and_keeps_its_payload_at_the_same_
 
 def test_an_explicit_payload_time_wins():
     assert quick_overrides("payload_mid", {"payload_time": 0.25})["payload_time"] == 0.25
+
+
+def test_small_batches_run_torch_engines_on_one_thread_and_leave_numba_its_own():
+    """``few_threads``: one torch thread for a torch engine (or ``"auto"``) with at most 64 robots;
+    the numba engine keeps torch's count, from which it picks its threads by a segment's work."""
+    before = torch.get_num_threads()
+    cpu = torch.device("cpu")
+    try:
+        torch.set_num_threads(2)
+        with ex.few_threads(8, cpu, "fused"):
+            assert torch.get_num_threads() == 1
+        with ex.few_threads(8, cpu, "auto"):
+            assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 2
+        with ex.few_threads(8, cpu, "numba"):
+            assert torch.get_num_threads() == 2
+        with ex.few_threads(128, cpu, "fused"):
+            assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)

@@ -327,23 +327,25 @@ def run(setup: Setup, controller, *, B: int, adapt: bool = True, t0: float = 0.0
         robot = _tile_robot(setup.robot, B)
     q0, qd0 = setup.initial_state(B)
     kw = dict(q0=q0, qd0=qd0, t0=t0) if state is None else state
-    with few_threads(B, setup.device):
+    engine = engine or (cfg.engine if isinstance(controller, AdaptiveFuzzyController) else "auto")
+    with few_threads(B, setup.device, engine):
         return sweep.simulate(  # sharded where a sweep is active (neurofuzzy.sim.sweep.using)
             robot, controller, setup.trajectory, t_end=setup.t_end if t_end is None else t_end, dt=cfg.dt,
             control_period=cfg.control_period, integrator=cfg.integrator, adapt=adapt,
-            record_every=cfg.record_every, events=setup.events, progress=progress,
-            engine=engine or (cfg.engine if isinstance(controller, AdaptiveFuzzyController) else "auto"), **kw,
+            record_every=cfg.record_every, events=setup.events, progress=progress, engine=engine, **kw,
         )
 
 
 @contextlib.contextmanager
-def few_threads(B: int, device: torch.device, small: int = 64):
-    """One intra-op CPU thread while simulating ``B ≤ small`` elements, then restore.
+def few_threads(B: int, device: torch.device, engine: str, small: int = 64):
+    """One intra-op CPU thread while ``engine`` simulates ``B ≤ small`` elements, then restore.
 
-    With a handful of robots every tensor is tiny and the step is bound by per-op
+    With a handful of robots every tensor is tiny and a torch engine's step is bound by per-op
     overhead; a second thread only adds synchronisation (measured ~1.2× slower here).
+    ``engine="numba"`` is left alone: it spreads the robots over threads by the work of each
+    segment (at most torch's thread count: ``numba_engine.MIN_ROBOT_STEPS_PER_THREAD``).
     """
-    if device.type != "cpu" or B > small:
+    if device.type != "cpu" or B > small or engine == "numba":
         yield
         return
     with one_thread():
@@ -475,7 +477,7 @@ def _simulate_outcome(setup: Setup, controller, robot, *, B: int, t_end: float, 
         recording = a < keep_steps
         every = keep_every if recording else max(1, b - a)
         t1 = t_end if b == total else b * cp
-        with few_threads(B, setup.device):
+        with few_threads(B, setup.device, "auto"):
             res = sweep.simulate(robot, controller, setup.trajectory, t_end=t1, dt=cfg.dt, control_period=cp,
                                  integrator=cfg.integrator, adapt=adapt, events=setup.events, engine="auto",
                                  record_every=every, stats_period=window, **extra, **state)
@@ -622,7 +624,7 @@ def _train_seeds(cfg: ExperimentConfig) -> AdaptiveFuzzyController:
     trained = build_fuzzy(setup, paper_variants(train_cfg)[-1:], cfg.batch)
     n_steps = math.floor(setup.t_end / cfg.control_period + 1e-9)
     q0, qd0 = setup.initial_state(cfg.batch)
-    with few_threads(cfg.batch, setup.device):
+    with few_threads(cfg.batch, setup.device, cfg.engine):
         sweep.simulate(_tile_robot(setup.robot, cfg.batch), trained, setup.trajectory, q0, qd0, t_end=setup.t_end,
                        dt=cfg.dt, control_period=cfg.control_period, integrator=cfg.integrator,
                        record_every=max(1, n_steps), events=setup.events, engine=cfg.engine)
