@@ -427,11 +427,10 @@ def test_robots_go_to_a_second_thread_only_when_a_segment_has_the_work_for_it():
     threads = torch.get_num_threads()
     try:
         torch.set_num_threads(2)
-        two = 2
         per = numba_engine.MIN_ROBOT_STEPS_PER_THREAD
         assert numba_engine._threads(1, 4096) == 1
-        assert numba_engine._threads(16, 4096) == two
-        assert numba_engine._threads(16, (2 * per) // 16) == two
+        assert numba_engine._threads(16, 4096) == 2
+        assert numba_engine._threads(16, (2 * per) // 16) == 2
         assert numba_engine._threads(16, (2 * per) // 16 - 1) == 1
         torch.set_num_threads(1)
         assert numba_engine._threads(4096, 4096) == 1
