@@ -101,3 +101,30 @@ def test_bad_shapes():
         QuinticTrajectory(torch.zeros(2), torch.ones(3))
     with pytest.raises(ValueError, match="duration"):
         QuinticTrajectory(torch.zeros(2), torch.ones(2), duration=0.0)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, F64])
+def test_sinusoid_terms_add_in_order_whatever_the_times(dtype):
+    """``q_d``, ``q̇_d``, ``q̈_d`` add their K terms in the order of k: a vector of times gives each
+    time's bits alone, and with the paper's two terms the bits of torch's ``sum`` over them."""
+    g = torch.Generator().manual_seed(3)
+    traj = SinusoidTrajectory(torch.rand(2, 5, generator=g, dtype=F64), torch.rand(2, 5, generator=g, dtype=F64) * 5,
+                              phase=torch.rand(2, 5, generator=g, dtype=F64), offset=[0.1, -0.2], dtype=dtype)
+    t = torch.linspace(0.0, 7.0, 301, dtype=dtype)
+    ref = traj(t)
+    arg = traj.omega * t[:, None, None] + traj.phase
+    terms = traj.amplitude * torch.sin(arg)
+    expect = terms[..., 0]
+    for k in range(1, 5):
+        expect = expect + terms[..., k]
+    assert torch.equal(ref.q, traj.offset + expect)
+    for i in (0, 150, 300):
+        one = traj(t[i])
+        assert all(torch.equal(a[i], b) for a, b in zip(ref, one))
+    paper = PaperTrajectory(dtype=dtype)
+    arg = paper.omega * t[:, None, None] + paper.phase
+    aw = paper.amplitude * paper.omega
+    got = paper(t)
+    assert torch.equal(got.q, paper.offset + (paper.amplitude * torch.sin(arg)).sum(-1))
+    assert torch.equal(got.qd, (aw * torch.cos(arg)).sum(-1))
+    assert torch.equal(got.qdd, -(aw * paper.omega * torch.sin(arg)).sum(-1))
