@@ -53,10 +53,11 @@ def _time(t, like: torch.Tensor) -> torch.Tensor:
 
 def _term_sum(x: torch.Tensor) -> torch.Tensor:
     """``Σ_k x[..., k]`` added in the order of k: ``(*, n, K)`` → ``(*, n)``, one rounding per
-    term, so the same bits for a vector of times as for each time alone. For K ≤ 3 these are
-    the bits of ``x.sum(-1)``, which cost more on a segment's times: :class:`SinusoidTrajectory`
-    at 4096 times with K = 2 took 213 µs this way against 360 µs (float32), 289 against 949 µs
-    (float64) on the 2-core AMD EPYC."""
+    term, so the same bits for a vector of times as for each time alone. For K = 2 (the paper's
+    and every trajectory of the experiments) these are the bits of ``x.sum(-1)``
+    (``tests/test_trajectories.py``), which costs more on a segment's times:
+    :class:`SinusoidTrajectory` at 4096 times with K = 2 took 213 µs this way against 360 µs
+    (float32), 289 against 949 µs (float64) on the 2-core AMD EPYC."""
     acc = x[..., 0]
     for k in range(1, x.shape[-1]):
         acc = acc + x[..., k]
