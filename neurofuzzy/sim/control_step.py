@@ -147,12 +147,11 @@ class ControlStep:
     def _prepared(self, *args) -> tuple:
         """The inputs as the kernel reads them (C-contiguous copies of strided ones, a subclass
         such as a ``Parameter`` as it is), or ``ShapeError`` naming the one that is wrong."""
-        for x, shape in zip(args, self._shapes):
-            if not isinstance(x, torch.Tensor) or x.shape != shape or x.dtype != self.dtype or not x.is_cpu:
-                self._refuse(args)
+        self._refuse_wrong(args)
         return tuple(x.contiguous() for x in args)
 
-    def _refuse(self, args) -> None:
+    def _refuse_wrong(self, args) -> None:
+        """``ShapeError`` naming the first input that is not a CPU tensor of its shape and dtype."""
         for name, x, shape in zip(_NAMES, args, self._shapes):
             if isinstance(x, torch.Tensor) and not x.is_cpu:
                 raise ShapeError(f"{name} must be on the CPU, got a tensor on {x.device}")
