@@ -59,6 +59,17 @@ AVX512 = "+avx512f" in host_features().split(",")
 needs_avx512 = pytest.mark.skipif(not AVX512, reason="the setting only applies on AVX-512 processors")
 
 
+@pytest.fixture(scope="module")
+def default_zmm() -> bool:
+    """Whether LLVM's own tuning for this processor already fills 512-bit registers (AMD's Zen 4
+    and Zen 5 do; Intel's AVX-512 cores prefer 256 bits): the dot product compiled with
+    ``-prefer-256-bit`` named nowhere and numba's generator made before the package's choice."""
+    script = "import numba, numpy as np\n" + DOT_ASM + "print('zmm' in asm)"
+    env = {k: v for k, v in os.environ.items() if k not in NUMBA_VARS}
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+    return out.stdout.strip().splitlines()[-1] == "True"
+
+
 def test_the_decision_adds_the_flag_only_for_avx512_hosts_with_nothing_configured():
     assert features_with_512_bit_vectors("+avx,+avx2,+avx512f,-amx", None) == "+avx,+avx2,+avx512f,-amx,-prefer-256-bit"
     assert features_with_512_bit_vectors("+avx,+avx2,-avx512f", None) is None
@@ -74,21 +85,28 @@ def test_loading_the_first_numba_module_prefers_512_bit_vectors_exactly_on_avx51
 
 
 @needs_avx512
-def test_the_users_numba_cpu_features_win():
+def test_the_users_numba_cpu_features_win(default_zmm):
     assert probe(env={"NUMBA_CPU_FEATURES": host_features()}) == {"in_use": False, "config": host_features(),
-                                                                  "zmm": False, "at_import": host_features()}
+                                                                  "zmm": default_zmm, "at_import": host_features()}
 
 
 @needs_avx512
-def test_a_feature_string_set_in_numbas_config_wins():
+def test_a_feature_string_set_in_numbas_config_wins(default_zmm):
     got = probe(before=f"from numba.core import config\nconfig.CPU_FEATURES = {host_features()!r}")
-    assert got == {"in_use": False, "config": host_features(), "zmm": False, "at_import": None}
+    assert got == {"in_use": False, "config": host_features(), "zmm": default_zmm, "at_import": None}
 
 
 @needs_avx512
-def test_numba_code_compiled_before_the_first_load_keeps_numbas_generator_and_setting():
+def test_numba_code_compiled_before_the_first_load_keeps_numbas_generator_and_setting(default_zmm):
     got = probe(before="@numba.njit\ndef f(x):\n    return x\nf(1)")
-    assert got == {"in_use": False, "config": None, "zmm": False, "at_import": None}
+    assert got == {"in_use": False, "config": None, "zmm": default_zmm, "at_import": None}
+
+
+def test_describing_the_width_first_makes_the_same_choice_the_first_load_makes():
+    """A benchmark prints ``describe()`` before any kernel compiles: it must not make numba's
+    generator (and so fix its width) before the package's choice."""
+    got = probe(before="described = vector_width.describe()")
+    assert got["in_use"] is AVX512 and got["zmm"] is AVX512
 
 
 class _Target:

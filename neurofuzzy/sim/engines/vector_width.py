@@ -5,8 +5,9 @@ LLVM's x86 back end prefers 256-bit vectors on Intel's AVX-512 cores (its tuning
 register. On this project's development machine (an AVX-512 Xeon) the pass over θ is bound by
 its multiply-adds, and with 512-bit vectors a batched simulation does 5 to 8 % more robot-steps
 per second on one thread, while ``ControlStep`` (one control step per call) is about 6 % slower
-(``docs/performance.md``). Other AVX-512 processors (those that lower their clock for 512-bit
-instructions, AMD's) were not measured. Numba compiles for the host's feature string, or
+(``docs/performance.md``). LLVM's tuning for AMD's AVX-512 cores (Zen 4, Zen 5) already fills
+512-bit registers without the setting (checked on a Zen 5 EPYC: the tests' dot product runs in
+``zmm`` registers either way). Numba compiles for the host's feature string, or
 ``numba.config.CPU_FEATURES`` when that is set (from ``NUMBA_CPU_FEATURES`` or
 ``.numba_config.yaml``); :func:`prefer_512_bit_vectors` sets it to the host's features plus
 ``-prefer-256-bit`` before numba makes its CPU code generator, which it does once per process,
@@ -81,5 +82,7 @@ def _features(target) -> list[str]:
 
 
 def describe() -> str:
-    """One phrase for benchmark headers: which vector width numba's code generator prefers."""
-    return "512-bit preferred" if in_use() else "LLVM's default width"
+    """One phrase for benchmark headers: which vector width numba's code generator prefers. Makes
+    the package's choice first (:func:`prefer_512_bit_vectors`), so that a header printed before
+    any kernel compiles does not make the generator with numba's own setting."""
+    return "512-bit preferred" if prefer_512_bit_vectors() else "LLVM's default width"
