@@ -69,6 +69,19 @@ def test_batched_sinusoid_equals_single():
             torch.testing.assert_close(x[b], y, rtol=0, atol=1e-14)
 
 
+def test_a_batched_sinusoid_over_a_grid_of_times_gives_each_robot_and_time_its_own_bits():
+    """Times ``(T, B)`` against a batch of ``B`` trajectories: ``(T, B, n)``, each entry bitwise the
+    robot's own trajectory at that time alone (the times broadcast along the batch dims)."""
+    traj = trajectories()["sinusoid_batched"]
+    t = torch.rand(5, 3, generator=torch.Generator().manual_seed(2), dtype=F64) * 9
+    out = traj(t)
+    assert out.q.shape == out.qd.shape == out.qdd.shape == (5, 3, 2)
+    for b in range(3):
+        single = SinusoidTrajectory(traj.amplitude[b], traj.omega[b], traj.phase[b], traj.offset[b], dtype=F64)
+        for i in range(5):
+            assert all(torch.equal(x[i, b], y) for x, y in zip(out, single(t[i, b])))
+
+
 def test_quintic_rest_to_rest_and_hold():
     traj = trajectories()["quintic"]
     t_end = torch.tensor([2.5, 3.5], dtype=F64)
