@@ -101,9 +101,8 @@ __all__ = ["NumbaEngine", "KernelCall", "DIAGNOSTICS", "controller_unsupported_r
 #: (a second or two here), since Ctrl-C and progress are seen only between calls. Each segment
 #: costs a fixed share of Python and torch work (the trajectory's evaluation, the kernel's
 #: argument unboxing) that long segments spread over more steps at small B
-#: (``benchmarks/overhead_split.py`` shows the split; one robot ran 8 % more robot-steps per
-#: second with 16384 steps a segment than with 4096, docs/performance.md); results do not
-#: depend on the length.
+#: (``benchmarks/overhead_split.py`` shows the split; the design notes' "Segments of 16384
+#: control steps" measure the length); results do not depend on it.
 SEGMENT = 16384
 SEGMENT_ROBOT_STEPS = 4_000_000
 #: A segment's robot-steps (all its robots' together) per numba thread, at least. Opening the
