@@ -62,8 +62,8 @@ needs_avx512 = pytest.mark.skipif(not AVX512, reason="the setting only applies o
 @pytest.fixture(scope="module")
 def default_zmm() -> bool:
     """Whether LLVM's own tuning for this processor already fills 512-bit registers (AMD's Zen 4
-    and Zen 5 do; Intel's AVX-512 cores prefer 256 bits): the dot product compiled with
-    ``-prefer-256-bit`` named nowhere and numba's generator made before the package's choice."""
+    and Zen 5 do; Intel's AVX-512 cores prefer 256 bits): the dot product compiled by numba
+    alone, in a process without neurofuzzy and with nothing configured."""
     script = "import numba, numpy as np\n" + DOT_ASM + "print('zmm' in asm)"
     env = {k: v for k, v in os.environ.items() if k not in NUMBA_VARS}
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
