@@ -57,7 +57,7 @@ def _term_sum(x: torch.Tensor) -> torch.Tensor:
     and every trajectory of the experiments) these are the bits of ``x.sum(-1)``
     (``tests/test_trajectories.py``), which costs more on a segment's times:
     :class:`SinusoidTrajectory` at 4096 times with K = 2 took 213 µs this way against 360 µs
-    (float32), 289 against 949 µs (float64) on the 2-core AMD EPYC."""
+    (float32), 289 against 949 µs (float64) on the 2-core AVX2 AMD EPYC."""
     acc = x[..., 0]
     for k in range(1, x.shape[-1]):
         acc = acc + x[..., k]

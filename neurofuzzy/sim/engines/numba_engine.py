@@ -106,7 +106,7 @@ __all__ = ["NumbaEngine", "KernelCall", "DIAGNOSTICS", "controller_unsupported_r
 SEGMENT = 16384
 SEGMENT_ROBOT_STEPS = 4_000_000
 #: A segment's robot-steps (all its robots' together) per numba thread, at least. Opening the
-#: parallel region costs little (on the 2-core AMD EPYC two threads were a wash from 20 to 160
+#: parallel region costs little (on the 2-core AVX2 AMD EPYC two threads were a wash from 20 to 160
 #: robot-steps in all and gained from about 800: docs/design-notes.md); 1024 per thread leaves
 #: a margin for a second core that is busy with other work.
 MIN_ROBOT_STEPS_PER_THREAD = 1024
