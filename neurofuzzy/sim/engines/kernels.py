@@ -28,7 +28,9 @@ import types as pytypes
 
 import numpy as np
 from numba import carray, njit, prange, types
+from numba.core import cgutils
 from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
 
 from . import vector_width
 from .noise import measure_robot
@@ -866,6 +868,32 @@ def _pointer(typingctx, addr, like):
     return sig, codegen
 
 
+@intrinsic
+def _block(typingctx, w, o, shape):
+    """``w[o : o + prod(shape)]`` of the 1-D C-contiguous ``w`` as a C-contiguous array of
+    ``shape`` (a tuple of ints) that owns nothing: what ``w[o:o + r * c].reshape((r, c))`` gives,
+    without the out-of-line layout check each ``reshape`` calls (about 17 ns each on the Zen 5 EPYC;
+    :func:`_carve` makes fourteen per segment, a segment of ``ControlStep`` is one step)."""
+    ret = types.Array(w.dtype, len(shape), "C")
+
+    def codegen(context, builder, signature, args):
+        src = make_array(signature.args[0])(context, builder, args[0])
+        start = context.cast(builder, args[1], signature.args[1], types.intp)
+        dims = [context.cast(builder, d, t, types.intp)
+                for d, t in zip(cgutils.unpack_tuple(builder, args[2]), signature.args[2])]
+        step = context.get_constant(types.intp, context.get_abi_sizeof(context.get_data_type(ret.dtype)))
+        itemsize, strides = step, []
+        for d in reversed(dims):  # C order: the last dim's stride is the item size
+            strides.insert(0, step)
+            step = builder.mul(step, d)
+        out = make_array(ret)(context, builder)
+        populate_array(out, data=builder.gep(src.data, [start]), shape=dims, strides=strides, itemsize=itemsize,
+                       meminfo=None)
+        return out._getvalue()
+
+    return ret(w, o, shape), codegen
+
+
 # The views are made where reference counting is on (``run_packed``): ``carray`` is not
 # compiled without it. They own nothing; the table's arrays do.
 _VIEW = dict(_DRIVER, inline="always")
@@ -942,30 +970,30 @@ def _carve(w, n, m, L, kind, alpha_live):
              w[o + d + 3 * n:o + d + 4 * n], w[o + d + 4 * n:o + d + 5 * n], w[o + d + 5 * n:o + d + 6 * n],
              w[o + d + 6 * n:o + d + 6 * n + 4])
     o += d + 6 * n + 4
-    ws = w[o:o + (PLANT_ROWS + 2 * n) * n].reshape((PLANT_ROWS + 2 * n, n))
+    ws = _block(w, o, (PLANT_ROWS + 2 * n, n))
     o += (PLANT_ROWS + 2 * n) * n
-    wk = w[o:o + WORK_ROWS * n].reshape((WORK_ROWS, n))
+    wk = _block(w, o, (WORK_ROWS, n))
     o += WORK_ROWS * n
-    wm = w[o:o + 5 * n * (2 + n)].reshape((5, n, 2 + n))
+    wm = _block(w, o, (5, n, 2 + n))
     o += 5 * n * (2 + n)
-    mu = w[o:o + d * L].reshape((d, L))
+    mu = _block(w, o, (d, L))
     o += d * L
-    e = w[o:o + 2 * n].reshape((n, 2))
+    e = _block(w, o, (n, 2))
     o += 2 * n
-    Gw, Sw, X, D, A = (w[o:o + n * n].reshape((n, n)), w[o + n * n:o + 2 * n * n].reshape((n, n)),
-                       w[o + 2 * n * n:o + 3 * n * n].reshape((n, n)), w[o + 3 * n * n:o + 4 * n * n].reshape((n, n)),
-                       w[o + 4 * n * n:o + 5 * n * n].reshape((n, n)))
+    Gw, Sw, X, D, A = (_block(w, o, (n, n)), _block(w, o + n * n, (n, n)),
+                       _block(w, o + 2 * n * n, (n, n)), _block(w, o + 3 * n * n, (n, n)),
+                       _block(w, o + 4 * n * n, (n, n)))
     o += 5 * n * n
-    cf = w[o:o + 3 * n * (1 + n)].reshape((1 + n, n, 3))  # the law's pending step of θ (theta_pass)
+    cf = _block(w, o, (1 + n, n, 3))  # the law's pending step of θ (theta_pass)
     o += 3 * n * (1 + n)
-    Y = w[o:o + 12].reshape((2, 6))
+    Y = _block(w, o, (2, 6))
     o += 12
-    ym = w[o:o + 2 * n].reshape((2, n))  # the measured state
+    ym = _block(w, o, (2, n))  # the measured state
     o += 2 * n
     dvr = w[o:o + N_DBLS]  # this robot's copy of ``dv`` where a row has scalars of its own
     o += N_DBLS
     rules = (w[o:o + mg], w[o + mg:o + 2 * mg], w[o + 2 * mg:o + 2 * mg + mf],  # ĝ now, ĝ of the pending step, f̃
-             w[o + 2 * mg + mf:o + 2 * mg + mf + 2 * ms].reshape((2, ms)))
+             _block(w, o + 2 * mg + mf, (2, ms)))
     return vec, small, ws, (wk, wm, mu, e, Gw, Sw, X, D, A, cf, Y, ym, dvr), rules
 
 
