@@ -141,3 +141,24 @@ def test_sinusoid_terms_add_in_order_whatever_the_times(dtype):
     assert torch.equal(got.q, paper.offset + (paper.amplitude * torch.sin(arg)).sum(-1))
     assert torch.equal(got.qd, (aw * torch.cos(arg)).sum(-1))
     assert torch.equal(got.qdd, -(aw * paper.omega * torch.sin(arg)).sum(-1))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, F64])
+def test_a_tabulated_sinusoid_has_the_bits_of_its_calls_stacked(dtype):
+    """``tabulate(t)``, computed with the times last, is bit for bit ``torch.stack(traj(t), 1)``:
+    ``(S, 3, n)``, C-contiguous, for the paper's trajectory and one of five terms per joint."""
+    g = torch.Generator().manual_seed(7)
+    five = SinusoidTrajectory(torch.rand(3, 5, generator=g, dtype=F64), torch.rand(3, 5, generator=g, dtype=F64) * 5,
+                              phase=torch.rand(3, 5, generator=g, dtype=F64), offset=[0.1, -0.2, 0.3], dtype=dtype)
+    for traj in (PaperTrajectory(dtype=dtype), five):
+        for t in (torch.linspace(0.0, 40.0, 16385, dtype=dtype), torch.tensor([2.5], dtype=dtype)):
+            table = traj.tabulate(t)
+            assert table.shape == (len(t), 3, traj.n) and table.is_contiguous()
+            assert torch.equal(table, torch.stack(traj(t), 1))
+
+
+def test_tabulate_refuses_a_batched_trajectory_and_a_grid_of_times():
+    with pytest.raises(ShapeError, match="without batch dims"):
+        trajectories()["sinusoid_batched"].tabulate(torch.zeros(4, dtype=F64))
+    with pytest.raises(ShapeError, match=r"\(S,\)"):
+        PaperTrajectory(dtype=F64).tabulate(torch.zeros(2, 3, dtype=F64))

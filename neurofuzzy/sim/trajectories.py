@@ -51,17 +51,28 @@ def _time(t, like: torch.Tensor) -> torch.Tensor:
     return torch.as_tensor(t, dtype=like.dtype, device=like.device)
 
 
-def _term_sum(x: torch.Tensor) -> torch.Tensor:
-    """``Σ_k x[..., k]`` added in the order of k: ``(*, n, K)`` → ``(*, n)``, one rounding per
-    term, so the same bits for a vector of times as for each time alone. For K = 2 (the paper's
-    and every trajectory of the experiments) these are the bits of ``x.sum(-1)``
-    (``tests/test_trajectories.py``), which costs more on a segment's times:
-    :class:`SinusoidTrajectory` at 4096 times with K = 2 took 213 µs this way against 360 µs
-    (float32), 289 against 949 µs (float64) on the 2-core AVX2 AMD EPYC."""
-    acc = x[..., 0]
-    for k in range(1, x.shape[-1]):
-        acc = acc + x[..., k]
+def _term_sum(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """``Σ_k`` of ``x`` over its K terms along ``dim``, added in the order of k: one rounding per
+    term, so the same bits for a vector of times as for each time alone, in either layout of
+    :func:`_sinusoid`. For K = 2 (the paper's and every trajectory of the experiments) these are
+    the bits of torch's ``sum`` over the terms (``tests/test_trajectories.py``), which costs more
+    on a segment's times: :class:`SinusoidTrajectory` at 4096 times with K = 2 took 213 µs this way
+    against 360 µs (float32), 289 against 949 µs (float64) on the 2-core AVX2 AMD EPYC."""
+    acc = x.select(dim, 0)
+    for k in range(1, x.shape[dim]):
+        acc = acc + x.select(dim, k)
     return acc
+
+
+def _sinusoid(amplitude, omega, phase, offset, t, dim: int) -> Reference:
+    """``q_d = offset + Σ_k A_k sin(ω_k t + φ_k)``, ``q̇_d = Σ_k A_k ω_k cos(·)``,
+    ``q̈_d = −Σ_k A_k ω_k² sin(·)`` of :class:`SinusoidTrajectory`, the K terms along ``dim`` of
+    the broadcast of ``amplitude, omega, phase`` and ``t`` (``offset`` broadcasts against the
+    sums). Every operation is elementwise but the sums over k, so any layout gives the same bits."""
+    arg = omega * t + phase
+    s, c = torch.sin(arg), torch.cos(arg)
+    aw = amplitude * omega
+    return Reference(offset + _term_sum(amplitude * s, dim), _term_sum(aw * c, dim), -_term_sum(aw * omega * s, dim))
 
 
 class SinusoidTrajectory(nn.Module):
@@ -108,11 +119,24 @@ class SinusoidTrajectory(nn.Module):
 
     def forward(self, t) -> Reference:
         t = _time(t, self.amplitude)[..., None, None]  # (*, 1, 1)
-        arg = self.omega * t + self.phase  # (*, n, K)
-        s, c = torch.sin(arg), torch.cos(arg)
-        aw = self.amplitude * self.omega
-        q = self.offset + _term_sum(self.amplitude * s)
-        return Reference(q, _term_sum(aw * c), -_term_sum(aw * self.omega * s))
+        return _sinusoid(self.amplitude, self.omega, self.phase, self.offset, t, -1)  # terms along (*, n, K)
+
+    def tabulate(self, t) -> torch.Tensor:
+        """``q_d, q̇_d, q̈_d`` at each of the times ``t: (S,)`` as one C-contiguous table
+        ``(S, 3, n)`` (rows ``q_d, q̇_d, q̈_d``), for a trajectory without batch dims: the bits
+        of ``torch.stack(self(t), 1)``. It computes with the times along the last dim,
+        ``(n, K, S)``, where torch's elementwise loops run over the times (in ``forward``'s
+        ``(S, n, K)`` the innermost loop of every broadcast product runs over the K terms). The
+        numba engine's per-segment reference table (its cost: ``benchmarks/overhead_split.py``)."""
+        if self.amplitude.dim() != 2:
+            raise ShapeError(f"tabulate needs a trajectory without batch dims, got batch_shape "
+                             f"{tuple(self.amplitude.shape[:-2])}")
+        t = _time(t, self.amplitude)
+        if t.dim() != 1:
+            raise ShapeError(f"t must have shape (S,), got {tuple(t.shape)}")
+        ref = _sinusoid(self.amplitude[..., None], self.omega[..., None], self.phase[..., None], self.offset[:, None],
+                        t, 1)  # (n, S) each
+        return torch.stack(ref).permute(2, 0, 1).contiguous()
 
     def extra_repr(self) -> str:
         return f"n={self.n}, K={self.amplitude.shape[-1]}, batch_shape={tuple(self.amplitude.shape[:-2])}"

@@ -609,16 +609,17 @@ class NumbaEngine(Engine):
         dtype, S, n = p.dtype, len(times), p.n
         with one_torch_thread():
             t = torch.from_numpy(times)
-            if isinstance(p.trajectory, (SinusoidTrajectory, QuinticTrajectory)):  # documented to take a vector of times
-                ref = torch.stack([x.to(dtype).expand(S, n) for x in p.trajectory(t.to(dtype))], 1)
+            traj = p.trajectory
+            if isinstance(traj, SinusoidTrajectory) and type(traj).forward is SinusoidTrajectory.forward:
+                ref = traj.tabulate(t.to(dtype)).to(dtype)  # the bits of its forward, computed times-last
+            elif isinstance(traj, (SinusoidTrajectory, QuinticTrajectory)):  # documented to take a vector of times
+                ref = torch.stack([x.to(dtype).expand(S, n) for x in traj(t.to(dtype))], 1).contiguous()
             else:  # any other callable is called per step with a 0-dim time, as the torch engines do
-                ref = torch.stack([torch.stack([x.to(dtype).reshape(n) for x in p.trajectory(tk)])
-                                   for tk in t.to(dtype)])
-            ref = ref.contiguous()
+                ref = torch.stack([torch.stack([x.to(dtype).reshape(n) for x in traj(tk)]) for tk in t.to(dtype)])
             tj = (t[:, None] + torch.arange(p.n_sub, dtype=torch.float64) * p.dt).to(dtype)  # (S, n_sub)
             h = 0.5 * p.dt
             st = [tj] if stages == 1 else [tj, tj + h, tj + p.dt]
-            sint = torch.sin(torch.stack(st, -1)).contiguous()
+            sint = torch.stack(st).sin_().permute(1, 2, 0).contiguous()  # the sines of contiguous rows: one loop
         return ref.numpy(), sint.numpy()
 
 
