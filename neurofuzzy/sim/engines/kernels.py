@@ -872,8 +872,8 @@ def _pointer(typingctx, addr, like):
 def _block(typingctx, w, o, shape):
     """``w[o : o + prod(shape)]`` of the 1-D C-contiguous ``w`` as a C-contiguous array of
     ``shape`` (a tuple of ints) that owns nothing: what ``w[o:o + r * c].reshape((r, c))`` gives,
-    without the out-of-line layout check each ``reshape`` calls (about 17 ns each on the Zen 5 EPYC;
-    :func:`_carve` makes fourteen per segment, a segment of ``ControlStep`` is one step)."""
+    without the out-of-line layout check each ``reshape`` calls (:func:`_carve` makes fourteen per
+    segment, and a ``ControlStep`` call is a segment of one step)."""
     ret = types.Array(w.dtype, len(shape), "C")
 
     def codegen(context, builder, signature, args):
