@@ -1,4 +1,5 @@
-"""The benchmark scripts refuse bad arguments with one line and exit code 2 (no traceback)."""
+"""The benchmark scripts: bad arguments are refused with one line and exit code 2 (no traceback), and what their outputs hold."""
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -32,6 +33,19 @@ def test_bad_benchmark_arguments_are_one_line_and_exit_2(args, what):
                                         (["--commit", "HEAD", "--rounds", "0"], "--rounds")])
 def test_commit_comparison_refuses_a_bad_revision_or_round_count_in_one_line(args, what):
     assert_refused_in_one_line(SCRIPT.parent / "against_commit.py", args, what)
+
+
+def test_the_commit_comparison_of_control_step_latency_reports_both_sides_and_dtypes():
+    """``against_commit.py --latency`` against this very commit: one JSON line with each side's
+    best median and 99th percentile per dtype (positive, the percentile not below the median)."""
+    proc = subprocess.run([sys.executable, str(SCRIPT.parent / "against_commit.py"), "--commit", "HEAD", "--latency",
+                           "--rounds", "1", "--json"], capture_output=True, text=True, timeout=HANG_GUARD_S)
+    assert proc.returncode == 0, proc.stderr
+    best = json.loads(proc.stdout.strip().splitlines()[-1])["control_step"]
+    for side in ("ours", "theirs"):
+        assert set(best[side]) == {"float32", "float64"}
+        for v in best[side].values():
+            assert 0 < v["median_us"] <= v["p99_us"]
 
 
 @pytest.mark.parametrize("args, what", [(["--robots", "0"], "--robots"), (["--rounds", "0"], "--rounds")])
