@@ -1,4 +1,5 @@
-"""The benchmark scripts: bad arguments are refused with one line and exit code 2 (no traceback), and what their outputs hold."""
+"""The benchmark scripts: bad arguments are refused with one line and exit code 2 (no traceback),
+and what their outputs hold."""
 import json
 import subprocess
 import sys
