@@ -154,6 +154,23 @@ def test_a_trajectory_written_for_scalar_time_is_called_per_step():
     torch.testing.assert_close(b[0].q_ref[5, 0], torch.stack(traj(torch.tensor(0.005, dtype=F64)).q.unbind()))
 
 
+def test_a_sinusoid_subclass_with_its_own_forward_is_followed_and_the_paper_trajectory_tabulated():
+    """The engine tabulates a ``SinusoidTrajectory`` (``tabulate``: the bits of its forward) only
+    where ``forward`` is the class's own: a subclass that overrides it gets its references from
+    the override, as the torch engines do."""
+    class Shifted(PaperTrajectory):
+        def forward(self, t):
+            ref = super().forward(t)
+            return ref._replace(q=ref.q + 0.05)
+
+    c = make_controller(2)
+    shifted, paper = run("numba", c, traj=Shifted(dtype=F64), t_end=0.05), run("numba", c, t_end=0.05)
+    torch.testing.assert_close(shifted[0].q_ref, paper[0].q_ref + 0.05, rtol=0, atol=1e-15)
+    assert_runs_close(run("fused", c, traj=Shifted(dtype=F64), t_end=0.05), shifted)
+    expect = PaperTrajectory(dtype=F64)(paper[0].t).q  # (T, n) at the recorded times
+    assert torch.equal(paper[0].q_ref, expect[:, None].expand_as(paper[0].q_ref))
+
+
 def test_an_event_that_installs_an_unsupported_disturbance_is_refused():
     class Push(torch.nn.Module):
         def forward(self, q, qd, t):
