@@ -47,3 +47,39 @@ def test_a_second_process_loads_the_compiled_drivers_from_the_disk_cache():
     assert second["used"] == first["used"]
     assert second["misses"] == 0, second
     assert second["hits"] >= 1, second
+
+
+SAVER = r"""
+import sys, time, types
+from pathlib import Path
+from numba.core.caching import IndexDataCacheFile
+from neurofuzzy.sim.engines.cache_lock import guard
+
+where, me, count, guarded = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
+cache_file = IndexDataCacheFile(str(where), "probe", source_stamp=("stamp", 1))
+if guarded:
+    guard(types.SimpleNamespace(_cache=types.SimpleNamespace(_cache_file=cache_file)))
+(where / f"ready-{me}").touch()
+while len(list(where.glob("ready-*"))) < 2:  # both savers start together
+    time.sleep(0.001)
+for i in range(count):
+    cache_file.save((me, i), f"{me}:{i}".encode())
+"""
+
+
+def test_two_processes_saving_one_functions_cache_side_by_side_lose_no_entry(tmp_path):
+    """Two processes save 300 signatures each into one numba cache index at the same time through
+    :func:`neurofuzzy.sim.engines.cache_lock.guard`: every signature is in the index and loads its
+    own data (numba's unguarded read-modify-write of the index loses entries and can give one
+    signature another's data file)."""
+    from numba.core.caching import IndexDataCacheFile
+
+    count = 300
+    procs = [subprocess.Popen([sys.executable, "-c", SAVER, str(tmp_path), me, str(count), "1"],
+                              stderr=subprocess.PIPE, text=True) for me in ("a", "b")]
+    for p in procs:
+        assert p.wait(timeout=HANG_GUARD_S) == 0, p.stderr.read()  # the timeout guards a hang only
+    cache_file = IndexDataCacheFile(str(tmp_path), "probe", source_stamp=("stamp", 1))
+    for me in ("a", "b"):
+        for i in range(count):
+            assert cache_file.load((me, i)) == f"{me}:{i}".encode(), (me, i)

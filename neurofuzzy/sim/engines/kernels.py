@@ -33,6 +33,7 @@ from numba.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
 
 from . import vector_width
+from .cache_lock import guard, guard_all
 from .noise import measure_robot
 
 # Floating-point semantics. float32 kernels may reassociate and contract (``_FM``: the loops
@@ -1447,4 +1448,9 @@ def segment_kernels(n: int, L: int, dtype) -> tuple:
     key = (int(n), int(L), np.dtype(dtype) == np.float64)
     if key not in _made:
         _made[key] = _make_segment(*key)
+        for driver in _made[key]:
+            guard(driver)  # the drivers share one cache index per driver name (see cache_lock)
     return _made[key]
+
+
+guard_all(globals())  # every dispatcher above saves to and loads from numba's disk cache under a lock

@@ -12,6 +12,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .cache_lock import guard_all
+
 __all__ = ["standard_normal", "measure_robot", "measure_rows"]
 
 _STRICT = dict(cache=True, error_model="numpy", boundscheck=False, nogil=True, fastmath=False)  # no fast-math: same bits everywhere
@@ -76,3 +78,6 @@ def measure_rows(q, qd, keys, step, sig, delay, lines, out):
     """
     for b in range(q.shape[0]):
         measure_robot(q[b], qd[b], keys[b], step, sig, delay, lines[b], out[b])
+
+
+guard_all(globals())  # its dispatchers save to and load from numba's disk cache under a lock (see cache_lock)
