@@ -3,7 +3,9 @@ compiling it again: every kernel of a run, the drivers that numba makes per (joi
 dtype) included, is found in the cache by the second process that runs the same variant.
 
 numba keys a function's cache entry by its code and, for a closure, by the values it closes
-over; the drivers close over numbers only, so that key is the same in every process."""
+over; the drivers close over numbers only, so that key is the same in every process. Processes
+that save to one function's cache side by side lose nothing (``cache_lock``), and every cached
+dispatcher of the package goes through that lock."""
 import json
 import subprocess
 import sys
@@ -83,3 +85,18 @@ def test_two_processes_saving_one_functions_cache_side_by_side_lose_no_entry(tmp
     for me in ("a", "b"):
         for i in range(count):
             assert cache_file.load((me, i)) == f"{me}:{i}".encode(), (me, i)
+
+
+def test_every_dispatcher_of_the_numba_modules_and_of_a_variant_saves_under_the_lock():
+    """Each disk-cached dispatcher the package defines (its numba modules' functions and the
+    drivers ``segment_kernels`` makes) has its cache saves and loads guarded."""
+    import numpy as np
+    from numba.core.dispatcher import Dispatcher
+
+    from neurofuzzy.sim.engines import jit
+
+    dispatchers = [v for name in jit.NUMBA_MODULES for v in vars(jit.load(name)).values() if isinstance(v, Dispatcher)]
+    dispatchers += list(jit.load("kernels").segment_kernels(2, 4, np.float64))
+    cached = [d for d in dispatchers if getattr(d._cache, "_cache_file", None) is not None]
+    assert len(cached) > 20
+    assert all(getattr(d._cache._cache_file, "_neurofuzzy_guarded", False) for d in cached)
