@@ -12,8 +12,6 @@ One compilation per kernel variant, however many processes need it: the test pro
 xdist workers, or pytest runs of this checkout side by side) compile a cached numba function
 for one signature one at a time (:func:`_one_process_compiles_each_variant`); whoever waited
 then loads it from numba's disk cache instead of compiling it a second time."""
-import contextlib
-import fcntl
 import hashlib
 import json
 import os
@@ -24,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from neurofuzzy.sim.engines import ENGINES
+from neurofuzzy.sim.engines.cache_lock import file_lock
 
 #: ``torch.compile`` takes ~15 s per configuration: its engine runs in the shared tests only
 #: with NEUROFUZZY_TEST_COMPILE=1 (``tests/test_engines.py`` always checks it once).
@@ -68,21 +67,11 @@ def _one_process_compiles_each_variant() -> None:
         cells = tuple(repr(c.cell_contents) for c in f.__closure__ or ())
         name = hashlib.sha256(repr((f.__module__, f.__qualname__, f.__code__.co_firstlineno, cells,
                                     str(sig))).encode()).hexdigest()[:24]
-        with global_compiler_lock, _file_lock(locks / name):
+        with global_compiler_lock, file_lock(locks / name):  # waits for the process that compiles it
             return real(self, sig)
 
     locks.mkdir(exist_ok=True)
     dispatcher.Dispatcher.compile = compile
-
-
-@contextlib.contextmanager
-def _file_lock(path: Path):
-    with open(path, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)  # waits for the process that compiles this variant (released on its exit too)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 _one_process_compiles_each_variant()

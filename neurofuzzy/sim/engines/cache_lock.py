@@ -30,21 +30,25 @@ try:
 except ImportError:  # not POSIX: numba's own behaviour
     fcntl = None
 
-__all__ = ["guard", "guard_all"]
+__all__ = ["file_lock", "guard", "guard_all"]
 
 
 @contextlib.contextmanager
-def _locked(path: str, mode: int):
-    """``fcntl.flock(mode)`` on ``path`` (created, with its directory) for the block; where the
-    file cannot be made (a read-only cache directory), the block runs unlocked, as numba's own."""
+def file_lock(path, shared: bool = False):
+    """An exclusive (``shared``: a shared) ``fcntl.flock`` on the file ``path`` (created, with its
+    directory) for the block: it waits for the holder of a conflicting lock, which the system
+    releases when that process exits, even on a crash. Where the file cannot be made (a
+    read-only cache directory) or ``fcntl`` is missing, the block runs unlocked."""
     try:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
+        if fcntl is None:
+            raise OSError("no fcntl")
+        os.makedirs(os.path.dirname(os.fspath(path)) or ".", exist_ok=True)
         f = open(path, "a")
     except OSError:
         yield
         return
     with f:
-        fcntl.flock(f, mode)  # waits for the holder of a conflicting lock
+        fcntl.flock(f, fcntl.LOCK_SH if shared else fcntl.LOCK_EX)
         try:
             yield
         finally:
@@ -62,11 +66,11 @@ def guard(dispatcher) -> None:
     save, load = cache_file.save, cache_file.load
 
     def locked_save(key, data):
-        with _locked(lock, fcntl.LOCK_EX):
+        with file_lock(lock):
             save(key, data)
 
     def locked_load(key):
-        with _locked(lock, fcntl.LOCK_SH):
+        with file_lock(lock, shared=True):
             return load(key)
 
     cache_file.save, cache_file.load = locked_save, locked_load
