@@ -39,12 +39,14 @@ def file_lock(path, shared: bool = False):
     directory) for the block: it waits for the holder of a conflicting lock, which the system
     releases when that process exits, even on a crash. Where the file cannot be made (a
     read-only cache directory) or ``fcntl`` is missing, the block runs unlocked."""
-    try:
-        if fcntl is None:
-            raise OSError("no fcntl")
-        os.makedirs(os.path.dirname(os.fspath(path)) or ".", exist_ok=True)
-        f = open(path, "a")
-    except OSError:
+    f = None
+    if fcntl is not None:
+        try:
+            os.makedirs(os.path.dirname(os.fspath(path)) or ".", exist_ok=True)
+            f = open(path, "a")
+        except OSError:
+            pass
+    if f is None:
         yield
         return
     with f:
